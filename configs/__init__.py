@@ -1,0 +1,1 @@
+"""Default configuration files, shipped in the wheel as ``hopper_rt.configs``."""

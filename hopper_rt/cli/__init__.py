@@ -1,0 +1,49 @@
+"""The ``hopper-rt`` command line.
+
+Every command lives in its own module here and is added to the group below. Errors of the
+project's own tree (:class:`~hopper_rt.errors.HopperError`) become one line on stderr and
+exit status 2: never a traceback.
+"""
+
+from __future__ import annotations
+
+import click
+
+from hopper_rt import __version__
+from hopper_rt.cli.config_cmd import config_group
+from hopper_rt.cli.paper import paper
+from hopper_rt.errors import HopperError
+
+
+class UserError(click.ClickException):
+    """A :class:`HopperError` shown to the user: ``Error: <one line>``, exit status 2."""
+
+    exit_code = 2
+
+
+class _Group(click.Group):
+    """A group that turns the project's errors into one-line messages."""
+
+    def invoke(self, ctx: click.Context):
+        try:
+            return super().invoke(ctx)
+        except HopperError as err:
+            raise UserError(str(err)) from err
+
+
+@click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
+@click.version_option(__version__, prog_name="hopper-rt")
+def cli() -> None:
+    """hopper-rt: adaptive height control of a hydraulic hopping leg.
+
+    Units: metres, seconds, volts, newtons, unless an option says otherwise.
+    """
+
+
+cli.add_command(paper)
+cli.add_command(config_group)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    cli(prog_name="hopper-rt")

@@ -1,0 +1,152 @@
+"""Load, merge and validate TOML configuration.
+
+The defaults are the TOML files of the repository's ``configs/`` folder, which the wheel
+ships as ``hopper_rt/configs``: every default lives there and nowhere else. A user file
+given with ``--config`` overrides any subset of keys. Every value is checked against its
+field declaration, and the first problem is reported as one line naming the file, the
+key, the value and what is allowed.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import tomllib
+import typing
+from dataclasses import fields, is_dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import tomli_w
+
+from hopper_rt.config.schema import Config
+from hopper_rt.errors import ConfigError
+
+Sources = dict[str, str]  # dotted key -> the file that set it
+
+
+def default_config_dir() -> Path:
+    """The folder of default TOML files (installed package data, or the source tree)."""
+    try:
+        return Path(str(resources.files("hopper_rt.configs")))
+    except ModuleNotFoundError:  # a source checkout used without installing
+        return Path(__file__).resolve().parents[2] / "configs"
+
+
+def default_files() -> list[Path]:
+    """The default TOML files, in load order (by name; calibration files excluded)."""
+    return sorted(
+        p for p in default_config_dir().glob("*.toml") if not p.name.startswith("calibration")
+    )
+
+
+def read_toml(path: Path) -> dict[str, Any]:
+    """Parse one TOML file, wrapping every failure into a one-line :class:`ConfigError`."""
+    try:
+        with open(path, "rb") as fh:
+            return tomllib.load(fh)
+    except FileNotFoundError as err:
+        raise ConfigError(f"{path}: no such config file") from err
+    except OSError as err:
+        raise ConfigError(f"{path}: cannot read: {err.strerror}") from err
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{path}: not valid TOML: {err}") from err
+
+
+def _merge(base: dict, over: dict, source: str, sources: Sources, prefix: str = "") -> None:
+    for key, value in over.items():
+        dotted = f"{prefix}{key}"
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _merge(base[key], value, source, sources, dotted + ".")
+        else:
+            base[key] = value
+            _mark(value, source, sources, dotted)
+
+
+def _mark(value: Any, source: str, sources: Sources, dotted: str) -> None:
+    sources[dotted] = source
+    if isinstance(value, dict):
+        for key, sub in value.items():
+            _mark(sub, source, sources, f"{dotted}.{key}")
+
+
+def _build(cls: type, table: Any, key: str, sources: Sources) -> Any:
+    where = sources.get(key, "defaults")
+    if not isinstance(table, dict):
+        raise ConfigError(f"{where}: {key} = {table!r}: must be a table [{key}]")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in fields(cls)}
+    for name in table:
+        if name not in names:
+            allowed = ", ".join(sorted(names))
+            raise ConfigError(
+                f"{sources.get(f'{key}.{name}', where)}: unknown key {key}.{name}; "
+                f"allowed in [{key}]: {allowed}"
+            )
+    values = {}
+    for f in fields(cls):
+        dotted = f"{key}.{f.name}"
+        if f.name not in table:
+            raise ConfigError(f"{where}: missing key {dotted}")
+        raw = table[f.name]
+        if is_dataclass(hints[f.name]):
+            values[f.name] = _build(hints[f.name], raw, dotted, sources)
+            continue
+        check = f.metadata["check"]
+        if not check.accepts(raw):
+            raise ConfigError(
+                f"{sources.get(dotted, where)}: {dotted} = {raw!r}: must be {check.allowed()}"
+            )
+        values[f.name] = check.convert(raw)
+    obj = cls(**values)
+    for name, message in getattr(obj, "problems", lambda: ())():
+        dotted = f"{key}.{name}"
+        raise ConfigError(f"{sources.get(dotted, where)}: {dotted} = {table[name]!r}: {message}")
+    return obj
+
+
+def load_config(override: Path | str | None = None) -> Config:
+    """Resolve the configuration: the defaults, then ``override`` on top.
+
+    Raises
+    ------
+    ConfigError
+        With one line naming the file, the key, the value and what is allowed.
+    """
+    merged: dict[str, Any] = {}
+    sources: Sources = {}
+    for path in default_files():
+        _merge(merged, read_toml(path), str(path), sources)
+    if override is not None:
+        _merge(merged, read_toml(Path(override)), str(override), sources)
+    names = {f.name for f in fields(Config)}
+    for name in merged:
+        if name not in names:
+            raise ConfigError(
+                f"{sources[name]}: unknown table [{name}]; allowed: {', '.join(sorted(names))}"
+            )
+    hints = typing.get_type_hints(Config)
+    values = {}
+    for f in fields(Config):
+        if f.name not in merged:
+            raise ConfigError(f"defaults: missing table [{f.name}]")
+        values[f.name] = _build(hints[f.name], merged[f.name], f.name, sources)
+    return Config(**values)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, tuple):
+        return list(value)
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    return value
+
+
+def config_to_dict(config: Any) -> dict[str, Any]:
+    """The config as plain TOML-ready data (tuples become lists)."""
+    return _plain(dataclasses.asdict(config))
+
+
+def dump_config(config: Any) -> str:
+    """The config as TOML text; loading it back gives an equal config."""
+    return tomli_w.dumps(config_to_dict(config))
