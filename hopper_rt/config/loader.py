@@ -70,10 +70,19 @@ def _mark(value: Any, source: str, sources: Sources, dotted: str) -> None:
             _mark(sub, source, sources, f"{dotted}.{key}")
 
 
+def _show(value: Any) -> str:
+    """A value as the user wrote it in TOML (``true``, not Python's ``True``)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, dict):
+        return "{...}"
+    return repr(value)
+
+
 def _build(cls: type, table: Any, key: str, sources: Sources) -> Any:
     where = sources.get(key, "defaults")
     if not isinstance(table, dict):
-        raise ConfigError(f"{where}: {key} = {table!r}: must be a table [{key}]")
+        raise ConfigError(f"{where}: {key} = {_show(table)}: must be a table [{key}]")
     hints = typing.get_type_hints(cls)
     names = {f.name for f in fields(cls)}
     for name in table:
@@ -95,13 +104,14 @@ def _build(cls: type, table: Any, key: str, sources: Sources) -> Any:
         check = f.metadata["check"]
         if not check.accepts(raw):
             raise ConfigError(
-                f"{sources.get(dotted, where)}: {dotted} = {raw!r}: must be {check.allowed()}"
+                f"{sources.get(dotted, where)}: {dotted} = {_show(raw)}: must be {check.allowed()}"
             )
         values[f.name] = check.convert(raw)
     obj = cls(**values)
     for name, message in getattr(obj, "problems", lambda: ())():
         dotted = f"{key}.{name}"
-        raise ConfigError(f"{sources.get(dotted, where)}: {dotted} = {table[name]!r}: {message}")
+        shown = _show(table[name])
+        raise ConfigError(f"{sources.get(dotted, where)}: {dotted} = {shown}: {message}")
     return obj
 
 

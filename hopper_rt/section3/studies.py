@@ -121,7 +121,9 @@ def run_compliant(cfg: PaperConfig, demands: list[float], ctrl: HeightController
 
 
 def _massless_json(cfg: PaperConfig, figure: int, hops: list[dict], extra: dict) -> dict:
-    params = {"g": cfg.g_m_s2, **asdict(cfg.massless), "h0": cfg.massless.h0_m, **extra}
+    m = cfg.massless
+    params = {"g": cfg.g_m_s2, "zeta": m.zeta, "omega_n": m.omega_n_rad_s, "h0": m.h0_m,
+              **asdict(m), **extra}
     return {"figure": figure, "model": "massless", "params": params, "hops": hops}
 
 

@@ -1,0 +1,93 @@
+"""The command line through click's CliRunner."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+
+import pytest
+from click.testing import CliRunner
+
+from hopper_rt.cli import cli
+from hopper_rt.config import config_to_dict, load_config
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.fixture
+def runner():
+    return CliRunner()
+
+
+def test_paper_writes_figures_json_and_summary(runner, tmp_path):
+    out = tmp_path / "out"
+    result = runner.invoke(
+        cli, ["paper", "--out", str(out), "--figure", "4", "--figure", "6", "--hops", "20",
+              "--seed", "3"],
+    )
+    assert result.exit_code == 0, result.output
+    for n in (4, 6):
+        assert (out / f"fig{n}.png").read_bytes()[:8] == PNG_MAGIC
+    assert not (out / "fig3.json").exists()
+    fig4 = json.loads((out / "fig4.json").read_text())
+    assert fig4["figure"] == 4 and fig4["model"] == "massless"
+    assert {"g", "zeta", "omega_n", "h0"} <= fig4["params"].keys()
+    assert len(fig4["hops"]) == 21
+    first, second = fig4["hops"][:2]
+    assert first["n"] == 0 and first["demand"] is None and first["height"] == 0.15
+    assert {"n", "height", "demand", "q", "k1", "k2", "ground"} <= second.keys()
+    assert 0.05 <= second["demand"] <= 0.15
+    fig6 = json.loads((out / "fig6.json").read_text())
+    assert fig6["model"] == "compliant"
+    assert [h["ground"] for h in fig6["hops"][8:11]] == ["hard", "soft", "soft"]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seed"] == 3 and summary["hops"] == 20
+    assert set(summary["figures"]) == {"4", "6"}
+    assert "reconverge_hops" in summary["figures"]["6"]
+    # The printed table has one row per figure.
+    rows = [line.split()[0] for line in result.stdout.splitlines()[1:3]]
+    assert rows == ["4", "6"]
+
+
+def test_paper_same_seed_same_data_other_seed_other_demands(runner, tmp_path):
+    def demands(seed, name):
+        out = tmp_path / name
+        result = runner.invoke(cli, ["paper", "--out", str(out), "--figure", "4",
+                                     "--hops", "6", "--seed", str(seed)])
+        assert result.exit_code == 0, result.output
+        return [h["demand"] for h in json.loads((out / "fig4.json").read_text())["hops"]]
+
+    assert demands(5, "a") == demands(5, "b")
+    assert demands(5, "a") != demands(6, "c")
+
+
+def test_paper_rejects_unknown_figure(runner, tmp_path):
+    result = runner.invoke(cli, ["paper", "--out", str(tmp_path), "--figure", "9"])
+    assert result.exit_code == 2
+    assert "Invalid value for '--figure'" in result.output
+
+
+def test_bad_config_is_one_line_exit_2(runner, tmp_path):
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[paper.massless]\nzeta = 2.0\n")
+    result = runner.invoke(cli, ["paper", "--out", str(tmp_path), "--config", str(bad)])
+    assert result.exit_code == 2
+    lines = result.output.strip().splitlines()
+    assert lines == [f"Error: {bad}: paper.massless.zeta = 2.0: must be a number >= 0 and < 1"]
+
+
+def test_config_show_prints_resolved_toml(runner, tmp_path):
+    override = tmp_path / "o.toml"
+    override.write_text("[paper]\nseed = 42\n")
+    result = runner.invoke(cli, ["config", "show", "--config", str(override)])
+    assert result.exit_code == 0, result.output
+    shown = tomllib.loads(result.output)
+    expected = config_to_dict(load_config())
+    expected["paper"]["seed"] = 42
+    assert shown == expected
+
+
+def test_version(runner):
+    result = runner.invoke(cli, ["--version"])
+    assert result.exit_code == 0
+    assert result.output.startswith("hopper-rt, version ")

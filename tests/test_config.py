@@ -1,0 +1,107 @@
+"""Config loading: defaults, overrides, and one-line errors naming file, key and value."""
+
+from __future__ import annotations
+
+import tomllib
+
+import pytest
+
+from hopper_rt.config import dump_config, load_config
+from hopper_rt.config.loader import default_files
+from hopper_rt.errors import ConfigError
+
+
+def write(tmp_path, text: str):
+    path = tmp_path / "override.toml"
+    path.write_text(text)
+    return path
+
+
+def test_defaults_load_from_the_shipped_files():
+    names = [p.name for p in default_files()]
+    assert "paper.toml" in names
+    cfg = load_config()
+    assert cfg.paper.massless.zeta == 0.1
+    assert cfg.paper.ground.hard.f0_n == 10000.0
+    assert cfg.paper.fig3.q_m_s == (0.0, 0.1, 0.2)
+
+
+def test_override_changes_only_the_keys_it_names(tmp_path):
+    base = load_config()
+    cfg = load_config(write(tmp_path, "[paper.massless]\nzeta = 0.2\n"))
+    assert cfg.paper.massless.zeta == 0.2
+    assert cfg.paper.massless.omega_n_rad_s == base.paper.massless.omega_n_rad_s
+    assert cfg.paper.compliant == base.paper.compliant
+
+
+def test_integers_are_accepted_for_floats_and_held_as_float(tmp_path):
+    cfg = load_config(write(tmp_path, "[paper.ground.soft]\nf0_n = 200\n"))
+    assert cfg.paper.ground.soft.f0_n == 200.0
+    assert isinstance(cfg.paper.ground.soft.f0_n, float)
+
+
+def test_dump_round_trips(tmp_path):
+    cfg = load_config()
+    text = dump_config(cfg)
+    assert load_config(write(tmp_path, text)) == cfg
+    assert tomllib.loads(text)["paper"]["fig6"]["soft_after_hop"] == 9
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ("[paper.massless]\nzeta = 1.5\n",
+         "paper.massless.zeta = 1.5: must be a number >= 0 and < 1"),
+        ("[paper.massless]\nzeta = 'low'\n",
+         "paper.massless.zeta = 'low': must be a number >= 0 and < 1"),
+        ("[paper]\nhops = 2.5\n", "paper.hops = 2.5: must be a whole number >= 4"),
+        ("[paper]\nseed = true\n", "paper.seed = true: must be a whole number >= 0"),
+        ("[paper.fig3]\nq_m_s = []\n",
+         "paper.fig3.q_m_s = []: must be a list of at least 1 numbers, each (m/s)"),
+        ("[paper.ground.hard]\nf0_n = -1.0\n",
+         "paper.ground.hard.f0_n = -1.0: must be a number > 0 (N)"),
+        ("[paper.massless]\nomega = 3.0\n",
+         "unknown key paper.massless.omega; allowed in [paper.massless]: "
+         "h0_m, omega_n_rad_s, zeta"),
+        ("[rig]\nmass_kg = 18.0\n", "unknown table [rig]; allowed: paper"),
+        ("[paper]\nmassless = 3\n", "paper.massless = 3: must be a table [paper.massless]"),
+        ("[paper]\ndemand_min_m = 0.2\n",
+         "paper.demand_max_m = 0.15: must be above demand_min_m = 0.2"),
+        ("[paper.fig7]\nsoft_after_hop = 30\n",
+         "paper.fig7.hard_after_hop = 23: must be after soft_after_hop = 30"),
+    ],
+)
+def test_bad_values_give_one_line_naming_file_key_value_and_rule(tmp_path, text, expected):
+    path = write(tmp_path, text)
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    message = str(info.value)
+    assert "\n" not in message
+    assert expected in message
+    assert message.startswith(str(path)) or "configs" in message.split(":")[0]
+
+
+def test_cross_field_error_names_the_file_that_set_the_offending_value(tmp_path):
+    path = write(tmp_path, "[paper]\ndemand_max_m = 0.01\n")
+    with pytest.raises(ConfigError, match=rf"^{path}: paper.demand_max_m = 0.01: must be above"):
+        load_config(path)
+
+
+def test_invalid_toml_is_one_line(tmp_path):
+    path = write(tmp_path, "[paper\nzeta = \n")
+    with pytest.raises(ConfigError) as info:
+        load_config(path)
+    assert str(info.value).startswith(f"{path}: not valid TOML")
+    assert "\n" not in str(info.value)
+
+
+def test_missing_file(tmp_path):
+    missing = tmp_path / "nope.toml"
+    with pytest.raises(ConfigError, match=f"^{missing}: no such config file$"):
+        load_config(missing)
+
+
+def test_config_is_frozen():
+    cfg = load_config()
+    with pytest.raises(AttributeError):
+        cfg.paper.seed = 3  # type: ignore[misc]
