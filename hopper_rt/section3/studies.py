@@ -68,7 +68,8 @@ def ground_schedule(change: GroundChangeConfig | None, hops: int) -> list[str]:
 
 
 def _record(n, height, demand, q, ctrl: HeightController, ground_name: str) -> dict:
-    update = ctrl.last_update
+    # The last apex has no stance after it, so no identification ran there.
+    update = ctrl.last_update if q is not None else None
     return {
         "n": n, "height": height, "demand": demand, "q": q,
         "k1": ctrl.k1, "k2": ctrl.k2, "ground": ground_name,
