@@ -91,3 +91,19 @@ def test_version(runner):
     result = runner.invoke(cli, ["--version"])
     assert result.exit_code == 0
     assert result.output.startswith("hopper-rt, version ")
+
+
+def test_bench_paper_reports_ratio_against_its_baseline(runner):
+    result = runner.invoke(cli, ["bench", "paper", "--repeat", "1", "--json"])
+    assert result.exit_code == 0, result.output
+    data = json.loads(result.output)
+    f = data["figures"]
+    assert f["paper_total_s"] >= f["studies_s"] > 0 and f["baseline_s"] > 0
+    assert f["studies_over_baseline_ratio"] == pytest.approx(f["studies_s"] / f["baseline_s"])
+    assert data["machine"]["cores"].isdigit()
+
+
+def test_bench_rejects_unknown_name(runner):
+    result = runner.invoke(cli, ["bench", "nope"])
+    assert result.exit_code == 2
+    assert "'nope' is not 'paper'" in result.output

@@ -10,6 +10,7 @@ from __future__ import annotations
 import click
 
 from hopper_rt import __version__
+from hopper_rt.cli.bench import bench
 from hopper_rt.cli.config_cmd import config_group
 from hopper_rt.cli.paper import paper
 from hopper_rt.errors import HopperError
@@ -41,6 +42,7 @@ def cli() -> None:
 
 
 cli.add_command(paper)
+cli.add_command(bench)
 cli.add_command(config_group)
 
 

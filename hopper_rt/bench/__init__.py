@@ -1,0 +1,69 @@
+"""Benchmarks: ``hopper-rt bench NAME``.
+
+Each benchmark measures its subject and, in the same run, a baseline workload, and
+reports the ratio: machines here are shared and noisy, so ratios travel better than
+seconds. A benchmark is a function returning a :class:`BenchResult`, registered by name
+and imported lazily.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import platform
+from dataclasses import dataclass, field
+
+from hopper_rt.errors import HopperError
+
+# name -> "module:function"
+REGISTRY: dict[str, str] = {
+    "paper": "hopper_rt.bench.paper:bench_paper",
+}
+
+
+@dataclass
+class BenchResult:
+    """What one benchmark measured.
+
+    Attributes
+    ----------
+    name : str
+        The benchmark's registry name.
+    figures : dict
+        Named measurements, each a number with its unit in the key (``*_s``, ``ratio``).
+    notes : list of str
+        What was measured, in words, for the report.
+    """
+
+    name: str
+    figures: dict[str, float]
+    notes: list[str] = field(default_factory=list)
+    machine: dict[str, str] = field(default_factory=lambda: machine_info())
+
+
+def machine_info() -> dict[str, str]:
+    """The machine a result came from: CPU model, core count, Python and platform."""
+    cpu = platform.processor() or "unknown"
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return {
+        "cpu": cpu,
+        "cores": str(os.cpu_count()),
+        "python": platform.python_version(),
+        "platform": platform.platform(),
+    }
+
+
+def run_benchmark(name: str, repeat: int) -> BenchResult:
+    """Run the benchmark called ``name`` (``repeat`` times; the best time counts)."""
+    if name not in REGISTRY:
+        known = ", ".join(sorted(REGISTRY))
+        raise HopperError(f"unknown benchmark {name!r}; known: {known}")
+    module, func = REGISTRY[name].split(":")
+    return getattr(importlib.import_module(module), func)(repeat)

@@ -1,0 +1,34 @@
+"""``hopper-rt bench NAME``: run a benchmark and print its figures."""
+
+from __future__ import annotations
+
+import json
+
+import click
+
+from hopper_rt.bench import REGISTRY, run_benchmark
+
+
+@click.command(short_help="Run a benchmark (ratios against a baseline of the same run).")
+@click.argument("name", type=click.Choice(sorted(REGISTRY)))
+@click.option("--repeat", type=click.IntRange(1, 100), default=3, show_default=True,
+              help="Runs of each measurement; the best counts.")
+@click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
+def bench(name: str, repeat: int, as_json: bool) -> None:
+    """Run benchmark NAME and print what it measured, with the machine it ran on.
+
+    Times are in seconds; *_ratio figures compare against the baseline measured in the
+    same run. BENCHMARKS.md keeps the latest results.
+    """
+    result = run_benchmark(name, repeat)
+    if as_json:
+        click.echo(json.dumps({"name": result.name, "figures": result.figures,
+                               "notes": result.notes, "machine": result.machine}, indent=1))
+        return
+    click.echo(f"benchmark {result.name}")
+    for key, value in result.figures.items():
+        click.echo(f"  {key:<32} {value:.4g}")
+    for note in result.notes:
+        click.echo(f"  - {note}")
+    m = result.machine
+    click.echo(f"  machine: {m['cpu']}, {m['cores']} cores, Python {m['python']}")
