@@ -1,5 +1,101 @@
-"""Device interfaces and their backends (the simulated rig, the serial I/O board).
+"""Device interfaces and the backend registry.
 
-Empty until the driver issue lands; the package exists so the layout of
-``DESIGN.md`` installs from the first release.
+As in python-can, there is one abstract interface (:class:`~drivers.base.Backend`) and the
+backends are chosen by name. The registry maps each name to a ``"module:Class"`` string
+and imports a backend only when it is asked for, so ``import drivers`` stays cheap and a
+backend's heavy or optional dependencies (MuJoCo for ``sim``, pyserial for ``serial``) are
+needed only by those who use it::
+
+    from drivers import open_backend
+
+    with open_backend("sim", config) as rig:   # configured and active
+        raw = rig.read()
+        rig.write(ValveCommand(1.0, -0.5, armed=True))
+    # closed: valves nulled and disarmed
 """
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+from drivers.base import Backend, RawSample, ValveCommand
+from drivers.errors import DriverError, LifecycleError, UnknownBackendError
+
+if TYPE_CHECKING:
+    from hopper_rt.config.schema import Config
+
+__all__ = [
+    "BACKENDS",
+    "Backend",
+    "DriverError",
+    "LifecycleError",
+    "RawSample",
+    "UnknownBackendError",
+    "ValveCommand",
+    "backend_class",
+    "backend_names",
+    "open_backend",
+]
+
+BACKENDS: dict[str, str] = {
+    "mock": "drivers.mock:MockBackend",
+    "sim": "drivers.sim.backend:SimBackend",
+}
+"""Backend name -> ``"module:Class"``; the module is imported on first use."""
+
+
+def backend_names() -> list[str]:
+    """The registered backend names, sorted."""
+    return sorted(BACKENDS)
+
+
+def backend_class(name: str) -> type[Backend]:
+    """The backend class registered as ``name``, importing its module now.
+
+    Raises
+    ------
+    UnknownBackendError
+        No backend of that name; the message lists the known ones.
+    DriverError
+        The backend's module (or one it needs) cannot be imported, or does not define a
+        :class:`Backend` of the registered name.
+    """
+    try:
+        target = BACKENDS[name]
+    except KeyError:
+        known = ", ".join(backend_names())
+        raise UnknownBackendError(f"unknown driver {name!r}; known: {known}") from None
+    module_name, _, class_name = target.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as err:
+        missing = err.name or module_name
+        raise DriverError(
+            f"driver {name!r} is unavailable: cannot import {missing!r} ({err})"
+        ) from err
+    cls = getattr(module, class_name, None)
+    if not (isinstance(cls, type) and issubclass(cls, Backend)):
+        raise DriverError(f"driver {name!r}: {target} is not a Backend class")
+    return cls
+
+
+def open_backend(name: str, config: Config, **options: Any) -> Backend:
+    """Construct the backend ``name`` for ``config`` (not yet configured or activated).
+
+    Parameters
+    ----------
+    name : str
+        A registered backend name (see :func:`backend_names`).
+    config : Config
+        The resolved configuration.
+    **options
+        Backend-specific keyword arguments (e.g. ``samples=`` for ``mock``).
+
+    Returns
+    -------
+    Backend
+        In the ``created`` state; use it as a context manager to configure, activate and
+        finally close it.
+    """
+    return backend_class(name)(config, **options)

@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-from hopper_rt.config.fields import integer, number, numbers
+from hopper_rt.config.fields import choice, integer, number, numbers
 
 
 @dataclass(frozen=True)
@@ -124,8 +124,219 @@ class PaperConfig:
             yield "demand_max_m", f"must be above demand_min_m = {self.demand_min_m:g}"
 
 
+# --- The rig (Table 2) and its sensor scaling ---------------------------------------
+
+
+@dataclass(frozen=True)
+class GeometryConfig:
+    """Rig geometry (Table 2 where it gives a value)."""
+
+    beam_length_m: float = number("hip-beam pivot distance", unit="m", gt=0)
+    pivot_height_m: float = number("beam pivot height above the ground", unit="m", gt=0)
+    thigh_length_m: float = number("link 1, hip to knee", unit="m", gt=0)
+    shank_length_m: float = number("link 2, knee to foot", unit="m", gt=0)
+    foot_radius_m: float = number("radius of the foot's contact sphere", unit="m", gt=0)
+    imu_height_m: float = number("accelerometer height above the hip joint", unit="m", ge=0)
+
+
+@dataclass(frozen=True)
+class MassConfig:
+    """Masses (Table 2); the hip body takes what the total leaves."""
+
+    total_kg: float = number("total moving mass, beam included", unit="kg", gt=0)
+    thigh_kg: float = number("link 1 mass", unit="kg", gt=0)
+    shank_kg: float = number("link 2 mass", unit="kg", gt=0)
+    foot_kg: float = number("foot mass below the foot spring", unit="kg", gt=0)
+    beam_width_m: float = number("aluminium box beam width", unit="m", gt=0)
+    beam_wall_m: float = number("aluminium box beam wall thickness", unit="m", gt=0)
+    beam_density_kg_m3: float = number("beam material density", unit="kg/m^3", gt=0)
+
+
+@dataclass(frozen=True)
+class FootConfig:
+    """The compliant foot: a spring along the shank."""
+
+    stiffness_n_m: float = number("foot spring stiffness", unit="N/m", gt=0)
+    damping_n_s_m: float = number("foot spring damping", unit="N s/m", ge=0)
+    travel_m: float = number("foot spring travel before its stop", unit="m", gt=0)
+
+
+@dataclass(frozen=True)
+class HomeConfig:
+    """The flight home pose."""
+
+    hip_rad: float = number("home hip angle theta1", unit="rad", gt=-3.2, lt=3.2)
+    knee_rad: float = number("home knee angle theta2", unit="rad", gt=-3.2, lt=3.2)
+
+
+@dataclass(frozen=True)
+class EncoderScaling:
+    counts_per_rev: int = integer("encoder counts per revolution (after quadrature)", gt=0)
+    hip_zero_counts: int = integer("hip counts at theta1 = 0")
+    knee_zero_counts: int = integer("knee counts at theta2 = 0")
+    hip_sign: int = integer("+1 or -1: counting direction against theta1", ge=-1, le=1)
+    knee_sign: int = integer("+1 or -1: counting direction against theta2", ge=-1, le=1)
+
+    def problems(self) -> Iterator[tuple[str, str]]:
+        for name in ("hip_sign", "knee_sign"):
+            if getattr(self, name) == 0:
+                yield name, "must be +1 or -1"
+
+
+@dataclass(frozen=True)
+class StringPotScaling:
+    adc_bits: int = integer("string-pot ADC resolution", unit="bits", ge=8, le=24)
+    adc_vref_v: float = number("ADC full-scale voltage", unit="V", gt=0)
+    volts_at_zero_rad: float = number("string-pot voltage at beam angle 0", unit="V")
+    rad_per_volt: float = number("beam angle per volt", unit="rad/V")
+
+    def problems(self) -> Iterator[tuple[str, str]]:
+        if self.rad_per_volt == 0.0:
+            yield "rad_per_volt", "must not be 0"
+
+
+@dataclass(frozen=True)
+class AccelScaling:
+    counts_per_g: float = number("accelerometer counts per g", gt=0)
+    zero_counts: float = number("reading at zero specific force")
+    range_counts: int = integer("largest magnitude the device reports", gt=0)
+    g_m_s2: float = number("standard gravity used for g", unit="m/s^2", gt=0)
+
+
+@dataclass(frozen=True)
+class DacScaling:
+    range_v: float = number("DAC output range, +/-", unit="V", gt=0)
+    bits: int = integer("DAC resolution", unit="bits", ge=8, le=24)
+
+
+@dataclass(frozen=True)
+class ScalingConfig:
+    """Raw readings to SI units: shared by every backend."""
+
+    encoder: EncoderScaling
+    stringpot: StringPotScaling
+    accel: AccelScaling
+    dac: DacScaling
+
+
+@dataclass(frozen=True)
+class RigConfig:
+    """The physical rig: geometry, masses, foot, home pose and sensor scaling."""
+
+    geometry: GeometryConfig
+    mass: MassConfig
+    foot: FootConfig
+    home: HomeConfig
+    scaling: ScalingConfig
+
+
+# --- The simulated rig --------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ValveConfig:
+    """Servo valve (critical centre, four-way)."""
+
+    rated_flow_m3_s: float = number("rated flow at the rated pressure drop", unit="m^3/s", gt=0)
+    rated_drop_pa: float = number("total valve drop of the rated flow (both edges)",
+                                  unit="Pa", gt=0)
+    spool_freq_hz: float = number("spool natural frequency", unit="Hz", gt=0)
+    spool_damping: float = number("spool damping ratio", gt=0)
+    null_leak_m3_s_pa: float = number("leakage flow per pascal at null", unit="m^3/(s Pa)",
+                                      ge=0)
+
+
+@dataclass(frozen=True)
+class CylinderConfig:
+    """Hydraulic cylinder (Table 2: 16 mm bore, 80 mm stroke)."""
+
+    bore_m: float = number("piston diameter", unit="m", gt=0)
+    rod_m: float = number("rod diameter on the B side (0: equal areas)", unit="m", ge=0)
+    stroke_m: float = number("stroke", unit="m", gt=0)
+    dead_volume_m3: float = number("oil volume per chamber at zero stroke, lines included",
+                                   unit="m^3", gt=0)
+    coulomb_n: float = number("Coulomb (seal) friction", unit="N", ge=0)
+    viscous_n_s_m: float = number("viscous friction", unit="N s/m", ge=0)
+    cross_leak_m3_s_pa: float = number("leakage across the piston", unit="m^3/(s Pa)", ge=0)
+
+    def problems(self) -> Iterator[tuple[str, str]]:
+        if not self.rod_m < self.bore_m:
+            yield "rod_m", f"must be smaller than bore_m = {self.bore_m:g}"
+
+
+@dataclass(frozen=True)
+class CylinderMountConfig:
+    """Where a cylinder attaches: base on the parent body, rod eye on the child link
+    (x forward, z up, in each body's frame at the zero pose), and its extension at the
+    home pose."""
+
+    base_x_m: float = number("base attachment x on the parent body", unit="m")
+    base_z_m: float = number("base attachment z on the parent body", unit="m")
+    rod_x_m: float = number("rod-eye attachment x on the child link", unit="m")
+    rod_z_m: float = number("rod-eye attachment z on the child link", unit="m")
+    home_extension_m: float = number("rod extension at the home pose", unit="m", gt=0)
+
+
+@dataclass(frozen=True)
+class HydraulicsConfig:
+    supply_pa: float = number("supply pressure (Table 2: 160 bar)", unit="Pa", gt=0)
+    tank_pa: float = number("tank (return) pressure", unit="Pa", ge=0)
+    bulk_modulus_pa: float = number("effective oil bulk modulus", unit="Pa", gt=0)
+    valve: ValveConfig
+    cylinder: CylinderConfig
+    hip_mount: CylinderMountConfig
+    knee_mount: CylinderMountConfig
+
+    def problems(self) -> Iterator[tuple[str, str]]:
+        if not self.tank_pa < self.supply_pa:
+            yield "tank_pa", f"must be below supply_pa = {self.supply_pa:g}"
+
+
+@dataclass(frozen=True)
+class GroundPresetConfig:
+    stiffness_n_m: float = number("ground contact stiffness", unit="N/m", gt=0)
+    damping_n_s_m: float = number("ground contact damping", unit="N s/m", ge=0)
+    friction: float = number("sliding friction coefficient", gt=0)
+
+
+@dataclass(frozen=True)
+class SimGroundConfig:
+    initial: str = choice("ground at start", "hard", "soft")
+    hard: GroundPresetConfig
+    soft: GroundPresetConfig
+
+
+@dataclass(frozen=True)
+class SimNoiseConfig:
+    stringpot_v: float = number("string-pot noise, standard deviation", unit="V", ge=0)
+    accel_m_s2: float = number("accelerometer noise, standard deviation", unit="m/s^2", ge=0)
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """The simulated rig: physics, hydraulics, ground, belt and sensor noise."""
+
+    physics_dt_s: float = number("MuJoCo time step", unit="s", gt=0, le=0.01)
+    seed: int = integer("seed of the sensor noise", ge=0)
+    drop_height_m: float = number("foot clearance at the start", unit="m", ge=0)
+    belt_speed_m_s: float = number("treadmill belt speed at the start", unit="m/s")
+    hydraulics: HydraulicsConfig
+    ground: SimGroundConfig
+    noise: SimNoiseConfig
+
+
+@dataclass(frozen=True)
+class LoopConfig:
+    """The control loop."""
+
+    rate_hz: float = number("control rate", unit="Hz", gt=0, le=20000)
+
+
 @dataclass(frozen=True)
 class Config:
     """The whole resolved configuration."""
 
     paper: PaperConfig
+    rig: RigConfig
+    sim: SimConfig
+    loop: LoopConfig
