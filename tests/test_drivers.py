@@ -458,7 +458,7 @@ def test_failed_activate_on_entry_still_closes_safely():
 
 def test_error_in_block_survives_a_failing_close():
     backend = mock(fail_on={"close": 1})
-    with pytest.raises(RuntimeError, match="^boom") as info, backend:
+    with pytest.raises(RuntimeError, match=r"^boom") as info, backend:
         raise RuntimeError("boom")
     assert any("closing the mock backend failed" in note for note in info.value.__notes__)
     assert backend.commands[-1] == SAFE
