@@ -281,6 +281,8 @@ class CylinderMountConfig:
 class HydraulicsConfig:
     supply_pa: float = number("supply pressure (Table 2: 160 bar)", unit="Pa", gt=0)
     tank_pa: float = number("tank (return) pressure", unit="Pa", ge=0)
+    relief_pa: float = number("highest chamber pressure under load (relief valve)",
+                              unit="Pa", gt=0)
     bulk_modulus_pa: float = number("effective oil bulk modulus", unit="Pa", gt=0)
     valve: ValveConfig
     cylinder: CylinderConfig
@@ -290,6 +292,8 @@ class HydraulicsConfig:
     def problems(self) -> Iterator[tuple[str, str]]:
         if not self.tank_pa < self.supply_pa:
             yield "tank_pa", f"must be below supply_pa = {self.supply_pa:g}"
+        if not self.relief_pa >= self.supply_pa:
+            yield "relief_pa", f"must be at least supply_pa = {self.supply_pa:g}"
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,1 @@
+"""The simulated rig backend: MuJoCo multibody and contact, hydraulics, sensor models."""

@@ -1,0 +1,286 @@
+"""The ``sim`` backend: the simulated rig behind the same interfaces as the hardware.
+
+Lockstep: every ``write()`` holds the command for one control period and advances the
+physics by exactly ``steps_per_tick`` MuJoCo steps of ``sim.physics_dt_s`` (at the default
+1 kHz and 0.5 ms: two). ``read()`` samples the sensors at the current sim time. Per
+physics step, each cylinder's force comes from its chamber pressures and rod speed, MuJoCo
+steps the multibody and contact dynamics with that force on the cylinder's tendon, and
+the hydraulics integrate over the same step with the new rod position and speed.
+
+Sensor models: encoder quantisation (counts), string-pot noise and ADC quantisation,
+accelerometer noise and saturation, DAC range and resolution. All noise comes from one
+seeded generator, so the same seed and commands give a bit-identical sensor stream.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from drivers.base import Backend, RawSample, ValveCommand
+from drivers.errors import DriverError
+from drivers.scaling import Scaling
+from drivers.sim import model as rig_model
+from drivers.sim.hydraulics import CylinderParams, HydraulicActuator, SupplyParams, ValveParams
+from hopper_rt.config.schema import Config, GroundPresetConfig
+
+STATUS_DISARMED = 0x01  #: RawSample.status bit: the valve drivers are not armed
+
+
+@dataclass(frozen=True, slots=True)
+class SimTruth:
+    """Ground truth of the simulated rig, for logging and tests (SI units).
+
+    Attributes
+    ----------
+    t_s : float
+        Sim time.
+    hip_height_m, hip_speed_m_s : float
+        Height of the hip joint above the ground surface and its vertical speed.
+    hip_x_m : float
+        Horizontal position of the hip joint.
+    foot_height_m : float
+        Height of the bottom of the foot above the ground surface (negative: pressed in).
+    foot_force_n : float
+        Normal contact force on the foot.
+    beam_rad, hip_rad, knee_rad : float
+        Beam angle and the two relative joint angles.
+    foot_spring_m : float
+        Foot spring compression.
+    hip_cyl_m, knee_cyl_m : float
+        Rod extension of each cylinder from fully retracted.
+    pressures_pa : tuple of float
+        Chamber pressures: hip A, hip B, knee A, knee B (gauge).
+    ground_stiffness_n_m, ground_damping_n_s_m : float
+        The ground in force.
+    belt_speed_m_s : float
+        Treadmill belt speed (positive: the surface moves towards +x).
+    """
+
+    t_s: float
+    hip_height_m: float
+    hip_speed_m_s: float
+    hip_x_m: float
+    foot_height_m: float
+    foot_force_n: float
+    beam_rad: float
+    hip_rad: float
+    knee_rad: float
+    foot_spring_m: float
+    hip_cyl_m: float
+    knee_cyl_m: float
+    pressures_pa: tuple[float, float, float, float]
+    ground_stiffness_n_m: float
+    ground_damping_n_s_m: float
+    belt_speed_m_s: float
+
+
+def _actuator(cfg: Config, dt: float, x0: float) -> HydraulicActuator:
+    h = cfg.sim.hydraulics
+    v, c = h.valve, h.cylinder
+    return HydraulicActuator(
+        valve=ValveParams(v.rated_flow_m3_s, v.rated_drop_pa, v.spool_freq_hz,
+                          v.spool_damping, v.null_leak_m3_s_pa),
+        cylinder=CylinderParams(c.bore_m, c.rod_m, c.stroke_m, c.dead_volume_m3,
+                                c.coulomb_n, c.viscous_n_s_m, c.cross_leak_m3_s_pa),
+        supply=SupplyParams(h.supply_pa, h.tank_pa, h.bulk_modulus_pa, h.relief_pa),
+        dt_s=dt,
+        x0_m=x0,
+    )
+
+
+class SimBackend(Backend):
+    """The simulated rig (see the module docstring).
+
+    Parameters
+    ----------
+    config : Config
+        The resolved configuration (``rig``, ``sim``, ``loop``).
+    seed : int, optional
+        Noise seed; default ``sim.seed``.
+    ground : {"hard", "soft"}, optional
+        Initial ground; default ``sim.ground.initial``.
+    belt_speed_m_s, drop_height_m : float, optional
+        Initial belt speed and foot clearance; defaults from ``sim``.
+    """
+
+    name = "sim"
+
+    def __init__(self, config: Config, *, seed: int | None = None, ground: str | None = None,
+                 belt_speed_m_s: float | None = None, drop_height_m: float | None = None):
+        super().__init__()
+        self.config = config
+        self.seed = config.sim.seed if seed is None else seed
+        self._initial_ground = config.sim.ground.initial if ground is None else ground
+        self._belt = config.sim.belt_speed_m_s if belt_speed_m_s is None else belt_speed_m_s
+        self._drop = config.sim.drop_height_m if drop_height_m is None else drop_height_m
+        period = 1.0 / config.loop.rate_hz
+        steps = period / config.sim.physics_dt_s
+        self.steps_per_tick = round(steps)
+        if self.steps_per_tick < 1 or abs(steps - self.steps_per_tick) > 1e-9:
+            raise DriverError(
+                f"sim: the control period {period:g} s is not a whole number of physics "
+                f"steps of sim.physics_dt_s = {config.sim.physics_dt_s:g} s"
+            )
+        self.scaling = Scaling(config.rig.scaling)
+        self._per_volt = 1.0 / config.rig.scaling.dac.range_v
+        self.noise_scale = 1.0
+
+    # lifecycle -------------------------------------------------------------------------
+    def _configure(self) -> None:
+        cfg = self.config
+        m = self.model = rig_model.build_model(cfg)
+        d = self.data = mujoco.MjData(m)
+        self._index(m)
+        d.qpos[self._q_hip] = cfg.rig.home.hip_rad
+        d.qpos[self._q_knee] = cfg.rig.home.knee_rad
+        rig_model.beam_angle_for_clearance(m, d, self._drop)
+        mujoco.mj_forward(m, d)
+        dt = m.opt.timestep
+        self.hydraulics = (
+            _actuator(cfg, dt, self._extension(0)),
+            _actuator(cfg, dt, self._extension(1)),
+        )
+        self.set_ground(self._initial_ground)
+        self.set_belt_speed(self._belt)
+        self._rng = np.random.default_rng(self.seed)
+        self._seq = 0
+        self._u = (0.0, 0.0)
+        mujoco.mj_forward(m, d)
+
+    def _index(self, m: mujoco.MjModel) -> None:
+        self._q_beam = m.joint("beam").qposadr[0]
+        self._q_hip = m.joint("hip").qposadr[0]
+        self._q_knee = m.joint("knee").qposadr[0]
+        self._q_foot = m.joint("foot_spring").qposadr[0]
+        self._ground_joint = m.joint("ground").id
+        self._ground_dof = m.joint("ground").dofadr[0]
+        self._belt_geom = m.geom("belt").id
+        self._tendons = (m.tendon("hip_cyl").id, m.tendon("knee_cyl").id)
+        self._stroke_low = tuple(float(m.tendon_range[t][0]) for t in self._tendons)
+        self._sensor = {name: m.sensor(name).adr[0] for name in
+                        ("imu", "foot_touch", "hip_pos", "hip_vel", "foot_pos")}
+        self._foot_radius = float(m.geom("foot").size[0])
+
+    def _activate(self) -> None:
+        pass
+
+    # per tick ----------------------------------------------------------------------------
+    def _read(self) -> RawSample:
+        d, s = self.data, self.scaling
+        noise = self.noise_scale
+        hip, knee = s.encoder_counts(float(d.qpos[self._q_hip]), float(d.qpos[self._q_knee]))
+        pot_v = s.stringpot_volts(float(d.qpos[self._q_beam]))
+        pot_v += noise * self.config.sim.noise.stringpot_v * self._rng.standard_normal()
+        accel = float(d.sensordata[self._sensor["imu"] + 2])
+        accel += noise * self.config.sim.noise.accel_m_s2 * self._rng.standard_normal()
+        status = 0 if self.last_command.armed else STATUS_DISARMED
+        sample = RawSample(
+            board_time_us=round(d.time * 1e6), seq=self._seq & 0xFFFFFFFF,
+            hip_counts=hip, knee_counts=knee, stringpot_counts=s.stringpot_counts(pot_v),
+            accel_counts=s.accel_counts(accel), status=status,
+        )
+        self._seq += 1
+        return sample
+
+    def _write(self, command: ValveCommand) -> None:
+        s = self.scaling
+        if command.armed:
+            # The DAC quantises and clamps; the valve amplifier maps +/-range_v to +/-1.
+            u = (s.dac_volts(s.dac_code(command.hip_v)) * self._per_volt,
+                 s.dac_volts(s.dac_code(command.knee_v)) * self._per_volt)
+        else:
+            u = (0.0, 0.0)
+        self._u = u
+        self._advance(u)
+
+    def _advance(self, u: tuple[float, float]) -> None:
+        """One control period: ``steps_per_tick`` physics steps with the command held.
+
+        Each step updates the chamber pressures with the rod speed MuJoCo has just
+        integrated, then applies the new force for the next step (a symplectic-Euler
+        coupling: explicit coupling of a stiff hydraulic spring would gain energy).
+        ``mj_step1``/``mj_step2`` split MuJoCo's step so the force is set in between.
+        """
+        m, d = self.model, self.data
+        (t_hip, t_knee), (act_hip, act_knee) = self._tendons, self.hydraulics
+        low_hip, low_knee = self._stroke_low
+        length, velocity, ctrl = d.ten_length, d.ten_velocity, d.ctrl
+        u_hip, u_knee = u
+        last = self.steps_per_tick - 1
+        for i in range(self.steps_per_tick):
+            v_hip, v_knee = float(velocity[t_hip]), float(velocity[t_knee])
+            act_hip.step(u_hip, float(length[t_hip]) - low_hip, v_hip)
+            act_knee.step(u_knee, float(length[t_knee]) - low_knee, v_knee)
+            ctrl[0] = act_hip.force(v_hip)
+            ctrl[1] = act_knee.force(v_knee)
+            mujoco.mj_step2(m, d)
+            if i < last:
+                mujoco.mj_step1(m, d)
+        # A full forward pass, so read() and truth() (acceleration and contact sensors
+        # included) describe the state now, and the next step may start with mj_step2.
+        mujoco.mj_forward(m, d)
+
+    # sim controls --------------------------------------------------------------------
+    def set_ground(self, ground: str | GroundPresetConfig) -> None:
+        """Switch the ground: ``"hard"``, ``"soft"`` or a preset with physical units."""
+        preset = getattr(self.config.sim.ground, ground) if isinstance(ground, str) else ground
+        self.ground_name = ground if isinstance(ground, str) else "custom"
+        m = self.model
+        m.jnt_stiffness[self._ground_joint] = preset.stiffness_n_m
+        m.dof_damping[self._ground_dof] = preset.damping_n_s_m
+        m.geom_friction[self._belt_geom][0] = preset.friction
+        m.geom_friction[m.geom("foot").id][0] = preset.friction
+        self.ground = preset
+
+    def set_belt_speed(self, speed_m_s: float) -> None:
+        """Treadmill belt speed, m/s (positive moves the surface towards +x)."""
+        # MuJoCo skips surface velocities unless the model's flag says it has some.
+        self.model.flg_surfacevel = True
+        self.model.geom_surfacevel[self._belt_geom][:3] = (speed_m_s, 0.0, 0.0)
+        self.belt_speed_m_s = float(speed_m_s)
+
+    def set_noise(self, scale: float) -> None:
+        """Scale every sensor noise (0 turns it off, 1 is the configured level)."""
+        self.noise_scale = float(scale)
+
+    # readouts ------------------------------------------------------------------------
+    def _extension(self, i: int) -> float:
+        return float(self.data.ten_length[self._tendons[i]]) - self._stroke_low[i]
+
+    def hip_height(self) -> float:
+        """Hip joint height above the ground surface, m."""
+        return float(self.data.sensordata[self._sensor["hip_pos"] + 2])
+
+    def foot_force(self) -> float:
+        """Normal contact force on the foot, N."""
+        return float(self.data.sensordata[self._sensor["foot_touch"]])
+
+    def touch(self) -> bool:
+        """Whether the foot is in contact with the ground."""
+        return self.foot_force() > 0.0
+
+    def truth(self) -> SimTruth:
+        """The full ground truth at the current sim time."""
+        d, sd, s = self.data, self.data.sensordata, self._sensor
+        hip, knee = self.hydraulics
+        return SimTruth(
+            t_s=float(d.time),
+            hip_height_m=float(sd[s["hip_pos"] + 2]),
+            hip_speed_m_s=float(sd[s["hip_vel"] + 2]),
+            hip_x_m=float(sd[s["hip_pos"]]),
+            foot_height_m=float(sd[s["foot_pos"] + 2]) - self._foot_radius,
+            foot_force_n=float(sd[s["foot_touch"]]),
+            beam_rad=float(d.qpos[self._q_beam]),
+            hip_rad=float(d.qpos[self._q_hip]),
+            knee_rad=float(d.qpos[self._q_knee]),
+            foot_spring_m=float(d.qpos[self._q_foot]),
+            hip_cyl_m=self._extension(0),
+            knee_cyl_m=self._extension(1),
+            pressures_pa=(hip.pa_pa, hip.pb_pa, knee.pa_pa, knee.pb_pa),
+            ground_stiffness_n_m=self.ground.stiffness_n_m,
+            ground_damping_n_s_m=self.ground.damping_n_s_m,
+            belt_speed_m_s=self.belt_speed_m_s,
+        )

@@ -1,0 +1,233 @@
+"""Fidelity experiments on the simulated rig: does it behave like the paper's rig?
+
+Each function runs the ``sim`` backend through its public interface and returns what it
+measured; the tests assert on them and ``hopper-rt bench sim-fidelity`` reports them.
+
+- :func:`passive_drop`: valves at null, dropped from a height: stance times and decay.
+- :func:`cylinder_speed`: a cylinder at full opening with no load: its speed and stops.
+- :func:`steady_map`: a constant stance command held over many hops: the steady period.
+
+The hopping experiments use :class:`FixedCommandHopper`, a minimal two-state controller
+in the paper's form (flight: P control of both joints to the home pose; stance: the knee
+valve at a fixed ``V_c``; touchdown on an accelerometer threshold, lift-off on a stance
+timeout). It is test equipment for the sim, not the product's controller.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from drivers.base import ValveCommand
+from drivers.scaling import Scaling
+from drivers.sim.backend import SimBackend
+from hopper_rt.config.schema import Config
+
+#: Contacts closer than this are one stance (the light foot chatters on impact), s.
+CONTACT_MERGE_S = 0.02
+
+
+@dataclass
+class DropResult:
+    """Passive bounces: per stance its duration (s), and the hip apex after it (m)."""
+
+    stance_s: list[float]
+    apex_m: list[float]
+    drop_hip_m: float
+
+
+def _contact_episodes(t: np.ndarray, force: np.ndarray) -> list[tuple[int, int]]:
+    """Index ranges of contact, gaps shorter than CONTACT_MERGE_S merged."""
+    idx = np.nonzero(force > 1.0)[0]
+    if idx.size == 0:
+        return []
+    episodes, start, prev = [], idx[0], idx[0]
+    for i in idx[1:]:
+        if t[i] - t[prev] > CONTACT_MERGE_S:
+            episodes.append((start, prev))
+            start = i
+        prev = i
+    episodes.append((start, prev))
+    return episodes
+
+
+def passive_drop(cfg: Config, ground: str = "hard", drop_m: float = 0.15,
+                 duration_s: float = 3.0) -> DropResult:
+    """Drop the leg with the valves armed at null; measure each stance and apex."""
+    sim = SimBackend(cfg, ground=ground, drop_height_m=drop_m)
+    t, force, hip = [], [], []
+    with sim:
+        drop_hip = sim.hip_height()
+        for _ in range(round(duration_s * cfg.loop.rate_hz)):
+            sim.read()
+            sim.write(ValveCommand(0.0, 0.0, True))
+            t.append(sim.data.time)
+            force.append(sim.foot_force())
+            hip.append(sim.hip_height())
+    t, force, hip = np.array(t), np.array(force), np.array(hip)
+    eps = _contact_episodes(t, force)
+    # The last episode is the leg coming to rest: not a bounce.
+    bounces = [e for e in eps if t[e[1]] < t[-1] - 0.05]
+    stance = [float(t[e] - t[s]) + 1.0 / cfg.loop.rate_hz for s, e in bounces]
+    apex = [float(hip[a[1]:b[0]].max()) for a, b in itertools.pairwise(eps)]
+    return DropResult(stance_s=stance, apex_m=apex, drop_hip_m=drop_hip)
+
+
+@dataclass
+class CylinderRun:
+    """A free cylinder driven at one valve command."""
+
+    speed_m_s: float
+    max_extension_m: float
+    min_extension_m: float
+    stroke_m: float
+
+
+def cylinder_speed(cfg: Config, cylinder: str = "knee", u_volts: float = 10.0,
+                   supply_pa: float | None = None, duration_s: float = 0.6) -> CylinderRun:
+    """Drive one cylinder with no load (gravity off, leg in the air, the other valve at
+    null) for ``duration_s``; its steady speed is the median rate while it travels."""
+    if supply_pa is not None:
+        hyd = dataclasses.replace(cfg.sim.hydraulics, supply_pa=supply_pa,
+                                  relief_pa=max(supply_pa, cfg.sim.hydraulics.relief_pa))
+        cfg = dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, hydraulics=hyd))
+    sim = SimBackend(cfg, drop_height_m=0.3)
+    index = {"hip": 0, "knee": 1}[cylinder]
+    command = ValveCommand(u_volts if index == 0 else 0.0, u_volts if index == 1 else 0.0, True)
+    ext = []
+    with sim:
+        sim.model.opt.gravity[:] = 0.0
+        for _ in range(round(duration_s * cfg.loop.rate_hz)):
+            sim.read()
+            sim.write(command)
+            ext.append(sim.truth().hip_cyl_m if index == 0 else sim.truth().knee_cyl_m)
+    ext = np.array(ext)
+    rate = np.diff(ext) * cfg.loop.rate_hz
+    stroke = cfg.sim.hydraulics.cylinder.stroke_m
+    travelling = (ext[1:] > 0.005) & (ext[1:] < stroke - 0.005)
+    speed = float(np.median(rate[travelling])) if travelling.any() else 0.0
+    return CylinderRun(speed, float(ext.max()), float(ext.min()), stroke)
+
+
+# --- Hopping at a fixed stance command -------------------------------------------------
+
+
+@dataclass
+class FixedCommandHopper:
+    """Two-state hopping at a fixed stance command (see the module docstring).
+
+    Attributes
+    ----------
+    v_c : float
+        Knee valve command in stance, V.
+    kp_v_per_rad : float
+        Flight P gain of both joints (and the hip's in stance), V/rad.
+    touchdown_accel_m_s2 : float
+        Touchdown when the accelerometer reads above this.
+    stance_timeout_s : float
+        Stance ends this long after touchdown (the paper: about 0.14 s).
+    """
+
+    cfg: Config
+    v_c: float
+    kp_v_per_rad: float = 40.0
+    touchdown_accel_m_s2: float = 30.0
+    stance_timeout_s: float = 0.14
+    flight_lockout_s: float = 0.05
+    touchdowns: list[float] = field(default_factory=list)
+    _stance_since: float | None = None
+    _flight_since: float = -1.0
+
+    hip_feedforward: float = -0.6
+
+    def __post_init__(self) -> None:
+        self.scaling = Scaling(self.cfg.rig.scaling)
+        self.home = (self.cfg.rig.home.hip_rad, self.cfg.rig.home.knee_rad)
+        g = self.cfg.rig.geometry
+        self._l1, self._l2 = g.thigh_length_m, g.shank_length_m
+
+    def foot_under_hip(self, theta2: float) -> float:
+        """The hip angle that keeps the foot under the hip for a knee angle (rad)."""
+        l1, l2 = self._l1, self._l2
+        return math.atan2(-l2 * math.sin(theta2), l1 + l2 * math.cos(theta2))
+
+    def command(self, raw) -> ValveCommand:
+        s = self.scaling.scale(raw)
+        kp, (hip_home, knee_home) = self.kp_v_per_rad, self.home
+        hip_v = kp * (hip_home - s.theta1_rad)
+        if self._stance_since is None:
+            if (s.accel_m_s2 > self.touchdown_accel_m_s2
+                    and s.t_s - self._flight_since > self.flight_lockout_s):
+                self._stance_since = s.t_s
+                self.touchdowns.append(s.t_s)
+        elif s.t_s - self._stance_since > self.stance_timeout_s:
+            self._stance_since = None
+            self._flight_since = s.t_s
+        if self._stance_since is not None:
+            # The hip follows the knee so the leg extends straight down: with the hip
+            # held, the knee would drag the foot forward against friction and stall.
+            target = self.foot_under_hip(s.theta2_rad)
+            hip_v = kp * (target - s.theta1_rad) + self.hip_feedforward * self.v_c
+            return ValveCommand(hip_v, self.v_c, True)
+        return ValveCommand(hip_v, kp * (knee_home - s.theta2_rad), True)
+
+
+@dataclass
+class SteadyPoint:
+    """The steady hop at one stance command (means over the hops after settling).
+
+    Attributes
+    ----------
+    v_c : float
+        Stance command, V.
+    period_s, period_std_s : float
+        Touchdown-to-touchdown period (from the accelerometer) and its spread.
+    height_m : float
+        Hop height: the hip's apex above its height at touchdown.
+    contact_s : float
+        Time the foot is on the ground (contact force, chatter merged).
+    hops : int
+        Touchdowns seen.
+    """
+
+    v_c: float
+    period_s: float
+    period_std_s: float
+    height_m: float
+    contact_s: float
+    hops: int
+
+
+def hop_at(cfg: Config, v_c: float, ground: str = "hard", hops: int = 30,
+           settle_hops: int = 15, seed: int | None = None) -> SteadyPoint:
+    """Hop at a fixed stance command for ``hops`` touchdowns; average the hops after
+    ``settle_hops``. A command too weak to keep hopping gives NaN figures."""
+    sim = SimBackend(cfg, ground=ground, seed=seed, drop_height_m=0.05)
+    ctrl = FixedCommandHopper(cfg, v_c)
+    t, hip, force = [], [], []
+    with sim:
+        for _ in range(round((hops + 2) * cfg.loop.rate_hz)):  # at most 1 s a hop
+            sim.write(ctrl.command(sim.read()))
+            t.append(sim.data.time)
+            hip.append(sim.hip_height())
+            force.append(sim.foot_force())
+            if len(ctrl.touchdowns) > hops:
+                break
+    td = np.array(ctrl.touchdowns)
+    periods = np.diff(td)[settle_hops:]
+    if periods.size < 3:
+        return SteadyPoint(v_c, math.nan, math.nan, math.nan, math.nan, int(td.size))
+    t, hip, force = np.array(t), np.array(hip), np.array(force)
+    eps = [e for e in _contact_episodes(t, force) if t[e[0]] > td[settle_hops] - 0.01]
+    contact = [t[e] - t[s] for s, e in eps]
+    heights = [hip[a[1]:b[0]].max() - hip[b[0]] for a, b in itertools.pairwise(eps)]
+    return SteadyPoint(v_c, float(periods.mean()), float(periods.std()),
+                       float(np.mean(heights)), float(np.mean(contact)), int(td.size))
+def steady_map(cfg: Config, commands: list[float], ground: str = "hard",
+               hops: int = 30) -> list[SteadyPoint]:
+    """:func:`hop_at` for each stance command."""
+    return [hop_at(cfg, v, ground, hops) for v in commands]
