@@ -117,6 +117,7 @@ def build_xml(cfg: Config, tendon_ranges: dict[str, tuple[float, float]] | None 
   <option timestep="{dt:.9g}" integrator="implicitfast" gravity="0 0 -9.81"/>
   <default>
     <geom contype="0" conaffinity="0" density="0"/>
+    <joint solreflimit="{CONTACT_TIMECONST_STEPS * dt:.9g} 1"/>
   </default>
   <worldbody>
     <body name="ground" pos="0 0 0">
@@ -186,7 +187,7 @@ def build_xml(cfg: Config, tendon_ranges: dict[str, tuple[float, float]] | None 
     <touch name="foot_touch" site="foot_touch"/>
     <framepos name="hip_pos" objtype="site" objname="hip"/>
     <framelinvel name="hip_vel" objtype="site" objname="hip"/>
-    <framepos name="foot_pos" objtype="body" objname="foot"/>
+    <framepos name="foot_pos" objtype="xbody" objname="foot"/>
   </sensor>
 </mujoco>
 """
@@ -221,13 +222,16 @@ def build_model(cfg: Config) -> mujoco.MjModel:
 
 def beam_angle_for_clearance(m: mujoco.MjModel, d: mujoco.MjData, clearance_m: float) -> float:
     """The beam angle (rad) that puts the bottom of the foot ``clearance_m`` above the
-    ground surface, with the joints as they are in ``d`` (bisection on the kinematics)."""
+    ground surface, with the leg joints as they are in ``d`` (bisection on the kinematics).
+    Leaves ``d`` at that angle, with the parallelogram's hip joint at minus it."""
     beam = m.joint("beam").qposadr[0]
+    level = m.joint("hip_level").qposadr[0]
     foot = m.body("foot").id
     radius = float(m.geom("foot").size[0])
 
     def clearance(angle: float) -> float:
         d.qpos[beam] = angle
+        d.qpos[level] = -angle  # the parallelogram keeps the hip level
         mujoco.mj_kinematics(m, d)
         return float(d.xpos[foot][2]) - radius - clearance_m
 

@@ -10,7 +10,7 @@ from hopper_rt.bench import REGISTRY, run_benchmark
 
 
 @click.command(short_help="Run a benchmark (ratios against a baseline of the same run).")
-@click.argument("name", type=click.Choice(sorted(REGISTRY)))
+@click.argument("name", metavar="NAME", type=click.Choice(sorted(REGISTRY)))
 @click.option("--repeat", type=click.IntRange(1, 100), default=3, show_default=True,
               help="Runs of each measurement; the best counts.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
