@@ -51,10 +51,12 @@ class SimTruth:
         Foot spring compression.
     hip_cyl_m, knee_cyl_m : float
         Rod extension of each cylinder from fully retracted.
-    pressures_pa : tuple of float
-        Chamber pressures: hip A, hip B, knee A, knee B (gauge).
+    hip_a_pa, hip_b_pa, knee_a_pa, knee_b_pa : float
+        Chamber pressures (gauge): A extends the cylinder, B retracts it.
     ground_stiffness_n_m, ground_damping_n_s_m : float
         The ground in force.
+    ground : str
+        Its name: ``hard``, ``soft`` or ``custom``.
     belt_speed_m_s : float
         Treadmill belt speed (positive: the surface moves towards +x).
     """
@@ -71,9 +73,13 @@ class SimTruth:
     foot_spring_m: float
     hip_cyl_m: float
     knee_cyl_m: float
-    pressures_pa: tuple[float, float, float, float]
+    hip_a_pa: float
+    hip_b_pa: float
+    knee_a_pa: float
+    knee_b_pa: float
     ground_stiffness_n_m: float
     ground_damping_n_s_m: float
+    ground: str
     belt_speed_m_s: float
 
 
@@ -279,8 +285,12 @@ class SimBackend(Backend):
             foot_spring_m=float(d.qpos[self._q_foot]),
             hip_cyl_m=self._extension(0),
             knee_cyl_m=self._extension(1),
-            pressures_pa=(hip.pa_pa, hip.pb_pa, knee.pa_pa, knee.pb_pa),
+            hip_a_pa=hip.pa_pa,
+            hip_b_pa=hip.pb_pa,
+            knee_a_pa=knee.pa_pa,
+            knee_b_pa=knee.pb_pa,
             ground_stiffness_n_m=self.ground.stiffness_n_m,
             ground_damping_n_s_m=self.ground.damping_n_s_m,
+            ground=self.ground_name,
             belt_speed_m_s=self.belt_speed_m_s,
         )
