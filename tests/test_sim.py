@@ -333,7 +333,8 @@ def test_truth_is_finite_and_consistent_with_the_model():
         for x in (tr.hip_cyl_m, tr.knee_cyl_m):
             assert -5e-4 <= x <= stroke + 5e-4
         p_max = CONFIG.sim.hydraulics.relief_pa
-        assert all(0.0 <= p <= p_max for p in (tr.hip_a_pa, tr.hip_b_pa, tr.knee_a_pa, tr.knee_b_pa))
+        pressures = (tr.hip_a_pa, tr.hip_b_pa, tr.knee_a_pa, tr.knee_b_pa)
+        assert all(0.0 <= p <= p_max for p in pressures)
 
 
 def test_truth_foot_height_is_the_drop_height_at_the_start():
@@ -358,7 +359,8 @@ def test_the_leg_starts_at_rest():
         # In free fall with the valves at null nothing should act on the hip joint: with
         # the parallelogram satisfied at the start it moves 2e-5 rad in 5 ms.
         assert abs(tr.hip_rad - hip0) < 1e-3
-        assert all(1e5 < p < CONFIG.sim.hydraulics.supply_pa for p in (tr.hip_a_pa, tr.hip_b_pa, tr.knee_a_pa, tr.knee_b_pa))
+        pressures = (tr.hip_a_pa, tr.hip_b_pa, tr.knee_a_pa, tr.knee_b_pa)
+        assert all(1e5 < p < CONFIG.sim.hydraulics.supply_pa for p in pressures)
 
 
 def test_set_ground_switches_the_preset():
