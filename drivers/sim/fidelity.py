@@ -135,7 +135,7 @@ class FixedCommandHopper:
     cfg: Config
     v_c: float
     kp_v_per_rad: float = 40.0
-    touchdown_accel_m_s2: float = 30.0
+    touchdown_accel_m_s2: float = 15.0
     stance_timeout_s: float = 0.14
     flight_lockout_s: float = 0.05
     touchdowns: list[float] = field(default_factory=list)

@@ -147,7 +147,7 @@ def build_xml(cfg: Config, tendon_ranges: dict[str, tuple[float, float]] | None 
         <site name="hip" pos="0 0 0" size="0.01"/>
         {hip_base}
         <body name="thigh">
-          <joint name="hip" type="hinge" axis="0 -1 0" range="-1.0 1.6"/>
+          <joint name="hip" type="hinge" axis="0 -1 0" range="-1.0 2.2"/>
           <inertial pos="0 0 {-g.thigh_length_m / 2:.9g}" mass="{mass.thigh_kg:.9g}"
                     diaginertia="{_rod_inertia(mass.thigh_kg, g.thigh_length_m)}"/>
           <geom type="capsule" fromto="0 0 0 0 0 {-g.thigh_length_m:.9g}" size="0.025"/>

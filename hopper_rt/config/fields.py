@@ -44,6 +44,8 @@ class Check:
         if self.kind == "bool":
             return "true or false"
         if self.kind == "str":
+            if not self.choices:
+                return "a string"
             return "one of " + ", ".join(repr(c) for c in self.choices)
         noun = {"float": "a number", "int": "a whole number"}.get(self.kind)
         if noun is None:
@@ -115,6 +117,11 @@ def flag(doc: str) -> Any:
 def choice(doc: str, *choices: str) -> Any:
     """A string field restricted to ``choices``."""
     return _declare(Check("str", choices=choices), doc)
+
+
+def text(doc: str) -> Any:
+    """A free string field."""
+    return _declare(Check("str"), doc)
 
 
 def numbers(doc: str, *, unit: str = "", min_items: int = 1, gt=None, ge=None, lt=None,

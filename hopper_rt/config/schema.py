@@ -10,7 +10,7 @@ from __future__ import annotations
 from collections.abc import Iterator
 from dataclasses import dataclass
 
-from hopper_rt.config.fields import choice, integer, number, numbers
+from hopper_rt.config.fields import choice, flag, integer, number, numbers, text
 
 
 @dataclass(frozen=True)
@@ -334,6 +334,157 @@ class LoopConfig:
     """The control loop."""
 
     rate_hz: float = number("control rate", unit="Hz", gt=0, le=20000)
+    spin_s: float = number("busy-wait this long before each deadline", unit="s", ge=0)
+    overrun_burst: int = integer("this many overruns within overrun_window_s is a fault",
+                                 ge=1)
+    overrun_window_s: float = number("window of the overrun burst", unit="s", gt=0)
+    realtime_priority: int = integer("SCHED_FIFO priority in real-time mode (0: none)",
+                                     ge=0, le=99)
+    cpu: int = integer("CPU to pin the loop to in real-time mode (-1: none)", ge=-1)
+    lock_memory: bool = flag("mlockall in real-time mode")
+
+    def problems(self) -> Iterator[tuple[str, str]]:
+        if not self.spin_s < 1.0 / self.rate_hz:
+            yield "spin_s", f"must be shorter than the period 1/rate_hz = {1 / self.rate_hz:g} s"
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """State estimation (``hopper_rt/estimator.py``)."""
+
+    accel_noise_m_s2: float = number("accelerometer noise the height filter assumes",
+                                     unit="m/s^2", gt=0)
+    height_noise_m: float = number("string-pot height noise the filter assumes", unit="m",
+                                   gt=0)
+    joint_rate_cutoff_hz: float = number("joint-rate low-pass cutoff", unit="Hz", gt=0)
+
+
+@dataclass(frozen=True)
+class PhaseConfig:
+    """Flight/stance switching (Sec. 4.1)."""
+
+    touchdown_accel_m_s2: float = number("touchdown when the accelerometer reads above",
+                                         unit="m/s^2", gt=0)
+    stance_timeout_s: float = number("stance ends this long after touchdown", unit="s", gt=0)
+    flight_lockout_s: float = number("no touchdown this soon after lift-off", unit="s", ge=0)
+
+
+@dataclass(frozen=True)
+class FlightConfig:
+    """Flight: position control back to the home pose (Sec. 4.2)."""
+
+    hip_kp_v_per_rad: float = number("hip P gain", unit="V/rad", gt=0)
+    knee_kp_v_per_rad: float = number("knee P gain", unit="V/rad", gt=0)
+    zvd: bool = flag("shape the hip reference with a ZVD shaper (closed-loop signal shaping)")
+    zvd_freq_hz: float = number("hip closed-loop mode the shaper cancels", unit="Hz", gt=0)
+    zvd_zeta: float = number("damping ratio of that mode", ge=0, lt=1)
+
+
+@dataclass(frozen=True)
+class StanceConfig:
+    """Stance: the knee at V_c; the hip keeps the foot under the hip."""
+
+    hip_kp_v_per_rad: float = number("hip P gain on the foot-under-hip angle", unit="V/rad",
+                                     gt=0)
+    hip_feedforward: float = number("hip volts per knee volt, so the leg extends straight")
+
+
+@dataclass(frozen=True)
+class HopConfig:
+    """The per-hop controller (Fig. 11, Eq. 21)."""
+
+    kp_v_per_s: float = number("initial K_P", unit="V/s", ge=0)
+    ki_v_per_s: float = number("K_I", unit="V/s", ge=0)
+    i_limit_v: float = number("anti-windup: the integral term stays within +/-", unit="V",
+                              ge=0)
+    v_c_min_v: float = number("lowest stance command", unit="V", ge=-10, le=10)
+    v_c_max_v: float = number("highest stance command", unit="V", ge=-10, le=10)
+    adapt_kp: bool = flag("adapt K_P on hops where the demand changed (Eq. 21, corrected)")
+    kp_step: float = number("delta of Eq. 21", unit="V/s per s of error", ge=0)
+    kp_min_v_per_s: float = number("K_P lower bound", unit="V/s", ge=0)
+    kp_max_v_per_s: float = number("K_P upper bound", unit="V/s", ge=0)
+    integrate_on_steps: bool = flag("also integrate hops whose demand changed")
+
+    def problems(self) -> Iterator[tuple[str, str]]:
+        if not self.v_c_min_v < self.v_c_max_v:
+            yield "v_c_max_v", f"must be above v_c_min_v = {self.v_c_min_v:g}"
+        if not self.kp_min_v_per_s <= self.kp_max_v_per_s:
+            yield "kp_max_v_per_s", f"must be at least kp_min_v_per_s = {self.kp_min_v_per_s:g}"
+
+
+@dataclass(frozen=True)
+class LookupConfig:
+    """The steady-state feed-forward f_ss(T) (Eq. 20 until a calibration replaces it)."""
+
+    coefficients: tuple[float, ...] = numbers("cubic coefficients, highest power first",
+                                              unit="V/s^k", min_items=2)
+    period_min_s: float = number("valid from", unit="s", gt=0)
+    period_max_s: float = number("valid to", unit="s", gt=0)
+    speed_offset_v_per_m_s: float = number("treadmill offset slope (Fig. 16)", unit="V s/m")
+    speed_offset_v: float = number("treadmill offset at zero speed", unit="V")
+
+    def problems(self) -> Iterator[tuple[str, str]]:
+        if not self.period_min_s < self.period_max_s:
+            yield "period_max_s", f"must be above period_min_s = {self.period_min_s:g}"
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """The two-state controller of Secs. 4.1-4.3."""
+
+    phase: PhaseConfig
+    flight: FlightConfig
+    stance: StanceConfig
+    hop: HopConfig
+    lookup: LookupConfig
+
+
+@dataclass(frozen=True)
+class SafetyConfig:
+    """Clamps and fault limits. Soft stroke limits are stated at the joints: a command
+    that would drive a joint further past its limit is zeroed."""
+
+    hip_soft_min_rad: float = number("hip soft stroke limit, low", unit="rad")
+    hip_soft_max_rad: float = number("hip soft stroke limit, high", unit="rad")
+    knee_soft_min_rad: float = number("knee soft stroke limit, low", unit="rad")
+    knee_soft_max_rad: float = number("knee soft stroke limit, high", unit="rad")
+    sensor_margin_rad: float = number("a joint this far past its soft limit is a sensor fault",
+                                      unit="rad", gt=0)
+    beam_min_rad: float = number("lowest plausible beam angle", unit="rad")
+    beam_max_rad: float = number("highest plausible beam angle", unit="rad")
+    accel_limit_m_s2: float = number("an accelerometer reading beyond this is a fault",
+                                     unit="m/s^2", gt=0)
+
+    def problems(self) -> Iterator[tuple[str, str]]:
+        for joint in ("hip", "knee"):
+            if not getattr(self, f"{joint}_soft_min_rad") < getattr(self, f"{joint}_soft_max_rad"):
+                yield f"{joint}_soft_max_rad", f"must be above {joint}_soft_min_rad"
+        if not self.beam_min_rad < self.beam_max_rad:
+            yield "beam_max_rad", "must be above beam_min_rad"
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """``hopper-rt run``'s defaults."""
+
+    duration_s: float = number("run length when neither --hops nor --duration is given",
+                               unit="s", gt=0)
+    demand: str = text("demand: PERIOD, steps:P1,P2,..., random:LO:HI or a CSV file")
+    step_hops: int = integer("hops each value of a steps: demand is held", ge=1)
+    random_hold_hops: int = integer("hops each random demand is held", ge=1)
+    start_hops: int = integer("hops at the first demand before the schedule starts", ge=0)
+    seed: int = integer("seed of random demands and sim noise", ge=0)
+    log_dir: str = text("folder for logs")
+
+
+@dataclass(frozen=True)
+class LogConfig:
+    """MCAP logging."""
+
+    chunk_size_bytes: int = integer("MCAP chunk size", gt=0)
+    flush_interval_s: float = number("force a chunk boundary at least this often", unit="s",
+                                     gt=0, le=0.5)
+    truth: bool = flag("log the sim's ground truth on /sim/truth")
 
 
 @dataclass(frozen=True)
@@ -344,3 +495,8 @@ class Config:
     rig: RigConfig
     sim: SimConfig
     loop: LoopConfig
+    estimator: EstimatorConfig
+    controller: ControllerConfig
+    safety: SafetyConfig
+    run: RunConfig
+    log: LogConfig

@@ -1,0 +1,95 @@
+"""``hopper-rt run``: hop the leg to the demanded periods and log everything."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import click
+
+from drivers import backend_names
+from hopper_rt.cli.config_cmd import config_option
+from hopper_rt.config import load_config
+from hopper_rt.demand import parse_event
+
+
+def _events(ctx, param, values):
+    try:
+        return tuple(parse_event(v) for v in values)
+    except Exception as err:
+        raise click.BadParameter(str(err)) from None
+
+
+def _summary_line(s) -> str:
+    t = s.tracking
+    def ms(x: float) -> str:
+        return f"{x * 1e3:.1f} ms" if x == x else "n/a"
+
+    return (f"{s.hops} hops in {s.sim_time_s:.1f} s ({s.clock}): RMS period error "
+            f"{ms(t.rms_error_s)} (unsaturated {ms(t.rms_error_unsaturated_s)}, max "
+            f"{ms(t.max_error_s)}), {t.saturated_hops} saturated hops, "
+            f"{t.steps_within_one_hop}/{t.steps} demand steps met within one hop, "
+            f"{s.overruns} overruns; log: {s.log_path}")
+
+
+@click.command(short_help="Hop the leg to demanded periods (sim or rig), logging to MCAP.")
+@click.option("--driver", type=click.Choice(backend_names()), default="sim", show_default=True,
+              help="Backend: the simulated rig or the serial I/O board.")
+@click.option("--fast", is_flag=True,
+              help="Lockstep on sim time, as fast as the sim runs (sim only); default: "
+                   "real time, as on hardware.")
+@click.option("--hops", type=click.IntRange(1, 100000), default=None,
+              help="Stop after this many hops (after the start-up hops).")
+@click.option("--duration", "duration_s", type=click.FloatRange(0.001, 86400), default=None,
+              help="Stop after this many seconds. Default: run.duration_s (20 s).")
+@click.option("--demand", default=None, metavar="SPEC",
+              help="Demanded hop period: 0.472 (s), steps:0.40,0.50,0.45, random:0.38:0.57 "
+                   "or FILE.csv (column period_s). Default: run.demand.")
+@click.option("--ground", type=click.Choice(["hard", "soft"]), default=None,
+              help="Ground at the start (sim).")
+@click.option("--treadmill-speed", "treadmill", type=float, default=None, metavar="M_S",
+              help="Belt speed, m/s (sim: the belt moves; rig: the speed offset's input).")
+@click.option("--at", "events", multiple=True, callback=_events, metavar="HOP:KEY=VALUE",
+              help="Scenario event at the start of hop HOP (sim): ground=soft, belt=0.37. "
+                   "Repeat for several.")
+@click.option("--seed", type=click.IntRange(min=0), default=None,
+              help="Seed of random demands and sim noise. Default: run.seed.")
+@click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="MCAP file to write. Default: logs/run-TIME-DRIVER.mcap.")
+@click.option("--json", "as_json", is_flag=True,
+              help="Print the summary as JSON on stdout (no per-hop table).")
+@config_option
+def run(driver, fast, hops, duration_s, demand, ground, treadmill, events, seed, log_path,
+        as_json, config_path) -> None:
+    """Run the two-state hopping controller at 1 kHz against a backend.
+
+    With no option: about 20 s of random demands (0.38-0.57 s) on the simulated rig in
+    real time. Prints a table row per hop, then a summary; the log opens in Foxglove and
+    replays with `hopper-rt replay`. Exit status: 0 done, 1 fault (valves nulled and
+    disarmed), 130 Ctrl-C, 143 SIGTERM (both a controlled stop).
+    """
+    from hopper_rt.run import RunOptions, execute
+
+    cfg = load_config(config_path)
+    if fast and driver != "sim":
+        raise click.UsageError("--fast runs on sim time: only with --driver sim")
+    opts = RunOptions(
+        driver=driver, fast=fast, hops=hops, duration_s=duration_s, demand=demand,
+        ground=ground, treadmill_speed_m_s=treadmill, seed=seed, log_path=log_path,
+        events=events, print_hops=not as_json,
+        warn=lambda w: click.echo(f"hopper-rt: warning: {w}", err=True),
+    )
+    if not as_json:
+        click.echo(f"hopper-rt run: driver {driver}, {'lockstep' if fast else 'real time'}, "
+                   f"demand {demand or cfg.run.demand}")
+    summary = execute(cfg, opts)
+    if as_json:
+        click.echo(json.dumps(summary.as_dict(), indent=1))
+    else:
+        click.echo(_summary_line(summary))
+    if summary.exit_code:
+        reason = summary.fault or "stopped"
+        click.echo(f"hopper-rt: {reason}; valves nulled and disarmed; log: {summary.log_path}",
+                   err=True)
+        sys.exit(summary.exit_code)

@@ -1,0 +1,169 @@
+"""The hopping controller: raw sample in, valve command out, one tick at a time.
+
+Deterministic and free of I/O (DESIGN.md): it knows nothing of wall time, files or
+drivers; the loop feeds it one :class:`~drivers.base.RawSample` per tick and gets back
+the command to write and the records to log. The same config, demand schedule and sample
+stream give the same commands bit for bit, which is what replay relies on.
+
+Per tick::
+
+    scale -> sensor checks -> phase (accelerometer in, timeout out) -> estimate
+    at touchdown: hop decision V_c (lookup + P + I + offset), demand clipped to envelope
+    flight or stance joint commands -> safety clamps -> ValveCommand
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from drivers.base import RawSample, ValveCommand
+from drivers.scaling import Scaling
+from hopper_rt.config.schema import Config
+from hopper_rt.control.hop import HopController, HopGains
+from hopper_rt.control.leg import LegController
+from hopper_rt.control.lookup import SteadyStateLookup
+from hopper_rt.control.phase import LIFTOFF, TOUCHDOWN, PhaseDetector
+from hopper_rt.demand import DemandSchedule
+from hopper_rt.estimator import StateEstimator
+from hopper_rt.records import STANCE, CommandRecord, EventRecord, HopRecord, StateRecord
+from hopper_rt.safety import Safety
+
+_NO_EVENTS: tuple[EventRecord, ...] = ()
+
+
+@dataclass(frozen=True, slots=True)
+class TickOutput:
+    """What one tick produced.
+
+    Attributes
+    ----------
+    command : ValveCommand
+        To write now (the safe command when ``fault`` is set).
+    state, command_record : StateRecord or None, CommandRecord
+        For ``/state`` and ``/command`` (``state`` is None when the sample was rejected).
+    hop : HopRecord or None
+        Set at a touchdown.
+    events : tuple of EventRecord
+        Phase changes, clipped demands.
+    fault : str or None
+        Why the tick ended in the safe state.
+    """
+
+    command: ValveCommand
+    state: StateRecord | None
+    command_record: CommandRecord
+    hop: HopRecord | None
+    events: tuple[EventRecord, ...]
+    fault: str | None
+
+
+def make_lookup(cfg: Config) -> SteadyStateLookup:
+    """The feed-forward of ``controller.lookup`` (Eq. 20 or a calibration's fit)."""
+    lk = cfg.controller.lookup
+    return SteadyStateLookup(lk.coefficients, lk.period_min_s, lk.period_max_s)
+
+
+def make_hop_controller(cfg: Config) -> HopController:
+    h, lk = cfg.controller.hop, cfg.controller.lookup
+    gains = HopGains(
+        kp_v_per_s=h.kp_v_per_s, ki_v_per_s=h.ki_v_per_s, i_limit_v=h.i_limit_v,
+        v_c_min_v=h.v_c_min_v, v_c_max_v=h.v_c_max_v, kp_step=h.kp_step,
+        kp_min_v_per_s=h.kp_min_v_per_s, kp_max_v_per_s=h.kp_max_v_per_s,
+        adapt_kp=h.adapt_kp, integrate_on_steps=h.integrate_on_steps,
+    )
+
+    def offset(speed_m_s: float) -> float:
+        if speed_m_s == 0.0:
+            return 0.0
+        return lk.speed_offset_v + lk.speed_offset_v_per_m_s * abs(speed_m_s)
+
+    return HopController(make_lookup(cfg), gains, speed_offset=offset)
+
+
+class HopperController:
+    """The whole controller stack for one run (see the module docstring).
+
+    Parameters
+    ----------
+    cfg : Config
+        The resolved configuration.
+    demand : DemandSchedule
+        Demanded period per hop.
+    belt_speed_m_s : float
+        Treadmill speed at the start (the loop updates :attr:`belt_speed_m_s`).
+    """
+
+    def __init__(self, cfg: Config, demand: DemandSchedule, belt_speed_m_s: float = 0.0):
+        dt = 1.0 / cfg.loop.rate_hz
+        self.cfg, self.demand = cfg, demand
+        self.scaling = Scaling(cfg.rig.scaling)
+        self.safety = Safety(cfg.safety, cfg.rig.scaling.dac.range_v)
+        self.estimator = StateEstimator(cfg.rig, cfg.estimator, dt,
+                                        cfg.rig.scaling.accel.g_m_s2)
+        p = cfg.controller.phase
+        self.phase = PhaseDetector(p.touchdown_accel_m_s2, p.stance_timeout_s,
+                                   p.flight_lockout_s)
+        self.hop_controller = make_hop_controller(cfg)
+        self.lookup = self.hop_controller.lookup
+        h = cfg.controller.hop
+        self.envelope = self.lookup.envelope(h.v_c_min_v, h.v_c_max_v)
+        self.leg = LegController(cfg.controller.flight, cfg.controller.stance, cfg.rig, dt)
+        self.belt_speed_m_s = belt_speed_m_s
+        self.hops = 0
+        self.v_c = self.lookup(self._clip(demand.period_s(0))[0])
+
+    def _clip(self, period_s: float) -> tuple[float, bool]:
+        return self.lookup.clip(period_s, self.envelope)
+
+    def step(self, raw: RawSample) -> TickOutput:
+        """One tick (see the module docstring)."""
+        s = self.scaling.scale(raw)
+        fault = self.safety.check_sample(s)
+        if fault is not None:
+            return self._safe(fault, None)
+        event = self.phase.update(s.t_s, s.accel_m_s2)
+        phase = self.phase.phase
+        state = self.estimator.update(s, phase)
+        hop, events = None, _NO_EVENTS
+        if event == TOUCHDOWN:
+            hop, events = self._touchdown(s.t_s)
+        elif event == LIFTOFF:
+            self.leg.shaper_reset(s.theta1_rad)
+            events = (EventRecord(s.t_s, "phase", f"lift-off, hop {self.hops - 1}"),)
+        if phase == STANCE:
+            joint = self.leg.stance(s.theta1_rad, s.theta2_rad, self.v_c)
+        else:
+            joint = self.leg.flight(s.theta1_rad, s.theta2_rad)
+        try:
+            hip_v, knee_v, clamped = self.safety.clamp(joint.hip_v, joint.knee_v,
+                                                       s.theta1_rad, s.theta2_rad)
+        except ValueError as err:
+            return self._safe(str(err), state)
+        command = ValveCommand(hip_v, knee_v, True)
+        record = CommandRecord(hip_v, knee_v, True, self.v_c, joint.hip_ref_rad,
+                               joint.knee_ref_rad, clamped)
+        return TickOutput(command, state, record, hop, events, None)
+
+    def _touchdown(self, t_s: float) -> tuple[HopRecord, tuple[EventRecord, ...]]:
+        demand, clipped = self._clip(self.demand.period_s(self.hops))
+        d = self.hop_controller.on_touchdown(t_s, demand, self.belt_speed_m_s)
+        self.v_c = d.v_c
+        hop = HopRecord(
+            hop=self.hops, touchdown_s=t_s, period_s=d.period_s, demand_s=d.demand_s,
+            error_s=d.error_s, next_demand_s=demand, v_c=d.v_c, ff_v=d.ff_v, p_v=d.p_v,
+            i_v=d.i_v, offset_v=d.offset_v, kp_v_per_s=d.kp_v_per_s,
+            ki_v_per_s=d.ki_v_per_s, saturated=d.saturated, demand_clipped=clipped,
+        )
+        events = [EventRecord(t_s, "phase", f"touchdown, hop {self.hops}")]
+        if clipped:
+            asked = self.demand.period_s(self.hops)
+            events.append(EventRecord(
+                t_s, "warning", f"hop {self.hops}: demand {asked:.3f} s clipped to "
+                f"{demand:.3f} s (envelope {self.envelope[0]:.3f}-{self.envelope[1]:.3f} s)"))
+        self.hops += 1
+        return hop, tuple(events)
+
+    def _safe(self, fault: str, state: StateRecord | None) -> TickOutput:
+        record = CommandRecord(0.0, 0.0, False, self.v_c, math.nan, math.nan, True)
+        return TickOutput(ValveCommand.safe(), state, record, None, _NO_EVENTS, fault)

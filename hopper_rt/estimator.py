@@ -1,0 +1,122 @@
+"""State estimation from the scaled sensors: beam and leg kinematics, filtered speeds.
+
+Kinematics (x forward, z up; the hip body is kept level, see ``docs/sim.md``):
+
+.. math::
+
+    z_{hip} = h_{pivot} + L \\sin\\beta, \\qquad x_{hip} = L (\\cos\\beta - 1)
+
+    x_f = l_1 \\sin\\theta_1 + l_2 \\sin(\\theta_1 + \\theta_2), \\qquad
+    z_f = -l_1 \\cos\\theta_1 - l_2 \\cos(\\theta_1 + \\theta_2) - r
+
+with ``β`` the beam angle, ``θ1``, ``θ2`` the relative joint angles and ``r`` the foot
+radius; the foot's height above the ground is ``z_hip + z_f`` (negative: the pad is
+compressed).
+
+Speeds. The hip's vertical speed comes from a steady-state Kalman filter on
+``[z, ż]`` driven by the accelerometer (specific force minus g is the vertical
+acceleration of the level hip) and corrected by the string-pot height: differentiating
+the string pot alone at 1 kHz turns its 0.1 mrad noise into tenths of a metre per second,
+while the accelerometer alone drifts; the filter takes the accelerometer at high and the
+string pot at low frequency, with a crossover set by the two noise levels. The joint
+rates are encoder differences through a first-order low-pass (one count is 0.38 mrad, a
+0.38 rad/s step at 1 kHz); the cutoff keeps the flight P loops' band (a few hertz) and
+drops the quantisation steps.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from scipy.linalg import solve_discrete_are
+
+from drivers.scaling import ScaledSample
+from hopper_rt.config.schema import EstimatorConfig, RigConfig
+from hopper_rt.records import StateRecord
+
+
+def steady_kalman_gain(dt_s: float, accel_noise: float, height_noise: float) -> tuple:
+    """Steady-state Kalman gain ``(k_z, k_v)`` for ``[z, ż]`` with an acceleration input
+    of white noise ``accel_noise`` (m/s²) and height measurements of noise
+    ``height_noise`` (m)."""
+    a = np.array([[1.0, dt_s], [0.0, 1.0]])
+    b = np.array([[0.5 * dt_s * dt_s], [dt_s]])
+    q = b @ b.T * accel_noise**2
+    h = np.array([[1.0, 0.0]])
+    r = np.array([[height_noise**2]])
+    p = solve_discrete_are(a.T, h.T, q, r)
+    k = p @ h.T / (h @ p @ h.T + r)
+    return float(k[0, 0]), float(k[1, 0])
+
+
+class StateEstimator:
+    """Turns a :class:`ScaledSample` per tick into a :class:`StateRecord`.
+
+    Parameters
+    ----------
+    rig : RigConfig
+        Geometry (beam, links, foot, pivot).
+    cfg : EstimatorConfig
+        Filter noise levels and cutoff.
+    dt_s : float
+        Control period.
+    g_m_s2 : float
+        Gravity subtracted from the accelerometer.
+    """
+
+    def __init__(self, rig: RigConfig, cfg: EstimatorConfig, dt_s: float, g_m_s2: float):
+        g = rig.geometry
+        self._beam, self._pivot = g.beam_length_m, g.pivot_height_m
+        self._l1, self._l2, self._r = g.thigh_length_m, g.shank_length_m, g.foot_radius_m
+        self._dt, self._g = dt_s, g_m_s2
+        self._kz, self._kv = steady_kalman_gain(dt_s, cfg.accel_noise_m_s2, cfg.height_noise_m)
+        tau = 1.0 / (2.0 * math.pi * cfg.joint_rate_cutoff_hz)
+        self._alpha = dt_s / (tau + dt_s)
+        self._z = math.nan
+        self._v = 0.0
+        self._theta = (math.nan, math.nan)
+        self._rates = (0.0, 0.0)
+
+    def hip_height(self, beam_rad: float) -> float:
+        """Hip joint height above the ground surface for a beam angle, m."""
+        return self._pivot + self._beam * math.sin(beam_rad)
+
+    def foot_relative(self, theta1: float, theta2: float) -> tuple[float, float]:
+        """Foot contact point relative to the hip joint ``(x, z)``, m."""
+        l1, l2, t12 = self._l1, self._l2, theta1 + theta2
+        return (l1 * math.sin(theta1) + l2 * math.sin(t12),
+                -l1 * math.cos(theta1) - l2 * math.cos(t12) - self._r)
+
+    def update(self, s: ScaledSample, phase: int) -> StateRecord:
+        """One tick: kinematics, the height-speed filter and the joint rates."""
+        z_meas = self.hip_height(s.beam_rad)
+        if self._z != self._z:  # first sample: start the filter at the measurement
+            self._z = z_meas
+        # Predict with the accelerometer, correct with the string-pot height.
+        acc = s.accel_m_s2 - self._g
+        z = self._z + self._v * self._dt + 0.5 * acc * self._dt * self._dt
+        v = self._v + acc * self._dt
+        innovation = z_meas - z
+        self._z = z + self._kz * innovation
+        self._v = v + self._kv * innovation
+        self._update_rates(s.theta1_rad, s.theta2_rad)
+        fx, fz = self.foot_relative(s.theta1_rad, s.theta2_rad)
+        return StateRecord(
+            t_s=s.t_s, phase=phase, beam_rad=s.beam_rad,
+            theta1_rad=s.theta1_rad, theta2_rad=s.theta2_rad,
+            hip_height_m=self._z, hip_speed_m_s=self._v,
+            foot_x_m=fx, foot_z_m=fz, foot_height_m=self._z + fz,
+            leg_length_m=math.hypot(fx, fz),
+            theta1_rate_rad_s=self._rates[0], theta2_rate_rad_s=self._rates[1],
+            accel_m_s2=s.accel_m_s2,
+        )
+
+    def _update_rates(self, theta1: float, theta2: float) -> None:
+        last1, last2 = self._theta
+        if last1 == last1:
+            a, inv = self._alpha, 1.0 / self._dt
+            r1, r2 = self._rates
+            self._rates = (r1 + a * ((theta1 - last1) * inv - r1),
+                           r2 + a * ((theta2 - last2) * inv - r2))
+        self._theta = (theta1, theta2)

@@ -1,0 +1,260 @@
+"""The soft real-time loop: one tick per control period, the same code in both clocks.
+
+Real time (the default, as on hardware): absolute deadlines on a monotonic clock
+(``time.perf_counter_ns``), each tick sleeps until ``spin_s`` before its deadline and then
+spins, because a sleep wakes up late by a scheduler quantum. ``gc.freeze()`` after
+start-up keeps the collector off the objects that live for the whole run; SCHED_FIFO,
+memory locking and CPU pinning are asked for, with a one-line warning for each the process
+is not allowed. Lockstep (``--fast``, sim only): no waiting, the sim's clock is the only
+clock; the loop runs as fast as the sim.
+
+Every tick: read, control, write, hand the records to the log writer (which never blocks),
+then account: lateness (start after deadline), compute time, overruns (the work of a tick
+ran past the next deadline; counted, logged at most once a second, and
+``overrun_burst`` of them within ``overrun_window_s`` is a fault). After an overrun the
+next deadline is re-aligned to now, so a late loop does not try to catch up with a burst of
+back-to-back ticks.
+
+Any fault (a rejected sample, a non-finite command, an overrun burst, an exception,
+SIGINT, SIGTERM) writes the safe command in the same tick, is logged on ``/events`` and
+ends the run; :class:`LoopResult` says why.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import ctypes.util
+import gc
+import os
+import signal
+import time
+from array import array
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+from drivers.base import Backend, ValveCommand
+from hopper_rt.config.schema import LoopConfig
+from hopper_rt.controller import HopperController, TickOutput
+from hopper_rt.records import EventRecord, HopRecord, TimingRecord
+
+#: Signals that stop a run: name -> exit status the command returns (128 + number).
+STOP_SIGNALS = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
+
+@dataclass
+class LoopResult:
+    """How a run ended.
+
+    Attributes
+    ----------
+    ticks, hops : int
+        Ticks run and touchdowns seen.
+    overruns : int
+        Ticks whose work ran past the next deadline.
+    fault : str or None
+        Why the run stopped early, if it did (``None``: it ran to its end).
+    signal : int or None
+        The stop signal, when one ended the run.
+    hop_records : list of HopRecord
+        Every hop decision, in order.
+    warnings : list of str
+        Real-time privileges the process did not get.
+    lateness_ns, compute_ns : array of int
+        Per tick, when the loop was asked to keep them (``keep_timings``).
+    """
+
+    ticks: int = 0
+    hops: int = 0
+    overruns: int = 0
+    fault: str | None = None
+    signal: int | None = None
+    hop_records: list[HopRecord] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    lateness_ns: array = field(default_factory=lambda: array("q"))
+    compute_ns: array = field(default_factory=lambda: array("q"))
+
+
+class Sink:
+    """Where a tick's records go: the MCAP writer, or nothing. ``log(topic, t_ns, rec)``."""
+
+    def log(self, topic: str, log_time_ns: int, record) -> None:  # pragma: no cover
+        pass
+
+
+def request_realtime(cfg: LoopConfig) -> list[str]:
+    """Ask for SCHED_FIFO, locked memory and a pinned CPU; a warning line for each refused."""
+    warnings = []
+    if cfg.realtime_priority > 0:
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(cfg.realtime_priority))
+        except (OSError, AttributeError) as err:
+            warnings.append(f"no SCHED_FIFO priority {cfg.realtime_priority}: {_why(err)}")
+    if cfg.lock_memory:
+        libc_name = ctypes.util.find_library("c")
+        libc = ctypes.CDLL(libc_name, use_errno=True) if libc_name else None
+        if libc is None or libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
+            err = os.strerror(ctypes.get_errno()) if libc else "no libc"
+            warnings.append(f"memory not locked (mlockall): {err}")
+    if cfg.cpu >= 0:
+        try:
+            os.sched_setaffinity(0, {cfg.cpu})
+        except (OSError, AttributeError) as err:
+            warnings.append(f"not pinned to CPU {cfg.cpu}: {_why(err)}")
+    return warnings
+
+
+def _why(err: BaseException) -> str:
+    return err.strerror if isinstance(err, OSError) and err.strerror else str(err)
+
+
+class ControlLoop:
+    """Runs a controller against a backend (see the module docstring).
+
+    Parameters
+    ----------
+    backend : Backend
+        Active (configured and activated).
+    controller : HopperController
+        The controller stack.
+    cfg : LoopConfig
+        Rate, spin, overrun limits, real-time requests.
+    sink : Sink
+        Where records go (``LogWriter`` or a stub).
+    realtime : bool
+        Real-time clock (True) or lockstep (False).
+    after_tick : callable, optional
+        ``after_tick(output, log_time_ns)`` once per tick after the write: sim truth
+        logging and scenario events live there, outside the controller.
+    """
+
+    def __init__(self, backend: Backend, controller: HopperController, cfg: LoopConfig,
+                 sink: Sink, realtime: bool = True,
+                 after_tick: Callable[[TickOutput, int], None] | None = None,
+                 keep_timings: bool = False) -> None:
+        self.backend, self.controller, self.cfg, self.sink = backend, controller, cfg, sink
+        self.realtime = realtime
+        self.keep_timings = keep_timings
+        self.after_tick = after_tick
+        self.period_ns = round(1e9 / cfg.rate_hz)
+        self.spin_ns = round(cfg.spin_s * 1e9)
+        self._stop_signal: int | None = None
+
+    def run(self, max_ticks: int | None = None, max_hops: int | None = None,
+            warn: Callable[[str], None] | None = None) -> LoopResult:
+        """Run until ``max_ticks`` ticks or ``max_hops`` hops, a fault or a signal.
+
+        ``warn`` is told each real-time privilege the process did not get (before the
+        first tick)."""
+        result = LoopResult()
+        if self.realtime:
+            result.warnings = request_realtime(self.cfg)
+            for warning in result.warnings:
+                self.sink.log("/events", 0, EventRecord(0.0, "warning", warning))
+                if warn is not None:
+                    warn(warning)
+        previous = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS}
+        gc.collect()
+        gc.freeze()
+        try:
+            self._ticks(result, max_ticks, max_hops)
+        except Exception as err:  # a fault like any other: safe state, say why
+            self._fault(result, f"exception: {type(err).__name__}: {err}", None)
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+            gc.unfreeze()
+        return result
+
+    def _on_signal(self, signum, frame) -> None:
+        self._stop_signal = signum
+
+    def _ticks(self, result: LoopResult, max_ticks: int | None, max_hops: int | None) -> None:
+        clock, period, spin = time.perf_counter_ns, self.period_ns, self.spin_ns
+        backend, controller, sink = self.backend, self.controller, self.sink
+        realtime, after = self.realtime, self.after_tick
+        keep_late = result.lateness_ns.append if self.keep_timings else None
+        keep_compute = result.compute_ns.append if self.keep_timings else None
+        bursts: deque[int] = deque()
+        window_ns = round(self.cfg.overrun_window_s * 1e9)
+        last_overrun_log = -(10**18)
+        deadline = clock() + period
+        while True:
+            if self._stop_signal is not None:
+                name = signal.Signals(self._stop_signal).name
+                result.signal = self._stop_signal
+                self._fault(result, f"stopped by {name}", None)
+                return
+            if realtime:
+                _wait_until(deadline, spin, clock)
+            start = clock()
+            raw = backend.read()
+            out = controller.step(raw)
+            if out.fault is not None:
+                self._fault(result, out.fault, raw.board_time_us * 1000)
+                return
+            backend.write(out.command)
+            t_ns = raw.board_time_us * 1000
+            sink.log("/sensors/raw", t_ns, raw)
+            if out.state is not None:
+                sink.log("/state", t_ns, out.state)
+            sink.log("/command", t_ns, out.command_record)
+            for event in out.events:
+                sink.log("/events", t_ns, event)
+            if out.hop is not None:
+                result.hops += 1
+                result.hop_records.append(out.hop)
+                sink.log("/hop", t_ns, out.hop)
+            if after is not None:
+                after(out, t_ns)
+            end = clock()
+            late, compute = (start - deadline, end - start) if realtime else (0, end - start)
+            result.ticks += 1
+            if keep_late is not None:
+                keep_late(late)
+                keep_compute(compute)
+            overran = realtime and end > deadline + period
+            if overran:
+                result.overruns += 1
+                bursts.append(end)
+                while bursts and bursts[0] < end - window_ns:
+                    bursts.popleft()
+                if end - last_overrun_log >= 1_000_000_000:
+                    last_overrun_log = end
+                    sink.log("/events", t_ns, EventRecord(
+                        raw.board_time_us * 1e-6, "overrun",
+                        f"tick took {compute / 1e6:.2f} ms, started {late / 1e6:.2f} ms late "
+                        f"({result.overruns} overruns so far)"))
+                if len(bursts) >= self.cfg.overrun_burst:
+                    self._fault(result, f"overrun burst: {len(bursts)} overruns within "
+                                f"{self.cfg.overrun_window_s:g} s", t_ns)
+                    return
+            sink.log("/loop/tick", t_ns, TimingRecord(late * 1e-9, compute * 1e-9,
+                                                      result.overruns))
+            if (max_ticks is not None and result.ticks >= max_ticks) or (
+                    max_hops is not None and result.hops > max_hops):
+                return
+            deadline += period
+            if overran:
+                deadline = max(deadline, clock() + period)
+
+    def _fault(self, result: LoopResult, reason: str, t_ns: int | None) -> None:
+        """Safe state now, then record why (a failing log never hides the fault)."""
+        try:
+            self.backend.write(ValveCommand.safe())
+        except Exception as err:
+            reason += f" (and the safe command failed: {err}; closing the backend retries it)"
+        result.fault = reason
+        kind = "operator" if result.signal is not None else "fault"
+        with contextlib.suppress(Exception):
+            self.sink.log("/events", t_ns or 0, EventRecord((t_ns or 0) * 1e-9, kind, reason))
+
+
+def _wait_until(deadline_ns: int, spin_ns: int, clock) -> None:
+    """Sleep until ``spin_ns`` before the deadline, then spin to it."""
+    remaining = deadline_ns - spin_ns - clock()
+    if remaining > 0:
+        time.sleep(remaining * 1e-9)
+    while clock() < deadline_ns:
+        pass

@@ -1,0 +1,140 @@
+"""Run logs: MCAP files written by a separate process, readable when a run was killed.
+
+Log format
+==========
+
+Every run writes one MCAP file (profile ``""``): JSON messages (message encoding
+``json``) with a JSON Schema (schema encoding ``jsonschema``, draft 2020-12) on every
+channel, the form Foxglove, PlotJuggler and the ``mcap`` CLI take without a plugin.
+
+Topics
+------
+
+========================  =======  ==================  ====================================
+topic                     rate     schema (record)     holds
+========================  =======  ==================  ====================================
+``/sensors/raw``          tick     ``RawSample``       board time (µs), sequence, encoder,
+                                                       string-pot and accelerometer counts,
+                                                       status flags
+``/state``                tick     ``StateRecord``     estimated state and phase (0 flight,
+                                                       1 stance)
+``/command``              tick     ``CommandRecord``   valve commands (V) after the clamps,
+                                                       arm state, stance command ``v_c``
+``/loop``                 1 Hz     ``LoopStatsRecord`` ticks, overruns, lateness and compute
+                                                       time p50/p99/max (µs), dropped records
+``/hop``                  hop      ``HopRecord``       hop index, touchdown time, period,
+                                                       demand, error, ``v_c`` and its terms,
+                                                       gains, saturation
+``/events``               event    ``EventRecord``     ``kind`` (phase, fault, operator,
+                                                       scenario, overrun, warning, info) and
+                                                       one line of ``text``
+``/sim/truth``            tick     ``SimTruth``        sim only: true heights, speeds, foot
+                                                       force, joint angles, cylinder
+                                                       extensions, chamber pressures,
+                                                       ground, belt speed
+========================  =======  ==================  ====================================
+
+The fields of each message are exactly the fields of its record dataclass
+(:mod:`hopper_rt.records`, :class:`drivers.base.RawSample`,
+:class:`drivers.sim.backend.SimTruth`, :class:`~hopper_rt.mcaplog.topics.LoopStatsRecord`)
+with the same names; the unit is the name's suffix (``_s`` seconds, ``_us``
+microseconds, ``_m`` metres, ``_m_s`` m/s, ``_m_s2`` m/s², ``_rad`` radians, ``_rad_s``
+rad/s, ``_v`` volts, ``_v_per_s`` V/s, ``_n`` newtons, ``_n_m`` N/m, ``_n_s_m`` N·s/m,
+``_pa`` pascals, ``_counts`` raw counts; ``v_c`` is volts) and each schema property's
+``description`` says it. Types: ``int`` -> JSON integer (64-bit), ``float`` -> JSON number
+written with the shortest exact decimal (a reader gets back the same double), ``bool`` ->
+JSON boolean, ``str`` -> JSON string of at most 240 bytes of UTF-8 (longer text is cut at a
+character boundary). JSON has no NaN: non-finite floats are written as ``null``, so float
+properties have type ``["number", "null"]`` (``/hop`` ``error_s`` of hop 0 is one).
+
+The loop logs one ``TimingRecord`` per tick on the internal topic ``/loop/tick``; it is
+not in the file: the writer turns it into one ``/loop`` row per second of log time (the
+row's log time is that of the window's last tick; the last row covers what is left).
+
+Times and sequence numbers
+--------------------------
+
+``log_time`` and ``publish_time`` are the same: the nanosecond time stamp the loop gave
+the record (the loop's monotonic clock). A message's ``sequence`` is the record's position
+in the loop's hand-off stream over all topics, ``/loop/tick`` included (modulo 2**32), so
+it orders records of different topics logged with the same time; ``/loop`` rows count from
+0. Records the ring had to drop are counted in ``/loop`` (``dropped``) and at the end
+(``hopper-rt.log``).
+
+Metadata
+--------
+
+- ``hopper-rt``: ``version``, ``driver``, ``seed`` (and whatever else the run adds);
+- ``config``: ``toml``, the resolved configuration; calibration results likewise;
+- ``hopper-rt.log``, written last: ``ended`` (``closed``, ``terminated``,
+  ``parent-died``, ``error``), ``messages``, ``ticks``, ``dropped``,
+  ``dropped_by_topic`` (JSON), ``corrupt``, ``error``. A file without it was cut short;
+- ``hopper-rt.recovered``, added by recovery: ``from``, ``input_complete``, ``problem``,
+  ``messages``, ``bytes_kept``.
+
+The metadata given at the start are written before the first chunk, so they survive any
+kill.
+
+Chunking, compression, crash safety
+-----------------------------------
+
+Messages go in chunks of about 256 KiB at most (before compression), compressed with zstd
+if ``zstandard`` is installed, else lz4, else not at all; chunks carry the CRC32 of their
+content and are followed by their message indexes. The writer closes the open chunk and
+flushes the file to the OS at least every 0.2 s (``flush_interval_s``), so a SIGKILL of the
+loop and the writer together loses at most that plus what the ring buffer held, normally
+a few milliseconds: about 0.2 s in all. If only the loop dies, the
+writer drains the ring and finishes the file normally. On close the file gets its summary
+(schemas, channels, statistics, chunk and metadata indexes): a complete, indexed MCAP.
+
+Recovery
+--------
+
+A file cut short has no summary. :func:`recover` (``hopper-rt log recover``) reads it
+record by record up to the first incomplete or damaged one (each chunk checked against its
+CRC before any of its messages is kept) and writes every message of the complete chunks,
+with all schemas, channels and metadata, to a new complete, indexed file.
+:func:`log_info` and :func:`read_messages` read cut files directly too, flagging them
+``complete=False``.
+
+How it runs
+===========
+
+:class:`LogWriter` (in the loop's process) packs each record with :mod:`struct` into a
+single-producer single-consumer ring in shared memory (:mod:`~hopper_rt.mcaplog.ring`)
+and returns: it never blocks, and drops (and counts) records when the ring is full. The
+writer process (:mod:`~hopper_rt.mcaplog.sink`) decodes them, encodes JSON with
+:mod:`orjson` and writes the file with :mod:`mcap`.
+"""
+
+from hopper_rt.mcaplog.errors import LogError, TruncatedLogError
+from hopper_rt.mcaplog.info import LogInfo, LogMessages, log_info, read_messages
+from hopper_rt.mcaplog.recover import RecoverReport, recover
+from hopper_rt.mcaplog.topics import (
+    TOPICS,
+    Layout,
+    LoopStatsRecord,
+    Topic,
+    layout_of,
+    run_topics,
+)
+from hopper_rt.mcaplog.writer import LogStats, LogWriter
+
+__all__ = [
+    "TOPICS",
+    "Layout",
+    "LogError",
+    "LogInfo",
+    "LogMessages",
+    "LogStats",
+    "LogWriter",
+    "LoopStatsRecord",
+    "RecoverReport",
+    "Topic",
+    "TruncatedLogError",
+    "layout_of",
+    "log_info",
+    "read_messages",
+    "recover",
+    "run_topics",
+]

@@ -1,0 +1,262 @@
+"""What a log holds (:func:`log_info`) and its messages as dicts (:func:`read_messages`).
+
+Both work on complete files (through the summary and the chunk indexes) and on files cut
+short by a kill (a linear scan up to the last complete chunk, flagged ``complete=False``).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+
+import orjson
+from mcap.records import Channel, Message, Metadata, Schema
+
+from hopper_rt.mcaplog.errors import LogError, TruncatedLogError
+from hopper_rt.mcaplog.scan import Scan, open_log, read_summary, scan_messages
+from hopper_rt.mcaplog.sink import END_METADATA
+from hopper_rt.mcaplog.topics import EVENTS, HOP
+
+RUN_METADATA = "hopper-rt"  #: metadata record with the run's version, driver and seed
+
+
+@dataclass(frozen=True)
+class LogInfo:
+    """A summary of one log.
+
+    Attributes
+    ----------
+    path : str
+        The file.
+    complete : bool
+        It ends with its summary and index (False: cut short, e.g. by a kill).
+    problem : str or None
+        Why reading stopped early, one line (None when complete).
+    topics : dict of str to int
+        Messages per topic.
+    start_ns, end_ns : int or None
+        First and last log time (None without messages).
+    hops : int
+        ``/hop`` messages.
+    faults : list of (int, str)
+        ``/events`` of kind ``"fault"``: log time, text.
+    metadata : dict of str to dict of str to str
+        The metadata records by name.
+    bytes : int
+        File size.
+    """
+
+    path: str
+    complete: bool
+    problem: str | None
+    topics: dict[str, int]
+    start_ns: int | None
+    end_ns: int | None
+    hops: int
+    faults: list[tuple[int, str]] = field(default_factory=list)
+    metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    bytes: int = 0
+
+    @property
+    def duration_s(self) -> float:
+        """From the first to the last log time."""
+        if self.start_ns is None or self.end_ns is None:
+            return 0.0
+        return (self.end_ns - self.start_ns) * 1e-9
+
+    @property
+    def messages(self) -> int:
+        """All messages."""
+        return sum(self.topics.values())
+
+    def _run(self, key: str) -> str | None:
+        return self.metadata.get(RUN_METADATA, {}).get(key)
+
+    @property
+    def version(self) -> str | None:
+        """``hopper-rt`` metadata: software version."""
+        return self._run("version")
+
+    @property
+    def driver(self) -> str | None:
+        """``hopper-rt`` metadata: the driver (backend) of the run."""
+        return self._run("driver")
+
+    @property
+    def seed(self) -> str | None:
+        """``hopper-rt`` metadata: the sim seed."""
+        return self._run("seed")
+
+    @property
+    def ended(self) -> str | None:
+        """How the writer ended the file (``closed``, ``parent-died``, ...); None if it
+        never did (killed)."""
+        return self.metadata.get(END_METADATA, {}).get("ended")
+
+
+def log_info(path: str | os.PathLike) -> LogInfo:
+    """Topics, counts, times, hops, faults and metadata of a log, complete or not.
+
+    Raises
+    ------
+    LogError
+        Not a readable MCAP file (one line).
+    """
+    name = os.fspath(path)
+    with open_log(name) as f:
+        size = os.fstat(f.fileno()).st_size
+        found = read_summary(f)
+        if found is not None:
+            reader, summary = found
+            stats = summary.statistics
+            topics: dict[str, int] = {}
+            for cid, channel in summary.channels.items():
+                count = stats.channel_message_counts.get(cid, 0)
+                topics[channel.topic] = topics.get(channel.topic, 0) + count
+            metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+            faults = []
+            if EVENTS.name in topics:
+                for _, _, message in reader.iter_messages(topics=[EVENTS.name]):
+                    _add_fault(faults, message)
+            has = stats.message_count > 0
+            return LogInfo(name, True, None, topics,
+                           stats.message_start_time if has else None,
+                           stats.message_end_time if has else None,
+                           topics.get(HOP.name, 0), faults, metadata, size)
+    scan = Scan(name)
+    topics, metadata, faults, channels = {}, {}, [], {}
+    start = end = None
+    for record in scan.records():
+        if isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is None:
+                continue
+            topics[channel.topic] = topics.get(channel.topic, 0) + 1
+            t = record.log_time
+            start = t if start is None or t < start else start
+            end = t if end is None or t > end else end
+            if channel.topic == EVENTS.name:
+                _add_fault(faults, record)
+        elif isinstance(record, Channel):
+            channels.setdefault(record.id, record)
+            topics.setdefault(record.topic, 0)
+        elif isinstance(record, Metadata):
+            metadata[record.name] = dict(record.metadata)
+    return LogInfo(name, scan.complete, scan.problem, topics, start, end,
+                   topics.get(HOP.name, 0), faults, metadata, scan.size)
+
+
+def _add_fault(faults: list, message: Message) -> None:
+    try:
+        event = orjson.loads(message.data)
+    except orjson.JSONDecodeError:
+        return
+    if event.get("kind") == "fault":
+        faults.append((message.log_time, str(event.get("text", ""))))
+
+
+class LogMessages:
+    """The messages of a log as ``(topic, log_time_ns, dict)``; see :func:`read_messages`.
+
+    Attributes
+    ----------
+    path : str
+        The file.
+    complete : bool
+        The file is complete; messages come in log-time order through its index.
+    problem : str or None
+        For a file cut short: why the stream stopped (set once iteration reaches it).
+    """
+
+    def __init__(self, path: str | os.PathLike, topics: Iterable[str] | None, strict: bool):
+        self.path = os.fspath(path)
+        self.topics = None if topics is None else set(topics)
+        self.strict = strict
+        with open_log(self.path) as f:
+            self.complete = read_summary(f) is not None
+        self.problem: str | None = None
+
+    def __iter__(self) -> Iterator[tuple[str, int, dict]]:
+        decoders: dict[int, _Decoder] = {}
+        if self.complete:
+            with open_log(self.path) as f:
+                found = read_summary(f)
+                if found is None:
+                    raise LogError(f"{self.path}: changed while being read")
+                reader, _ = found
+                topics = None if self.topics is None else sorted(self.topics)
+                for schema, channel, message in reader.iter_messages(topics=topics):
+                    yield self._decode(decoders, channel, schema, message)
+            return
+        scan = Scan(self.path)
+        for channel, schema, message in scan_messages(scan):
+            if self.topics is None or channel.topic in self.topics:
+                yield self._decode(decoders, channel, schema, message)
+        self.problem = scan.problem
+        if self.strict and self.problem:
+            raise TruncatedLogError(f"{self.problem}; recover it with `hopper-rt log recover`")
+
+    def _decode(self, decoders: dict, channel: Channel, schema: Schema | None,
+                message: Message) -> tuple[str, int, dict]:
+        decoder = decoders.get(channel.id)
+        if decoder is None:
+            if channel.message_encoding != "json":
+                raise LogError(f"{self.path}: {channel.topic} is encoded as "
+                               f"{channel.message_encoding!r}, not JSON")
+            decoder = decoders[channel.id] = _Decoder(schema)
+        return channel.topic, message.log_time, decoder(message.data)
+
+
+class _Decoder:
+    """JSON -> dict; ``null`` back to NaN in the float fields (``["number", "null"]``)."""
+
+    def __init__(self, schema: Schema | None):
+        self.nan_fields: list[str] = []
+        if schema is not None and schema.encoding == "jsonschema":
+            try:
+                props = orjson.loads(schema.data).get("properties", {})
+            except (orjson.JSONDecodeError, AttributeError):
+                props = {}
+            for name, prop in props.items():
+                kind = prop.get("type") if isinstance(prop, dict) else None
+                if isinstance(kind, list) and "number" in kind and "null" in kind:
+                    self.nan_fields.append(name)
+
+    def __call__(self, data: bytes) -> dict:
+        message = orjson.loads(data)
+        for name in self.nan_fields:
+            if name in message and message[name] is None:
+                message[name] = math.nan
+        return message
+
+
+def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None, *,
+                  strict: bool = False) -> LogMessages:
+    """The messages of a log, for replay and plotting.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The log.
+    topics : iterable of str, optional
+        Only these topics (default all).
+    strict : bool
+        Raise :class:`TruncatedLogError` at the end of a file cut short, instead of only
+        setting :attr:`LogMessages.problem`.
+
+    Returns
+    -------
+    LogMessages
+        Iterable of ``(topic, log_time_ns, dict)``: in log-time order through the index
+        when the file is complete (``.complete``), else in file order up to the last
+        complete chunk (``.complete`` False, ``.problem`` set when the end is reached).
+        Non-finite floats (written as ``null``) come back as NaN.
+
+    Raises
+    ------
+    LogError
+        Not a readable MCAP file (one line), or a channel that is not JSON.
+    """
+    return LogMessages(path, topics, strict)

@@ -1,0 +1,179 @@
+"""Opening logs and reading them robustly, complete or cut short.
+
+:func:`open_log` checks that a path is an MCAP file at all (one-line :class:`LogError`
+otherwise); :func:`read_summary` gives the summary of a complete file; :class:`Scan` reads
+any file record by record in file order and stops cleanly at the first record that is cut
+short or damaged, saying where and why in one line. Chunks are checked whole (their CRC,
+which the writer always sets) before any of their messages is handed out, so a truncated
+file yields exactly the messages of its complete chunks.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from typing import BinaryIO
+
+from mcap.exceptions import EndOfFile
+from mcap.reader import McapReader, make_reader
+from mcap.records import (
+    Attachment,
+    Channel,
+    Chunk,
+    DataEnd,
+    Footer,
+    Header,
+    McapRecord,
+    Message,
+    Metadata,
+    Schema,
+)
+from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.summary import Summary
+
+from hopper_rt.mcaplog.errors import LogError, one_line
+
+MAGIC = b"\x89MCAP0\r\n"
+_FOOTER_BYTES = 1 + 8 + 20  # opcode, length, summary start, summary offset start, crc
+_FOOTER_OPCODE = 0x02
+
+
+def open_log(path: str | os.PathLike) -> BinaryIO:
+    """``path`` opened for reading, after checking it starts like an MCAP file.
+
+    Raises
+    ------
+    LogError
+        The file cannot be read, is empty, or is not an MCAP file.
+    """
+    name = os.fspath(path)
+    try:
+        f = open(name, "rb")  # noqa: SIM115 - returned to the caller
+        size = os.fstat(f.fileno()).st_size
+    except IsADirectoryError:
+        raise LogError(f"{name}: is a directory, not an MCAP log") from None
+    except OSError as err:
+        raise LogError(f"{name}: cannot read: {err.strerror}") from err
+    head = f.read(len(MAGIC))
+    if size == 0:
+        f.close()
+        raise LogError(f"{name}: empty file, not an MCAP log")
+    if head != MAGIC:
+        f.close()
+        if MAGIC.startswith(head):
+            raise LogError(f"{name}: only {size} bytes, cut short before the MCAP header")
+        raise LogError(f"{name}: not an MCAP file (it does not start with the MCAP magic)")
+    f.seek(0)
+    return f
+
+
+def read_summary(f: BinaryIO) -> tuple[McapReader, Summary] | None:
+    """Reader and summary of a complete, indexed file; None if it is cut short or has no
+    summary (then use :class:`Scan`)."""
+    size = os.fstat(f.fileno()).st_size
+    if size < 2 * len(MAGIC) + _FOOTER_BYTES:
+        return None
+    f.seek(size - len(MAGIC))
+    if f.read(len(MAGIC)) != MAGIC:
+        return None
+    f.seek(size - len(MAGIC) - _FOOTER_BYTES)
+    if f.read(1) != bytes([_FOOTER_OPCODE]):
+        return None
+    try:
+        f.seek(0)
+        reader = make_reader(f)
+        summary = reader.get_summary()
+    except Exception:  # any damage in the summary: fall back to a scan
+        return None
+    if summary is None or summary.statistics is None:
+        return None
+    return reader, summary
+
+
+class Scan:
+    """The records of a log in file order, up to the first damaged one.
+
+    Iterate :meth:`records` (Header, Schema, Channel, Message, Metadata, Attachment; the
+    summary section and the indexes are left out, they only repeat the data). Afterwards
+    :attr:`complete` says whether the file ended properly and :attr:`problem` says, in one
+    line, why reading stopped early.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The log.
+    """
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = os.fspath(path)
+        self.complete = False
+        self.problem: str | None = None
+        self.good_bytes = 0  # the end of the last complete record read
+        self.size = 0
+        self.chunks = 0
+
+    def records(self) -> Iterator[McapRecord]:
+        """The records (see the class docstring). Raises LogError only for a file that is
+        not an MCAP log at all (:func:`open_log`)."""
+        with open_log(self.path) as f:
+            self.size = os.fstat(f.fileno()).st_size
+            yield from self._records(f)
+
+    def _records(self, f: BinaryIO) -> Iterator[McapRecord]:
+        it = iter(StreamReader(f, emit_chunks=True, record_size_limit=max(self.size, 1))
+                  .records)
+        in_summary = footer = False
+        while True:
+            pos = f.tell()
+            try:
+                record = next(it)
+            except StopIteration:
+                self.complete = footer
+                return
+            except Exception as err:  # EndOfFile, struct.error from a short read, ...
+                if pos >= self.size:
+                    self._stop(f"ends at byte {pos} without its summary (the run was killed?)")
+                elif isinstance(err, EndOfFile) or f.tell() >= self.size:
+                    self._stop(f"the record at byte {pos} of {self.size} is cut short "
+                               "(the run was killed?)")
+                else:
+                    self._stop(f"the record at byte {pos} of {self.size} is damaged "
+                               f"({type(err).__name__}: {err})")
+                return
+            if isinstance(record, Chunk):
+                try:
+                    inner = breakup_chunk(record, validate_crc=True)
+                except Exception as err:
+                    self._stop(f"the chunk at byte {pos} of {self.size} is damaged "
+                               f"({type(err).__name__}: {err})")
+                    return
+                self.chunks += 1
+                self.good_bytes = f.tell()
+                yield from inner
+                continue
+            self.good_bytes = f.tell()
+            if isinstance(record, DataEnd):
+                in_summary = True
+            elif isinstance(record, Footer):
+                footer = True
+            elif isinstance(record, Header | Metadata | Attachment | Message) or (
+                    isinstance(record, Schema | Channel) and not in_summary):
+                yield record
+
+    def _stop(self, what: str) -> None:
+        self.problem = one_line(f"{self.path}: {what}")
+
+
+def scan_messages(scan: Scan) -> Iterator[tuple[Channel, Schema | None, Message]]:
+    """``(channel, schema, message)`` of every message a :class:`Scan` yields."""
+    schemas: dict[int, Schema] = {}
+    channels: dict[int, Channel] = {}
+    for record in scan.records():
+        if isinstance(record, Message):
+            channel = channels.get(record.channel_id)
+            if channel is not None:
+                yield channel, schemas.get(channel.schema_id), record
+        elif isinstance(record, Channel):
+            channels.setdefault(record.id, record)
+        elif isinstance(record, Schema):
+            schemas.setdefault(record.id, record)

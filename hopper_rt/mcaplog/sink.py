@@ -1,0 +1,331 @@
+"""The writer process: ring buffer in, MCAP file out.
+
+:func:`writer_main` is the process's entry point (started by
+:class:`~hopper_rt.mcaplog.writer.LogWriter`; importable, so ``spawn`` and ``forkserver``
+work). It drains the ring, decodes each record to a dict, encodes it as JSON with
+:mod:`orjson` and writes it with :class:`mcap.writer.Writer`; it turns the loop's per-tick
+``/loop/tick`` timings into the 1 Hz ``/loop`` rows, and can print each ``/hop`` as a
+table row so the loop never touches the terminal.
+
+Crash safety: every ``flush_interval_s`` the open chunk is closed and written and the file
+flushed to the OS (``mcap.writer.Writer.flush()``, public in mcap >= 1.6: it finalizes the
+chunk in progress, writes it with its message indexes and flushes the stream). A SIGKILL of
+both processes therefore loses at most the last interval plus what the ring still held.
+If the parent dies without closing the log, the writer notices (its parent pid changes, or
+the control pipe reaches end of file), drains the ring and finishes the file cleanly.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import struct
+import sys
+import time
+from dataclasses import dataclass
+
+import orjson
+from mcap.writer import CompressionType, Writer
+
+from hopper_rt.mcaplog.errors import LogError, one_line
+from hopper_rt.mcaplog.loopstats import LoopStats
+from hopper_rt.mcaplog.ring import SLOT_HEADER_BYTES, Ring
+from hopper_rt.mcaplog.topics import LOOP, LOOP_TICK, Layout, decode_str
+
+END_METADATA = "hopper-rt.log"  #: name of the metadata record the writer adds at the end
+HOP_TOPIC = "/hop"
+_POLL_S = 0.002  # idle sleep between ring polls
+_BATCH = 4096
+_DRAIN_S = 10.0  # at most this long to drain the ring at the end
+# Writer.flush() (close the open chunk, write it, flush the stream) is public since mcap 1.6.
+_HAS_FLUSH = callable(getattr(Writer, "flush", None))
+
+
+@dataclass(frozen=True)
+class WriterJob:
+    """Everything the writer process needs, as plain picklable data.
+
+    ``topics[i]`` is ``(name, layout, internal)`` of topic id ``i``.
+    """
+
+    path: str
+    ring_name: str
+    topics: tuple[tuple[str, Layout, bool], ...]
+    metadata: dict[str, dict[str, str]]
+    chunk_size: int
+    compression: str
+    flush_interval_s: float
+    fsync: bool
+    print_hops: bool
+    parent_pid: int  # the LogWriter's process (for diagnostics)
+    library: str
+
+
+def compression_type(name: str) -> CompressionType:
+    """``"auto"`` (zstd, else lz4, else none), ``"zstd"``, ``"lz4"`` or ``"none"``."""
+    available = {"none": CompressionType.NONE}
+    with contextlib.suppress(ImportError):
+        import lz4.frame  # noqa: F401
+
+        available["lz4"] = CompressionType.LZ4
+    with contextlib.suppress(ImportError):
+        import zstandard  # noqa: F401
+
+        available["zstd"] = CompressionType.ZSTD
+    if name == "auto":
+        return available.get("zstd") or available.get("lz4") or CompressionType.NONE
+    if name not in ("zstd", "lz4", "none"):
+        raise LogError(f"unknown log compression {name!r}; known: auto, zstd, lz4, none")
+    if name not in available:
+        raise LogError(f"log compression {name!r} needs a package that is not installed")
+    return available[name]
+
+
+class Sink:
+    """The MCAP side of the writer process: channels, messages, ``/loop`` rows, the end.
+
+    Raises
+    ------
+    LogError
+        The file cannot be created.
+    """
+
+    def __init__(self, job: WriterJob, ring: Ring):
+        self.job = job
+        self.ring = ring
+        try:
+            self.file = open(job.path, "wb")  # noqa: SIM115 - closed in finish()
+        except OSError as err:
+            raise LogError(f"cannot write the log {job.path}: {err.strerror}") from err
+        self.mcap = Writer(self.file, chunk_size=job.chunk_size,
+                           compression=compression_type(job.compression))
+        self.mcap.start(profile="", library=job.library)
+        n = len(job.topics)
+        self.names = [layout.fields for _, layout, _ in job.topics]
+        self.strs = [layout.str_indices for _, layout, _ in job.topics]
+        self.unpack = [struct.Struct(layout.fmt).unpack_from for _, layout, _ in job.topics]
+        self.channel: list[int | None] = [None] * n
+        self.counts = [0] * n
+        for tid, (name, layout, internal) in enumerate(job.topics):
+            if internal:
+                continue
+            schema_id = self.mcap.register_schema(name=layout.title, encoding="jsonschema",
+                                                  data=layout.schema)
+            self.channel[tid] = self.mcap.register_channel(topic=name, message_encoding="json",
+                                                           schema_id=schema_id)
+        ids = {name: tid for tid, (name, _, _) in enumerate(job.topics)}
+        self.tick_id = ids.get(LOOP_TICK.name, -1)
+        self.loop_id = ids.get(LOOP.name, -1)
+        self.hop_id = ids.get(HOP_TOPIC, -1) if job.print_hops else -1
+        self.loop_stats = LoopStats(ring.dropped_total)
+        self.loop_rows = 0
+        self.ticks = 0
+        self.clamped_times = 0
+        for name, data in job.metadata.items():
+            self.mcap.add_metadata(name, data)
+        self.file.flush()
+        self._hop_header = False
+
+    # per record ---------------------------------------------------------------------------
+    def handle(self, topic_id: int, stamp: int, log_time_ns: int, slot: bytes) -> None:
+        """One record from the ring (see :meth:`Ring.consume`)."""
+        values = self.unpack[topic_id](slot, SLOT_HEADER_BYTES)
+        if topic_id == self.tick_id:
+            self.ticks += 1
+            row = self.loop_stats.add(log_time_ns, *values)
+            if row is not None:
+                self._write_loop_row(row)
+            return
+        if self.channel[topic_id] is None:
+            return
+        self.write(topic_id, log_time_ns, values, stamp - 1)
+        if topic_id == self.hop_id:
+            self.print_hop(dict(zip(self.names[topic_id], values, strict=True)))
+
+    def write(self, topic_id: int, log_time_ns: int, values: tuple, sequence: int) -> None:
+        """Write one message (``values`` in field order, ``str`` fields still bytes)."""
+        names = self.names[topic_id]
+        message = dict(zip(names, values, strict=True))
+        for i in self.strs[topic_id]:
+            message[names[i]] = decode_str(values[i])
+        if log_time_ns < 0:  # MCAP times are unsigned
+            log_time_ns = 0
+            self.clamped_times += 1
+        self.mcap.add_message(channel_id=self.channel[topic_id], log_time=log_time_ns,
+                              data=orjson.dumps(message), publish_time=log_time_ns,
+                              sequence=sequence & 0xFFFFFFFF)
+        self.counts[topic_id] += 1
+
+    def _write_loop_row(self, row: tuple[int, tuple]) -> None:
+        if self.loop_id >= 0:
+            self.write(self.loop_id, row[0], row[1], self.loop_rows)
+            self.loop_rows += 1
+
+    def print_hop(self, hop: dict) -> None:
+        """One ``/hop`` as a table row on stdout (the header before the first)."""
+        if not self._hop_header:
+            print(f"{'hop':>6} {'period s':>9} {'demand s':>9} {'error ms':>9} {'V_c V':>7} "
+                  f"{'saturated':>9}", flush=False)
+            self._hop_header = True
+        print(f"{hop['hop']:>6d} {hop['period_s']:>9.4f} {hop['demand_s']:>9.4f} "
+              f"{hop['error_s'] * 1e3:>9.2f} {hop['v_c']:>7.3f} "
+              f"{'yes' if hop['saturated'] else 'no':>9}", flush=True)
+
+    # over time ------------------------------------------------------------------------
+    def flush(self) -> None:
+        """Close the open chunk, write it and flush the file to the OS (and to disk if
+        ``fsync``)."""
+        if _HAS_FLUSH:
+            self.mcap.flush()
+        else:  # mcap < 1.6: the same steps through the private chunk finalizer
+            self.mcap._Writer__finalize_chunk()
+            self.file.flush()
+        if self.job.fsync:
+            os.fsync(self.file.fileno())
+
+    def finish(self, ended: str, error: str | None) -> dict:
+        """Write the last ``/loop`` row, the end metadata and the summary; close the file.
+
+        Returns the run's stats as a plain dict (see :class:`LogStats`).
+        """
+        row = self.loop_stats.flush()
+        if row is not None:
+            self._write_loop_row(row)
+        names = [name for name, _, _ in self.job.topics]
+        dropped_by = dict(zip(names, self.ring.dropped_by_topic(len(names)), strict=True))
+        dropped_by = {k: v for k, v in dropped_by.items() if v}
+        messages = {name: self.counts[tid] for tid, name in enumerate(names)
+                    if self.channel[tid] is not None}
+        stats = {
+            "path": self.job.path,
+            "messages": messages,
+            "ticks": self.ticks,
+            "dropped": self.ring.dropped_total(),
+            "dropped_by_topic": dropped_by,
+            "corrupt": self.ring.corrupt,
+            "ended": ended,
+            "error": error,
+        }
+        self.mcap.add_metadata(END_METADATA, {
+            "ended": ended,
+            "messages": str(sum(messages.values())),
+            "ticks": str(self.ticks),
+            "dropped": str(stats["dropped"]),
+            "dropped_by_topic": orjson.dumps(dropped_by).decode(),
+            "corrupt": str(self.ring.corrupt),
+            "error": error or "",
+        })
+        self.mcap.finish()
+        self.file.flush()
+        with contextlib.suppress(OSError):
+            os.fsync(self.file.fileno())
+        self.file.close()
+        stats["bytes"] = os.path.getsize(self.job.path)
+        return stats
+
+
+# --- the process ----------------------------------------------------------------------
+
+
+class _Flags:
+    terminate = False
+    ppid = 0
+
+
+def _settle(flags: _Flags) -> None:
+    """Signals and scheduling of the writer process.
+
+    Ctrl-C reaches the whole foreground process group: the writer ignores SIGINT and lets
+    the loop decide (it closes the log). SIGTERM drains and finishes the file. A real-time
+    policy inherited from the loop is dropped: the writer must never compete with it.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def on_term(signum, frame):
+        flags.terminate = True
+
+    signal.signal(signal.SIGTERM, on_term)
+    if hasattr(os, "sched_getscheduler"):
+        with contextlib.suppress(OSError):
+            if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
+                os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+
+
+def writer_main(job: WriterJob, conn) -> None:
+    """Entry point of the writer process (``conn``: its end of the control pipe)."""
+    flags = _Flags()
+    flags.ppid = os.getppid()  # the LogWriter's process (spawn) or the fork server
+    _settle(flags)
+    try:
+        ring = Ring.attach(job.ring_name)
+    except LogError as err:
+        conn.send(("error", str(err)))
+        return
+    try:
+        sink = Sink(job, ring)
+    except Exception as err:  # report at start(), in one line
+        text = str(err) if isinstance(err, LogError) else f"{job.path}: {type(err).__name__}: {err}"
+        conn.send(("error", one_line(text)))
+        ring.close()
+        return
+    conn.send(("ready", None))
+    ended, error = "closed", None
+    try:
+        ended = _run(job, ring, sink, conn, flags)
+    except Exception as err:  # keep what was written: finish the file below
+        ended, error = "error", one_line(f"{type(err).__name__}: {err}")
+    try:
+        stats = sink.finish(ended, error)
+    except Exception as err:
+        stats = {"path": job.path, "ended": "error",
+                 "error": one_line(f"finishing the file: {type(err).__name__}: {err}")}
+    if ended == "parent-died":
+        ring.close(unlink=True)  # nobody else will
+    else:
+        ring.close()
+        with contextlib.suppress(OSError):
+            conn.send(("done", stats))
+    sys.stdout.flush()
+
+
+def _run(job: WriterJob, ring: Ring, sink: Sink, conn, flags: _Flags) -> str:
+    """Poll the ring until told to stop; returns why it stopped."""
+    interval = job.flush_interval_s
+    next_flush = time.monotonic() + interval
+    while True:
+        n = ring.consume(sink.handle, _BATCH)
+        now = time.monotonic()
+        if now >= next_flush:
+            sink.flush()
+            next_flush = now + interval
+        if n == _BATCH:
+            continue  # more is waiting
+        reason = _stop_reason(job, conn, flags)
+        if reason is not None:
+            _drain(ring, sink)
+            return reason
+        if n == 0:
+            time.sleep(_POLL_S)
+
+
+def _stop_reason(job: WriterJob, conn, flags: _Flags) -> str | None:
+    try:
+        if conn.poll():
+            message = conn.recv()
+            if message == "close":
+                return "closed"
+    except (EOFError, OSError):
+        return "parent-died"  # the parent's end of the pipe is gone
+    if flags.terminate:
+        return "terminated"
+    if os.getppid() != flags.ppid:  # reparented: the parent (or the fork server) is gone
+        return "parent-died"
+    return None
+
+
+def _drain(ring: Ring, sink: Sink) -> None:
+    deadline = time.monotonic() + _DRAIN_S
+    while ring.pending() > 0 and time.monotonic() < deadline:
+        if ring.consume(sink.handle, _BATCH) == 0:
+            time.sleep(0.001)

@@ -1,0 +1,335 @@
+"""The log topics and what is derived from a record dataclass: binary layout, JSON Schema.
+
+A topic is a name and a record dataclass (:class:`Topic`). Everything else comes from the
+dataclass, in one place (:func:`layout_of`), so a field added to a record shows up in the
+ring buffer, the file and its schema at once:
+
+- the binary layout the control loop packs into the shared-memory ring: little-endian
+  :mod:`struct`, ``int`` -> ``q`` (int64), ``float`` -> ``d`` (float64), ``bool`` -> ``?``,
+  ``str`` -> a fixed 240-byte UTF-8 field (:data:`STR_BYTES`), cut at a character boundary
+  and NUL-padded;
+- the JSON Schema (draft 2020-12) of the topic's MCAP channel: an object whose properties
+  are the fields, all required, no others; ``title`` the record's class name; each
+  property's ``description`` is the record docstring's text for it plus the unit read from
+  the field name's suffix (:func:`unit_of`).
+
+Floats may be NaN (``HopRecord.error_s`` of hop 0): JSON has no NaN, so non-finite floats
+are written as ``null`` and their schema type is ``["number", "null"]``;
+:func:`~hopper_rt.mcaplog.info.read_messages` turns them back into NaN.
+
+The record types are imported lazily where they pull in heavy modules: ``/sim/truth``'s
+:class:`~drivers.sim.backend.SimTruth` lives next to MuJoCo, which neither the loop on the
+real rig nor the writer process needs (the writer receives plain :class:`Layout` data).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import importlib
+import inspect
+import re
+import struct
+import typing
+from dataclasses import dataclass
+
+import orjson
+
+from drivers.base import RawSample
+from hopper_rt.mcaplog.errors import LogError
+from hopper_rt.records import CommandRecord, EventRecord, HopRecord, StateRecord, TimingRecord
+
+STR_BYTES = 240  #: bytes of a ``str`` field in the binary layout (UTF-8, NUL-padded)
+JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+
+_STRUCT_CODES = {int: "q", float: "d", bool: "?", str: f"{STR_BYTES}s"}
+_KINDS = {int: "int", float: "float", bool: "bool", str: "str"}
+_JSON_TYPES = {"int": "integer", "float": ["number", "null"], "bool": "boolean",
+               "str": "string"}
+
+# Field-name suffix -> unit, longest first (the project's convention: units in the names).
+_UNIT_SUFFIXES = (
+    ("_n_s_m", "N·s/m"), ("_m3_s", "m³/s"), ("_rad_s2", "rad/s²"), ("_m_s2", "m/s²"),
+    ("_v_per_s", "V/s"), ("_rad_s", "rad/s"), ("_m_s", "m/s"), ("_n_m", "N/m"),
+    ("_counts", "counts"), ("_rad", "rad"), ("_deg", "deg"), ("_hz", "Hz"), ("_pa", "Pa"),
+    ("_us", "µs"), ("_ns", "ns"), ("_ms", "ms"), ("_s", "s"), ("_m", "m"), ("_n", "N"),
+    ("_v", "V"),
+)
+# The few names whose unit is not in a suffix.
+_UNIT_NAMES = {"v_c": "V"}
+
+
+def unit_of(field_name: str) -> str | None:
+    """The unit a field name carries (``hip_speed_m_s`` -> ``"m/s"``), or None."""
+    if field_name in _UNIT_NAMES:
+        return _UNIT_NAMES[field_name]
+    for suffix, unit in _UNIT_SUFFIXES:
+        if field_name.endswith(suffix) and len(field_name) > len(suffix):
+            return unit
+    return None
+
+
+@dataclass(frozen=True, slots=True)
+class LoopStatsRecord:
+    """Loop timing over one window of about a second (``/loop``), computed by the writer
+    process from the loop's per-tick :class:`~hopper_rt.records.TimingRecord`.
+
+    Attributes
+    ----------
+    ticks : int
+        Ticks in the window.
+    window_s : float
+        From the window's first tick to its last (log time).
+    overruns : int
+        Overruns counted during the window.
+    overruns_total : int
+        Overruns counted since the start.
+    lateness_p50_us, lateness_p99_us, lateness_max_us : float
+        Median, 99th percentile and maximum of the ticks' lateness (start of the tick's
+        work after its deadline).
+    compute_p50_us, compute_p99_us, compute_max_us : float
+        The same for the ticks' compute time (read, control, write, log hand-off).
+    dropped : int
+        Log records the ring buffer dropped (full) during the window.
+    dropped_total : int
+        Log records dropped since the start.
+    """
+
+    ticks: int
+    window_s: float
+    overruns: int
+    overruns_total: int
+    lateness_p50_us: float
+    lateness_p99_us: float
+    lateness_max_us: float
+    compute_p50_us: float
+    compute_p99_us: float
+    compute_max_us: float
+    dropped: int
+    dropped_total: int
+
+
+@dataclass(frozen=True, slots=True)
+class Layout:
+    """What the ring and the writer need to know of a record type: plain, picklable data.
+
+    Attributes
+    ----------
+    title : str
+        The record's class name (the schema's name and title).
+    fields : tuple of str
+        Field names, in order.
+    kinds : tuple of str
+        ``"int"``, ``"float"``, ``"bool"`` or ``"str"`` per field.
+    fmt : str
+        The :mod:`struct` format of the payload (little-endian, no padding).
+    size : int
+        Payload bytes.
+    schema : bytes
+        The JSON Schema, serialized.
+    """
+
+    title: str
+    fields: tuple[str, ...]
+    kinds: tuple[str, ...]
+    fmt: str
+    size: int
+    schema: bytes
+
+    @property
+    def str_indices(self) -> tuple[int, ...]:
+        """Positions of the ``str`` fields."""
+        return tuple(i for i, k in enumerate(self.kinds) if k == "str")
+
+
+@dataclass(frozen=True, slots=True)
+class Topic:
+    """One log topic: its name and the record dataclass its messages hold.
+
+    Parameters
+    ----------
+    name : str
+        The MCAP topic, e.g. ``"/state"``.
+    record_type : type or str
+        A frozen dataclass of ``int``/``float``/``bool``/``str`` fields, or
+        ``"module:Class"`` naming one (imported on first use).
+    rate : str
+        How often it is written: ``"tick"``, ``"hop"``, ``"1 Hz"``, ``"event"``.
+    optional : bool
+        Not every run has it (``/sim/truth``: sim only).
+    internal : bool
+        Handed to the writer process but not written to the file (``/loop/tick``: the
+        writer turns it into the 1 Hz ``/loop`` statistics).
+    """
+
+    name: str
+    record_type: type | str
+    rate: str = "tick"
+    optional: bool = False
+    internal: bool = False
+
+    @property
+    def record_class(self) -> type:
+        """The record dataclass (imported now if it was given by name)."""
+        if isinstance(self.record_type, type):
+            return self.record_type
+        return _import_class(self.record_type, self.name)
+
+    @property
+    def layout(self) -> Layout:
+        """The derived binary layout and JSON Schema (see the module docstring)."""
+        return layout_of(self.record_class)
+
+    def json_schema(self) -> dict:
+        """The JSON Schema of the topic's messages."""
+        return orjson.loads(self.layout.schema)
+
+
+def _import_class(target: str, topic: str) -> type:
+    module_name, _, class_name = target.partition(":")
+    try:
+        cls = getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError) as err:
+        raise LogError(f"topic {topic}: cannot import its record type {target} ({err})") from err
+    return cls
+
+
+@functools.cache
+def layout_of(cls: type) -> Layout:
+    """Binary layout and JSON Schema of a record dataclass (cached per class).
+
+    Raises
+    ------
+    LogError
+        ``cls`` is not a dataclass, or a field is not ``int``, ``float``, ``bool`` or ``str``.
+    """
+    if not dataclasses.is_dataclass(cls):
+        raise LogError(f"{cls!r} is not a dataclass; log records are dataclasses")
+    hints = typing.get_type_hints(cls)
+    names, kinds, codes = [], [], []
+    for f in dataclasses.fields(cls):
+        tp = hints.get(f.name)
+        if tp not in _KINDS:
+            raise LogError(
+                f"{cls.__name__}.{f.name} is {tp!r}; log record fields are int, float, bool "
+                "or str"
+            )
+        names.append(f.name)
+        kinds.append(_KINDS[tp])
+        codes.append(_STRUCT_CODES[tp])
+    fmt = "<" + "".join(codes)
+    schema = json_schema_of(cls.__name__, cls.__doc__ or "", names, kinds)
+    return Layout(cls.__name__, tuple(names), tuple(kinds), fmt, struct.calcsize(fmt),
+                  orjson.dumps(schema))
+
+
+def json_schema_of(title: str, doc: str, names: list[str], kinds: list[str]) -> dict:
+    """The JSON Schema (draft 2020-12) of a record with these fields.
+
+    Parameters
+    ----------
+    title : str
+        The record's name.
+    doc : str
+        Its numpydoc docstring: the summary line becomes the schema's description, the
+        ``Attributes`` entries the fields' descriptions.
+    names, kinds : list of str
+        Field names and kinds (``"int"``, ``"float"``, ``"bool"``, ``"str"``).
+    """
+    docs = {k: v.replace("``", "`") for k, v in _attribute_docs(doc).items()}
+    properties = {}
+    for name, kind in zip(names, kinds, strict=True):
+        text = docs.get(name, "").rstrip(".")
+        parts = [f"{text}." if text else ""]
+        unit = unit_of(name)
+        if unit:
+            parts.append(f"Unit: {unit}.")
+        if kind == "float":
+            parts.append("null stands for NaN or an infinity (JSON has neither).")
+        elif kind == "str":
+            parts.append(f"At most {STR_BYTES} bytes of UTF-8.")
+        properties[name] = {"type": _JSON_TYPES[kind],
+                            "description": " ".join(p for p in parts if p)}
+    summary = " ".join(inspect.cleandoc(doc).split("\n\n")[0].split()).replace("``", "`")
+    return {
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": title,
+        "description": summary,
+        "type": "object",
+        "properties": properties,
+        "required": list(names),
+        "additionalProperties": False,
+    }
+
+
+_ENTRY = re.compile(r"^(?P<names>[A-Za-z_][\w, ]*?)\s*:\s*\S")
+
+
+def _attribute_docs(doc: str) -> dict[str, str]:
+    """Field name -> description from a numpydoc ``Attributes`` section."""
+    lines = inspect.cleandoc(doc).splitlines()
+    out: dict[str, str] = {}
+    try:
+        start = next(i for i, line in enumerate(lines[:-1])
+                     if line.strip() == "Attributes" and set(lines[i + 1].strip()) == {"-"})
+    except StopIteration:
+        return out
+    current: list[str] = []
+    text: list[str] = []
+
+    def close() -> None:
+        for n in current:
+            out[n] = " ".join(text)
+
+    for i in range(start + 2, len(lines)):
+        line = lines[i]
+        if i + 1 < len(lines) and line.strip() and set(lines[i + 1].strip()) == {"-"}:
+            break  # the next section
+        if line and not line[0].isspace():
+            m = _ENTRY.match(line)
+            if m:
+                close()
+                current = [n.strip() for n in m.group("names").split(",") if n.strip()]
+                text = []
+                continue
+        if line.strip() and current:
+            text.append(line.strip())
+    close()
+    return out
+
+
+# --- The project's topic table ---------------------------------------------------------
+
+SENSORS_RAW = Topic("/sensors/raw", RawSample)
+STATE = Topic("/state", StateRecord)
+COMMAND = Topic("/command", CommandRecord)
+LOOP = Topic("/loop", LoopStatsRecord, rate="1 Hz")
+LOOP_TICK = Topic("/loop/tick", TimingRecord, internal=True)
+HOP = Topic("/hop", HopRecord, rate="hop")
+EVENTS = Topic("/events", EventRecord, rate="event")
+SIM_TRUTH = Topic("/sim/truth", "drivers.sim.backend:SimTruth", optional=True)
+
+TOPICS: tuple[Topic, ...] = (SENSORS_RAW, STATE, COMMAND, LOOP, LOOP_TICK, HOP, EVENTS,
+                             SIM_TRUTH)
+"""Every topic of the project; ``/loop/tick`` is internal, ``/sim/truth`` sim only."""
+
+
+def run_topics(*, sim: bool = False) -> tuple[Topic, ...]:
+    """The topics of one run: all of :data:`TOPICS`, ``/sim/truth`` only when ``sim``."""
+    return tuple(t for t in TOPICS if sim or t is not SIM_TRUTH)
+
+
+def encode_str(text: str) -> bytes:
+    """``text`` as at most :data:`STR_BYTES` bytes of UTF-8, cut at a character boundary."""
+    data = text.encode("utf-8", "replace")
+    if len(data) <= STR_BYTES:
+        return data
+    cut = STR_BYTES
+    while cut > 0 and (data[cut] & 0xC0) == 0x80:  # a continuation byte: back up
+        cut -= 1
+    return data[:cut]
+
+
+def decode_str(data: bytes) -> str:
+    """The text of a packed ``str`` field (NUL padding removed)."""
+    return data.rstrip(b"\0").decode("utf-8", "replace")

@@ -1,0 +1,398 @@
+"""The control loop's side of logging: :class:`LogWriter`.
+
+::
+
+    from hopper_rt.mcaplog import LogWriter, run_topics
+
+    log = LogWriter("logs/run.mcap", {"hopper-rt": {"version": v, "driver": "sim",
+                                                    "seed": "1"}},
+                    run_topics(sim=True))
+    log.start()                                 # spawns the writer process
+    ...
+    log.log("/state", t_ns, state_record)       # per tick: never blocks
+    log.log("/loop/tick", t_ns, timing_record)  # the writer makes the 1 Hz /loop rows
+    ...
+    stats = log.close()                         # drains, finishes the indexed file
+
+``log()`` packs the record's fields into the shared-memory ring (see
+:mod:`hopper_rt.mcaplog.ring`) and returns; everything else (JSON, MCAP, compression, the
+file) happens in the writer process (:mod:`hopper_rt.mcaplog.sink`). Start the writer
+before the loop takes a real-time priority or pins itself to a CPU: the writer process
+inherits both (it drops an inherited real-time policy, but not the CPU mask).
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import multiprocessing
+import operator
+import os
+import struct
+import time
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+
+from hopper_rt import __version__
+from hopper_rt.mcaplog.errors import LogError, one_line
+from hopper_rt.mcaplog.ring import MAX_TOPICS, Ring, slot_size_for
+from hopper_rt.mcaplog.sink import WriterJob, compression_type, writer_main
+from hopper_rt.mcaplog.topics import LOOP, LOOP_TICK, Topic, encode_str, run_topics
+
+DEFAULT_RING_SLOTS = 32768
+"""6.5 s of 5 records per tick at 1 kHz (16 MiB with the 512-byte slots of /events)."""
+DEFAULT_CHUNK_SIZE = 256 * 1024
+"""Chunk size in bytes, before compression; the timed flush usually closes chunks first."""
+
+
+@dataclass(frozen=True)
+class LogStats:
+    """How a log went, from :meth:`LogWriter.close`.
+
+    Attributes
+    ----------
+    path : str
+        The file.
+    messages : dict of str to int
+        Messages written per topic (``/loop``: the 1 Hz rows).
+    ticks : int
+        ``/loop/tick`` timings received.
+    dropped : int
+        Records the ring dropped because it was full.
+    dropped_by_topic : dict of str to int
+        The same per topic (topics without drops left out).
+    ended : str
+        ``"closed"``, ``"terminated"``, ``"parent-died"`` or ``"error"``.
+    corrupt : int
+        Ring slots that never passed their check (should be 0).
+    bytes : int
+        File size.
+    """
+
+    path: str
+    messages: dict[str, int] = field(default_factory=dict)
+    ticks: int = 0
+    dropped: int = 0
+    dropped_by_topic: dict[str, int] = field(default_factory=dict)
+    ended: str = "closed"
+    corrupt: int = 0
+    bytes: int = 0
+
+    @property
+    def total(self) -> int:
+        """All messages written."""
+        return sum(self.messages.values())
+
+
+class LogWriter:
+    """Hands records to a writer process that writes them to an MCAP file.
+
+    One producer: call :meth:`log` from one thread only (the loop's). Usable as a context
+    manager (started on entry, closed on exit).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The MCAP file to write (replaced if it exists).
+    metadata : mapping of str to mapping of str to str, optional
+        MCAP metadata records, name -> key -> value, written at the start of the file, e.g.
+        ``{"hopper-rt": {"version": ..., "driver": ..., "seed": ...},
+        "config": {"toml": ...}}``.
+    topics : sequence of Topic, optional
+        The topics of this run (default :func:`run_topics` without ``/sim/truth``).
+    chunk_size : int
+        MCAP chunk size in bytes (before compression).
+    flush_interval_s : float
+        The open chunk is closed and the file flushed at least this often: the most a
+        SIGKILL of both processes can lose, beyond what the ring held.
+    compression : str
+        ``"auto"`` (zstd if installed, else lz4, else none), ``"zstd"``, ``"lz4"``,
+        ``"none"``.
+    ring_slots : int
+        Ring capacity in records (a power of two).
+    print_hops : bool
+        The writer prints each ``/hop`` as a table row on stdout.
+    fsync : bool
+        Also ``fsync`` the file at every flush (survives power loss, costs disk time).
+    start_method : str
+        ``multiprocessing`` start method of the writer process (``"spawn"`` or
+        ``"forkserver"``; never ``"fork"`` from a threaded loop).
+    """
+
+    def __init__(self, path: str | os.PathLike, metadata: Mapping | None = None,
+                 topics: Sequence[Topic] | None = None, *,
+                 chunk_size: int = DEFAULT_CHUNK_SIZE, flush_interval_s: float = 0.2,
+                 compression: str = "auto", ring_slots: int = DEFAULT_RING_SLOTS,
+                 print_hops: bool = False, fsync: bool = False, start_method: str = "spawn"):
+        self.path = os.path.abspath(os.fspath(path))
+        self.metadata = _check_metadata(metadata or {}, self.path)
+        self.topics = tuple(run_topics() if topics is None else topics)
+        names = [t.name for t in self.topics]
+        if len(set(names)) != len(names):
+            raise LogError(f"{self.path}: a topic is listed twice in {names}")
+        if len(names) > MAX_TOPICS:
+            raise LogError(f"{self.path}: at most {MAX_TOPICS} topics, not {len(names)}")
+        if chunk_size < 1024 or not flush_interval_s > 0:
+            raise LogError(f"{self.path}: chunk_size must be >= 1024 and flush_interval_s > 0")
+        self.chunk_size = chunk_size
+        self.flush_interval_s = float(flush_interval_s)
+        compression_type(compression)  # LogError now for an unknown or missing one
+        self.compression = compression
+        self.ring_slots = ring_slots
+        self.print_hops = print_hops
+        self.fsync = fsync
+        self.start_method = start_method
+        self._layouts = [t.layout for t in self.topics]  # LogError for a bad record type
+        self._entries: dict[str, tuple] = {}
+        for tid, (topic, layout) in enumerate(zip(self.topics, self._layouts, strict=True)):
+            if topic.name == LOOP.name:
+                continue  # written by the writer process from /loop/tick
+            getter = operator.attrgetter(*layout.fields)
+            if len(layout.fields) == 1:
+                getter = _one_tuple(getter)
+            packer = struct.Struct("<HHQq" + layout.fmt[1:])
+            self._entries[topic.name] = (tid, packer, getter, layout.size, layout.str_indices,
+                                         topic.record_class, len(layout.fields))
+        self._ring: Ring | None = None
+        self._process = None
+        self._conn = None
+        self.stats: LogStats | None = None
+
+    # lifecycle --------------------------------------------------------------------------
+    def start(self, timeout_s: float = 30.0) -> LogWriter:
+        """Create the ring, start the writer process and wait until the file is open.
+
+        Raises
+        ------
+        LogError
+            Already started, the file cannot be created, or the writer did not come up.
+        """
+        if self._ring is not None or self.stats is not None:
+            raise LogError(f"{self.path}: the log writer was already started")
+        ctx = multiprocessing.get_context(self.start_method)
+        ring = Ring.create(self.ring_slots, slot_size_for([la.size for la in self._layouts]))
+        job = WriterJob(
+            path=self.path, ring_name=ring.name,
+            topics=tuple((t.name, la, t.internal)
+                         for t, la in zip(self.topics, self._layouts, strict=True)),
+            metadata=self.metadata, chunk_size=self.chunk_size,
+            compression=self.compression, flush_interval_s=self.flush_interval_s,
+            fsync=self.fsync, print_hops=self.print_hops, parent_pid=os.getpid(),
+            library=f"hopper-rt {__version__}",
+        )
+        parent_conn, child_conn = ctx.Pipe(duplex=True)
+        process = ctx.Process(target=writer_main, args=(job, child_conn),
+                              name="hopper-rt-log", daemon=False)
+        try:
+            process.start()
+        except Exception as err:
+            ring.close(unlink=True)
+            raise LogError(one_line(f"{self.path}: cannot start the log writer: {err}")) from err
+        child_conn.close()
+        reply = _wait_reply(parent_conn, process, timeout_s)
+        if reply is None or reply[0] != "ready":
+            if reply is None:
+                why = f"{self.path}: the log writer did not start within {timeout_s:g} s"
+            elif reply[0] == "dead":
+                why = f"{self.path}: the log writer exited (code {reply[1]}) before it was ready"
+            else:
+                why = reply[1]
+            _stop(process)
+            ring.close(unlink=True)
+            raise LogError(one_line(why))
+        self._ring, self._process, self._conn = ring, process, parent_conn
+        atexit.register(self._at_exit)
+        return self
+
+    def __enter__(self) -> LogWriter:
+        if self._ring is None:
+            self.start()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        try:
+            self.close()
+        except LogError as close_err:
+            if exc is None:
+                raise
+            exc.add_note(f"and closing the log failed: {close_err}")  # keep the first error
+        return False
+
+    # the fast path ----------------------------------------------------------------------
+    def log(self, topic: str, log_time_ns: int, record) -> bool:
+        """Hand one record to the writer; never blocks.
+
+        Parameters
+        ----------
+        topic : str
+            A topic name of this writer (``/loop`` rows come from ``/loop/tick``).
+        log_time_ns : int
+            The record's log time, ns (MCAP ``log_time`` and ``publish_time``).
+        record : dataclass instance or tuple
+            The topic's record, or a plain tuple of its field values in field order.
+
+        Returns
+        -------
+        bool
+            False if the ring was full and the record dropped (and counted).
+
+        Raises
+        ------
+        LogError
+            Not started, unknown topic, or a record that does not fit the topic.
+        """
+        try:
+            tid, packer, getter, size, strs, cls, n = self._entries[topic]
+        except KeyError:
+            raise self._unknown(topic) from None
+        ring = self._ring
+        if ring is None:
+            raise LogError(f"{self.path}: log() before start() or after close()")
+        kind = type(record)
+        if kind is tuple:
+            values = record
+        elif kind is cls:
+            values = getter(record)
+        else:
+            raise LogError(f"{topic}: expected a {cls.__name__} or a tuple, got {kind.__name__}")
+        try:
+            if strs:
+                values = list(values)
+                for i in strs:
+                    values[i] = encode_str(values[i])
+            return ring.push(tid, log_time_ns, packer, size, values)
+        except (struct.error, TypeError, AttributeError, IndexError) as err:
+            raise LogError(one_line(f"{topic}: record does not fit {cls.__name__} ({n} fields): "
+                                    f"{err}")) from err
+
+    @property
+    def dropped(self) -> int:
+        """Records dropped so far because the ring was full."""
+        if self._ring is not None:
+            return self._ring.dropped
+        return self.stats.dropped if self.stats is not None else 0
+
+    @property
+    def shm_name(self) -> str | None:
+        """Name of the ring's shared-memory segment while started (for diagnostics)."""
+        return self._ring.name if self._ring is not None else None
+
+    @property
+    def writer_pid(self) -> int | None:
+        """Process id of the writer process once started."""
+        return self._process.pid if self._process is not None else None
+
+    @property
+    def running(self) -> bool:
+        """Whether the writer process is alive (a system call: not for every tick)."""
+        return self._process is not None and self._process.is_alive()
+
+    # the end ----------------------------------------------------------------------------
+    def close(self, timeout_s: float = 10.0) -> LogStats:
+        """Tell the writer to drain the ring and finish the file; wait for it.
+
+        Idempotent. Returns the stats (also kept as :attr:`stats`).
+
+        Raises
+        ------
+        LogError
+            The writer failed or did not finish within ``timeout_s`` (it is then
+            terminated, which still finishes the file when the process can).
+        """
+        if self.stats is not None:
+            return self.stats
+        ring, process, conn = self._ring, self._process, self._conn
+        if ring is None:
+            self.stats = LogStats(self.path, ended="never-started")
+            return self.stats
+        with contextlib.suppress(AttributeError):
+            atexit.unregister(self._at_exit)
+        with contextlib.suppress(OSError):
+            conn.send("close")  # after the last head store: the pipe orders them
+        reply = _wait_reply(conn, process, timeout_s, want="done")
+        process.join(timeout=5.0 if reply is not None and reply[0] == "done" else 0.1)
+        if process.is_alive():
+            _stop(process)
+        dropped = ring.dropped
+        ring.close(unlink=True)
+        conn.close()
+        self._ring = None
+        if reply is None or reply[0] != "done":
+            self.stats = LogStats(self.path, dropped=dropped, ended="error")
+            if reply is None:
+                why = f"the log writer did not finish within {timeout_s:g} s"
+            elif reply[0] == "dead":
+                why = f"the log writer died (exit code {reply[1]})"
+            else:
+                why = f"the log writer failed: {reply[1]}"
+            raise LogError(one_line(f"{self.path}: {why}; if the file is incomplete, recover "
+                                    "it with `hopper-rt log recover`"))
+        data = reply[1]
+        error = data.pop("error", None)
+        self.stats = LogStats(**{k: v for k, v in data.items()
+                                 if k in LogStats.__dataclass_fields__})
+        if error:
+            raise LogError(one_line(f"{self.path}: the log writer failed: {error}"))
+        return self.stats
+
+    def _at_exit(self) -> None:
+        with contextlib.suppress(Exception):
+            self.close()
+
+    def _unknown(self, topic) -> LogError:
+        if topic == LOOP.name:
+            return LogError(f"{LOOP.name} is computed by the log writer; log TimingRecords on "
+                            f"{LOOP_TICK.name}")
+        known = ", ".join(self._entries)
+        return LogError(f"unknown log topic {topic!r}; known: {known}")
+
+
+def _one_tuple(getter):
+    return lambda record: (getter(record),)
+
+
+def _check_metadata(metadata: Mapping, path: str) -> dict[str, dict[str, str]]:
+    out = {}
+    for name, data in metadata.items():
+        if not isinstance(name, str) or not isinstance(data, Mapping):
+            raise LogError(f"{path}: metadata must map names to dicts of str, "
+                           f"got {name!r}: {type(data).__name__}")
+        for key, value in data.items():
+            if not (isinstance(key, str) and isinstance(value, str)):
+                raise LogError(f"{path}: metadata {name!r}: keys and values must be str, "
+                               f"got {key!r}: {type(value).__name__}")
+        out[name] = dict(data)
+    return out
+
+
+def _wait_reply(conn, process, timeout_s: float, want: str | None = None):
+    """The writer's next message (``(kind, data)``), ``("dead", exit code)`` if it exited
+    without one, or None if the time ran out."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        left = deadline - time.monotonic()
+        if left <= 0:
+            return None
+        try:
+            if conn.poll(min(left, 0.05)):
+                reply = conn.recv()
+                if want is None or reply[0] == want or reply[0] == "error":
+                    return reply
+                continue
+        except (EOFError, OSError):
+            process.join(timeout=1.0)
+            return ("dead", process.exitcode)
+        if not process.is_alive():
+            with contextlib.suppress(EOFError, OSError):
+                if conn.poll(0):
+                    continue
+            return ("dead", process.exitcode)
+
+
+def _stop(process) -> None:
+    """SIGTERM (the writer then finishes the file), then SIGKILL if it does not exit."""
+    process.terminate()
+    process.join(timeout=5.0)
+    if process.is_alive():
+        process.kill()
+        process.join(timeout=5.0)

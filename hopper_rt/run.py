@@ -1,0 +1,205 @@
+"""``hopper-rt run``: one run of the loop against a backend, logged to MCAP.
+
+Order of things, chosen for safety: the log writer starts first (a bad log path fails
+before any valve moves), then the backend is configured and activated inside a ``with``
+block, so whatever happens afterwards its ``close()`` nulls and disarms the valves; the
+log is closed last, after the loop has written the safe command.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import math
+import statistics
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from drivers import open_backend
+from drivers.base import Backend
+from hopper_rt import __version__
+from hopper_rt.config import dump_config
+from hopper_rt.config.schema import Config
+from hopper_rt.controller import HopperController, TickOutput
+from hopper_rt.demand import DemandError, ScenarioEvent, parse_demand
+from hopper_rt.loop import STOP_SIGNALS, ControlLoop, LoopResult
+from hopper_rt.mcaplog import LogWriter, run_topics
+from hopper_rt.metrics import TrackingStats, tracking
+from hopper_rt.records import EventRecord
+
+#: Longest a hop may take before a --hops run gives up waiting for it, s.
+MAX_HOP_S = 2.0
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """What the command line asked for; None means the config's default."""
+
+    driver: str = "sim"
+    fast: bool = False
+    hops: int | None = None
+    duration_s: float | None = None
+    demand: str | None = None
+    ground: str | None = None
+    treadmill_speed_m_s: float | None = None
+    seed: int | None = None
+    log_path: Path | None = None
+    events: tuple[ScenarioEvent, ...] = ()
+    print_hops: bool = True
+    keep_timings: bool = False
+    driver_options: dict = field(default_factory=dict)
+    warn: Callable[[str], None] | None = None
+
+
+@dataclass
+class RunSummary:
+    """What a run did, for the summary line, ``--json`` and the tests."""
+
+    driver: str
+    clock: str
+    log_path: str
+    ticks: int
+    hops: int
+    sim_time_s: float
+    tracking: TrackingStats
+    overruns: int
+    fault: str | None
+    exit_code: int
+    dropped_records: int
+    warnings: list[str]
+    timing_us: dict[str, float]
+    loop: LoopResult = field(repr=False)
+
+    def as_dict(self) -> dict:
+        t = self.tracking
+        return {
+            "driver": self.driver, "clock": self.clock, "log": self.log_path,
+            "ticks": self.ticks, "hops": self.hops, "sim_time_s": self.sim_time_s,
+            "rms_period_error_s": _finite(t.rms_error_s),
+            "max_period_error_s": _finite(t.max_error_s),
+            "rms_period_error_unsaturated_s": _finite(t.rms_error_unsaturated_s),
+            "max_period_error_unsaturated_s": _finite(t.max_error_unsaturated_s),
+            "scored_hops": t.hops, "saturated_hops": t.saturated_hops,
+            "demand_steps": t.steps, "steps_within_one_hop": t.steps_within_one_hop,
+            "overruns": self.overruns, "fault": self.fault, "exit_code": self.exit_code,
+            "dropped_records": self.dropped_records, "warnings": self.warnings,
+            "timing_us": self.timing_us,
+        }
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def default_log_path(cfg: Config, driver: str) -> Path:
+    stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S-%f")[:-3]
+    return Path(cfg.run.log_dir) / f"run-{stamp}-{driver}.mcap"
+
+
+def _limits(cfg: Config, opts: RunOptions) -> tuple[int | None, int]:
+    """``(max_hops, max_ticks)`` of the run."""
+    rate = cfg.loop.rate_hz
+    if opts.hops is not None:
+        return opts.hops, round((opts.hops + cfg.run.start_hops + 2) * MAX_HOP_S * rate)
+    duration = opts.duration_s if opts.duration_s is not None else cfg.run.duration_s
+    return None, round(duration * rate)
+
+
+def _backend(cfg: Config, opts: RunOptions, seed: int) -> Backend:
+    options = dict(opts.driver_options)
+    if opts.driver == "sim":
+        options.update(seed=seed, ground=opts.ground, belt_speed_m_s=opts.treadmill_speed_m_s)
+    return open_backend(opts.driver, cfg, **options)
+
+
+def _metadata(cfg: Config, opts: RunOptions, seed: int, demand: str) -> dict:
+    return {
+        "hopper-rt": {
+            "version": __version__, "driver": opts.driver, "seed": str(seed),
+            "clock": "lockstep" if opts.fast else "realtime", "demand": demand,
+            "events": ",".join(f"{e.hop}:{e.key}={e.value}" for e in opts.events),
+        },
+        "config": {"toml": dump_config(cfg)},
+    }
+
+
+class _Scenario:
+    """Applies the scenario events at their hops and logs the sim's truth each tick."""
+
+    def __init__(self, backend: Backend, controller: HopperController, writer: LogWriter,
+                 events: tuple[ScenarioEvent, ...], log_truth: bool) -> None:
+        self.backend, self.controller, self.writer = backend, controller, writer
+        self.pending = sorted(events, key=lambda e: e.hop)
+        self.truth = backend.truth if log_truth and hasattr(backend, "truth") else None
+
+    def __call__(self, out: TickOutput, t_ns: int) -> None:
+        if self.truth is not None:
+            self.writer.log("/sim/truth", t_ns, self.truth())
+        if out.hop is None:
+            return
+        while self.pending and self.pending[0].hop <= out.hop.hop:
+            self._apply(self.pending.pop(0), out.hop.touchdown_s, t_ns)
+
+    def _apply(self, event: ScenarioEvent, t_s: float, t_ns: int) -> None:
+        if event.key == "ground":
+            self.backend.set_ground(event.value)
+        elif event.key == "belt":
+            self.backend.set_belt_speed(event.value)
+            self.controller.belt_speed_m_s = float(event.value)
+        self.writer.log("/events", t_ns, EventRecord(
+            t_s, "scenario", f"hop {event.hop}: {event.key} = {event.value}"))
+
+
+def _percentiles(values) -> dict[str, float]:
+    if len(values) < 2:
+        return {}
+    q = statistics.quantiles(values, n=100, method="inclusive")
+    return {"p50": q[49] / 1e3, "p99": q[98] / 1e3, "max": max(values) / 1e3}
+
+
+def execute(cfg: Config, opts: RunOptions) -> RunSummary:
+    """Run the loop as ``opts`` says; returns the summary (faults included, not raised)."""
+    seed = cfg.run.seed if opts.seed is None else opts.seed
+    max_hops, max_ticks = _limits(cfg, opts)
+    spec = opts.demand or cfg.run.demand
+    expected_hops = max_hops if max_hops is not None else math.ceil(max_ticks / 1000 / 0.3)
+    demand = parse_demand(spec, seed=seed, hops=expected_hops + 10, step_hops=cfg.run.step_hops,
+                          random_hold=cfg.run.random_hold_hops, start_hops=cfg.run.start_hops)
+    if opts.events and opts.driver != "sim":
+        raise DemandError("--at: scenario events (ground, belt) need --driver sim")
+    backend = _backend(cfg, opts, seed)
+    belt = opts.treadmill_speed_m_s or 0.0
+    controller = HopperController(cfg, demand, belt_speed_m_s=belt)
+    path = opts.log_path or default_log_path(cfg, opts.driver)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    writer = LogWriter(path, _metadata(cfg, opts, seed, spec),
+                       run_topics(sim=opts.driver == "sim"),
+                       chunk_size=cfg.log.chunk_size_bytes,
+                       flush_interval_s=cfg.log.flush_interval_s, print_hops=opts.print_hops)
+    writer.start()
+    try:
+        with backend:
+            scenario = _Scenario(backend, controller, writer, opts.events,
+                                 cfg.log.truth and opts.driver == "sim")
+            loop = ControlLoop(backend, controller, cfg.loop, writer, realtime=not opts.fast,
+                               after_tick=scenario, keep_timings=opts.keep_timings)
+            result = loop.run(max_ticks=max_ticks, max_hops=max_hops, warn=opts.warn)
+            sim_time = backend.latest().board_time_us * 1e-6 if result.ticks else 0.0
+    finally:
+        stats = writer.close()
+    exit_code = 0
+    if result.signal is not None:
+        exit_code = STOP_SIGNALS[result.signal]
+    elif result.fault is not None:
+        exit_code = 1
+    timing = {}
+    if opts.keep_timings:
+        timing = {f"lateness_{k}": v for k, v in _percentiles(result.lateness_ns).items()}
+        timing |= {f"compute_{k}": v for k, v in _percentiles(result.compute_ns).items()}
+    return RunSummary(
+        driver=opts.driver, clock="lockstep" if opts.fast else "realtime",
+        log_path=str(path), ticks=result.ticks, hops=max(result.hops - 1, 0),
+        sim_time_s=sim_time, tracking=tracking(result.hop_records), overruns=result.overruns,
+        fault=result.fault, exit_code=exit_code, dropped_records=stats.dropped,
+        warnings=result.warnings, timing_us=timing, loop=result,
+    )

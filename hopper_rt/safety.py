@@ -1,0 +1,69 @@
+"""Safety: clamp every command, and turn implausible data into faults.
+
+Clamps (every tick, whatever the controller asked): each valve command is limited to the
+DAC range, and a command that would drive a joint further past its soft stroke limit is
+zeroed (a positive valve command extends the cylinder and raises the joint angle).
+
+Faults (any one latches the safe state in the same tick, see :mod:`hopper_rt.loop`): a
+non-finite reading or command, a joint angle beyond its soft limit by more than the sensor
+margin (the leg cannot be there: the sensor or its wiring is wrong), a beam angle outside
+its plausible range, an accelerometer reading beyond its limit.
+"""
+
+from __future__ import annotations
+
+import math
+
+from drivers.scaling import ScaledSample
+from hopper_rt.config.schema import SafetyConfig
+
+
+class Safety:
+    """The clamps and sensor checks of one rig (see the module docstring)."""
+
+    def __init__(self, cfg: SafetyConfig, dac_range_v: float) -> None:
+        self.cfg = cfg
+        self._v = dac_range_v
+        m = cfg.sensor_margin_rad
+        self._hip = (cfg.hip_soft_min_rad, cfg.hip_soft_max_rad)
+        self._knee = (cfg.knee_soft_min_rad, cfg.knee_soft_max_rad)
+        self._hip_sensor = (cfg.hip_soft_min_rad - m, cfg.hip_soft_max_rad + m)
+        self._knee_sensor = (cfg.knee_soft_min_rad - m, cfg.knee_soft_max_rad + m)
+
+    def check_sample(self, s: ScaledSample) -> str | None:
+        """A fault description if the sample cannot be right, else None."""
+        for name, value, (low, high) in (
+            ("theta1 (hip encoder)", s.theta1_rad, self._hip_sensor),
+            ("theta2 (knee encoder)", s.theta2_rad, self._knee_sensor),
+            ("beam angle (string pot)", s.beam_rad, (self.cfg.beam_min_rad,
+                                                     self.cfg.beam_max_rad)),
+        ):
+            if not low <= value <= high:  # also catches NaN
+                return (f"sensor out of range: {name} = {value:.4g} rad, "
+                        f"plausible {low:.3g}..{high:.3g} rad")
+        limit = self.cfg.accel_limit_m_s2
+        if not abs(s.accel_m_s2) <= limit:
+            return f"sensor out of range: accelerometer {s.accel_m_s2:.4g} m/s^2, limit {limit:g}"
+        return None
+
+    def clamp(self, hip_v: float, knee_v: float, theta1: float,
+              theta2: float) -> tuple[float, float, bool]:
+        """``(hip_v, knee_v, clamped)``: DAC range and soft stroke limits applied.
+
+        Raises
+        ------
+        ValueError
+            On a non-finite command: the caller treats it as a fault.
+        """
+        if not (math.isfinite(hip_v) and math.isfinite(knee_v)):
+            raise ValueError(f"non-finite valve command: hip {hip_v!r} V, knee {knee_v!r} V")
+        h = self._limit(hip_v, theta1, self._hip)
+        k = self._limit(knee_v, theta2, self._knee)
+        return h, k, (h != hip_v or k != knee_v)
+
+    def _limit(self, volts: float, angle: float, soft: tuple[float, float]) -> float:
+        v = self._v
+        volts = v if volts > v else (-v if volts < -v else volts)
+        if (angle >= soft[1] and volts > 0.0) or (angle <= soft[0] and volts < 0.0):
+            return 0.0
+        return volts
