@@ -55,11 +55,11 @@ Times and sequence numbers
 --------------------------
 
 ``log_time`` and ``publish_time`` are the same: the nanosecond time stamp the loop gave
-the record (the loop's monotonic clock). A message's ``sequence`` is the record's position
-in the loop's hand-off stream over all topics, ``/loop/tick`` included (modulo 2**32), so
-it orders records of different topics logged with the same time; ``/loop`` rows count from
-0. Records the ring had to drop are counted in ``/loop`` (``dropped``) and at the end
-(``hopper-rt.log``).
+the record: the board time of the tick's sample, in ns (sim time on the sim). A message's
+``sequence`` is the record's position in the loop's hand-off stream over all topics,
+``/loop/tick`` included (modulo 2**32), so it orders records of different topics logged
+with the same time; ``/loop`` rows count from 0. Records the ring had to drop are counted
+in ``/loop`` (``dropped``) and at the end (``hopper-rt.log``).
 
 Metadata
 --------

@@ -1,0 +1,82 @@
+"""``hopper-rt bench loop``: the real-time loop's timing against a bare loop.
+
+Runs ``hopper-rt run --driver sim`` in real time at the configured rate (default 1 kHz)
+for ``BENCH_LOOP_S`` seconds with everything on (sim, controller, logging), keeping every
+tick's lateness (start after its deadline) and compute time; then, in the same process,
+a bare loop with the same sleep-then-spin wait and no work, for the same time. Reports
+p50/p99/max of each and the ratio of the p99 latenesses.
+"""
+
+from __future__ import annotations
+
+import os
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+from hopper_rt.bench import BenchResult
+from hopper_rt.loop import _wait_until, request_realtime
+
+BENCH_LOOP_S = float(os.environ.get("HOPPER_BENCH_LOOP_S", "60"))
+
+
+def _pct(values: list[int]) -> dict[str, float]:
+    q = statistics.quantiles(values, n=100, method="inclusive")
+    return {"p50_us": q[49] / 1e3, "p99_us": q[98] / 1e3, "max_us": max(values) / 1e3}
+
+
+def bare_loop(period_ns: int, spin_ns: int, ticks: int) -> list[int]:
+    """Latenesses (ns) of a loop that only waits for its deadlines."""
+    clock = time.perf_counter_ns
+    late = []
+    deadline = clock() + period_ns
+    for _ in range(ticks):
+        _wait_until(deadline, spin_ns, clock)
+        late.append(clock() - deadline)
+        deadline += period_ns
+    return late
+
+
+def bench_loop(repeat: int) -> BenchResult:
+    """See the module docstring (``repeat`` is not used: one long run of each)."""
+    from hopper_rt.config import load_config
+    from hopper_rt.run import RunOptions, execute
+
+    cfg = load_config()
+    period = round(1e9 / cfg.loop.rate_hz)
+    spin = round(cfg.loop.spin_s * 1e9)
+    half = round(BENCH_LOOP_S * cfg.loop.rate_hz / 2)
+    # The bare loop runs half before and half after ours, so both see the same machine.
+    bare = bare_loop(period, spin, half)
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = execute(cfg, RunOptions(
+            driver="sim", duration_s=BENCH_LOOP_S, log_path=Path(tmp) / "bench.mcap",
+            print_hops=False, keep_timings=True))
+    loop = summary.loop
+    bare += bare_loop(period, spin, half)
+    ours_late, ours_compute, bare_late = (_pct(list(loop.lateness_ns)),
+                                          _pct(list(loop.compute_ns)), _pct(bare))
+    figures = {f"lateness_{k}": v for k, v in ours_late.items()}
+    figures |= {f"compute_{k}": v for k, v in ours_compute.items()}
+    figures |= {f"bare_lateness_{k}": v for k, v in bare_late.items()}
+    figures["p99_lateness_ratio"] = ours_late["p99_us"] / bare_late["p99_us"]
+    figures["overruns"] = float(loop.overruns)
+    figures["ticks"] = float(loop.ticks)
+    figures["hops"] = float(summary.hops)
+    return BenchResult(
+        name="loop",
+        figures=figures,
+        notes=[
+            f"{BENCH_LOOP_S:g} s real time at {cfg.loop.rate_hz:g} Hz: sim, controller, MCAP "
+            "logging; lateness = start of a tick's work after its deadline",
+            "bare: the same sleep-then-spin wait, no work, as many ticks, same process, half "
+            "before and half after ours",
+            "real-time privileges: " + ("; ".join(loop.warnings) if loop.warnings
+                                        else "SCHED_FIFO and mlockall granted"),
+            f"fault: {summary.fault}" if summary.fault else "ran to the end",
+        ],
+    )
+
+
+__all__ = ["bare_loop", "bench_loop", "request_realtime"]
