@@ -208,6 +208,11 @@ class ControlLoop:
                 sink.log("/hop", t_ns, out.hop)
             if after is not None:
                 after(out, t_ns)
+            if result.ticks == 0:  # wall time of the first tick, to line the log up with
+                sink.log("/events", t_ns, EventRecord(
+                    raw.board_time_us * 1e-6, "info",
+                    f"first tick at unix time {time.time():.6f} "
+                    f"({'real time' if realtime else 'lockstep'})"))
             end = clock()
             late, compute = (start - deadline, end - start) if realtime else (0, end - start)
             result.ticks += 1

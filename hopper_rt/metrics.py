@@ -79,13 +79,19 @@ def tracking(hops: Sequence[HopRecord], skip: int = 5,
     )
 
 
-def hops_to_recover(hops: Sequence[HopRecord], change_hop: int,
-                    tolerance_s: float = 0.010) -> int | None:
-    """After a scenario change at the touchdown that starts hop ``change_hop``: how many
-    hops from it until the period error is back under ``tolerance_s`` (0: the first hop on
-    the new ground already was); None if it never is."""
+def hops_to_recover(hops: Sequence[HopRecord], change_hop: int, end_hop: int | None = None,
+                    tolerance_s: float = 0.010, for_good: bool = True) -> int:
+    """After a change that first acts on hop ``change_hop``: how many hops, counted from
+    it, until the period error is back under ``tolerance_s``: for good (until ``end_hop``,
+    the next change, or the end), or, with ``for_good=False``, the first time after it has
+    left. 0: no hop of the window missed by that much."""
+    misses = []
     for rec in hops:
         hop = rec.hop - 1  # the hop this record scores
-        if hop >= change_hop and math.isfinite(rec.error_s) and abs(rec.error_s) < tolerance_s:
-            return hop - change_hop
-    return None
+        if hop < change_hop or (end_hop is not None and hop >= end_hop):
+            continue
+        if not (math.isfinite(rec.error_s) and abs(rec.error_s) < tolerance_s):
+            misses.append(hop)
+        elif misses and not for_good:
+            break
+    return misses[-1] - change_hop + 1 if misses else 0

@@ -25,7 +25,7 @@ from hopper_rt.demand import DemandError, ScenarioEvent, parse_demand
 from hopper_rt.loop import STOP_SIGNALS, ControlLoop, LoopResult
 from hopper_rt.mcaplog import LogWriter, run_topics
 from hopper_rt.metrics import TrackingStats, tracking
-from hopper_rt.records import EventRecord
+from hopper_rt.records import FLIGHT, EventRecord
 
 #: Longest a hop may take before a --hops run gives up waiting for it, s.
 MAX_HOP_S = 2.0
@@ -135,10 +135,11 @@ class _Scenario:
     def __call__(self, out: TickOutput, t_ns: int) -> None:
         if self.truth is not None:
             self.writer.log("/sim/truth", t_ns, self.truth())
-        if out.hop is None:
-            return
-        while self.pending and self.pending[0].hop <= out.hop.hop:
-            self._apply(self.pending.pop(0), out.hop.touchdown_s, t_ns)
+        # An event for hop n applies in the flight before touchdown n (after touchdown
+        # n - 1), so the ground does not change under a loaded foot.
+        while (self.pending and self.controller.hops >= self.pending[0].hop
+               and out.state is not None and out.state.phase == FLIGHT):
+            self._apply(self.pending.pop(0), out.state.t_s, t_ns)
 
     def _apply(self, event: ScenarioEvent, t_s: float, t_ns: int) -> None:
         if event.key == "ground":

@@ -17,10 +17,12 @@ from hopper_rt.errors import HopperError
 
 # name -> "module:function"
 REGISTRY: dict[str, str] = {
+    "kill": "hopper_rt.bench.kill:bench_kill",
     "loop": "hopper_rt.bench.loop:bench_loop",
     "paper": "hopper_rt.bench.paper:bench_paper",
     "sim": "hopper_rt.bench.sim:bench_sim",
     "sim-fidelity": "hopper_rt.bench.sim:bench_sim_fidelity",
+    "tracking": "hopper_rt.bench.tracking:bench_tracking",
 }
 
 
