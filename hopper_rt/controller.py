@@ -8,6 +8,7 @@ stream give the same commands bit for bit, which is what replay relies on.
 Per tick::
 
     scale -> sensor checks -> phase (accelerometer in, timeout out) -> estimate
+    -> encoder/string-pot agreement
     at touchdown: hop decision V_c (lookup + P + I + offset), demand clipped to envelope
     flight or stance joint commands -> safety clamps -> ValveCommand
 """
@@ -125,6 +126,9 @@ class HopperController:
         event = self.phase.update(s.t_s, s.accel_m_s2)
         phase = self.phase.phase
         state = self.estimator.update(s, phase)
+        fault = self.safety.check_state(state.foot_height_m)
+        if fault is not None:
+            return self._safe(fault, state)
         hop, events = None, _NO_EVENTS
         if event == TOUCHDOWN:
             hop, events = self._touchdown(s.t_s)

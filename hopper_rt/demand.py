@@ -14,7 +14,8 @@ The first ``run.start_hops`` hops are held at the schedule's first value, so the
 hopping steadily before the demands begin.
 
 Scenario events (``--at HOP:KEY=VALUE``): ``ground=hard|soft`` and ``belt=SPEED`` (m/s),
-applied at the touchdown that starts hop ``HOP``.
+applied in the flight before touchdown ``HOP`` (after touchdown ``HOP - 1``), so hop
+``HOP`` is the first on the new ground and the ground never changes under a loaded foot.
 """
 
 from __future__ import annotations
@@ -105,7 +106,7 @@ def _read_csv(path: Path) -> tuple[float, ...]:
 
 @dataclass(frozen=True)
 class ScenarioEvent:
-    """Something the sim does at the touchdown that starts hop ``hop``."""
+    """Something the sim does in the flight before hop ``hop`` (see the module docstring)."""
 
     hop: int
     key: str
@@ -117,7 +118,8 @@ def parse_event(spec: str) -> ScenarioEvent:
     where = f"--at {spec!r}"
     hop_text, _, action = spec.partition(":")
     key, _, value = action.partition("=")
-    if not hop_text.strip().isdigit() or not value:
+    hop_text = hop_text.strip()
+    if not (hop_text.isascii() and hop_text.isdigit()) or not value:
         raise DemandError(f"{where}: write HOP:ground=soft or HOP:belt=0.37")
     if key == "ground":
         if value not in ("hard", "soft"):

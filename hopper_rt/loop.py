@@ -140,6 +140,7 @@ class ControlLoop:
         self.period_ns = round(1e9 / cfg.rate_hz)
         self.spin_ns = round(cfg.spin_s * 1e9)
         self._stop_signal: int | None = None
+        self._last_t_ns = 0  # log time of the last tick, to stamp a fault found between ticks
 
     def run(self, max_ticks: int | None = None, max_hops: int | None = None,
             warn: Callable[[str], None] | None = None) -> LoopResult:
@@ -196,6 +197,7 @@ class ControlLoop:
                 return
             backend.write(out.command)
             t_ns = raw.board_time_us * 1000
+            self._last_t_ns = t_ns
             sink.log("/sensors/raw", t_ns, raw)
             if out.state is not None:
                 sink.log("/state", t_ns, out.state)
@@ -252,8 +254,9 @@ class ControlLoop:
             reason += f" (and the safe command failed: {err}; closing the backend retries it)"
         result.fault = reason
         kind = "operator" if result.signal is not None else "fault"
+        t_ns = self._last_t_ns if t_ns is None else t_ns
         with contextlib.suppress(Exception):
-            self.sink.log("/events", t_ns or 0, EventRecord((t_ns or 0) * 1e-9, kind, reason))
+            self.sink.log("/events", t_ns, EventRecord(t_ns * 1e-9, kind, reason))
 
 
 def _wait_until(deadline_ns: int, spin_ns: int, clock) -> None:

@@ -7,7 +7,9 @@ zeroed (a positive valve command extends the cylinder and raises the joint angle
 Faults (any one latches the safe state in the same tick, see :mod:`hopper_rt.loop`): a
 non-finite reading or command, a joint angle beyond its soft limit by more than the sensor
 margin (the leg cannot be there: the sensor or its wiring is wrong), a beam angle outside
-its plausible range, an accelerometer reading beyond its limit.
+its plausible range, an accelerometer reading beyond its limit, and the encoders and the
+string pot disagreeing (together they put the foot deeper in the ground or higher above
+it than the rig allows).
 """
 
 from __future__ import annotations
@@ -44,6 +46,17 @@ class Safety:
         limit = self.cfg.accel_limit_m_s2
         if not abs(s.accel_m_s2) <= limit:
             return f"sensor out of range: accelerometer {s.accel_m_s2:.4g} m/s^2, limit {limit:g}"
+        return None
+
+    def check_state(self, foot_height_m: float) -> str | None:
+        """A fault description when the encoders (the leg) and the string pot (the hip's
+        height) put the foot where it cannot be, else None."""
+        depth, height = self.cfg.foot_depth_limit_m, self.cfg.foot_height_limit_m
+        if not -depth <= foot_height_m <= height:
+            where = "below" if foot_height_m < 0 else "above"
+            return (f"encoder/string-pot disagreement: the foot would be "
+                    f"{abs(foot_height_m):.3f} m {where} the ground (plausible "
+                    f"-{depth:g}..{height:g} m)")
         return None
 
     def clamp(self, hip_v: float, knee_v: float, theta1: float,

@@ -106,4 +106,4 @@ def test_bench_paper_reports_ratio_against_its_baseline(runner):
 def test_bench_rejects_unknown_name(runner):
     result = runner.invoke(cli, ["bench", "nope"])
     assert result.exit_code == 2
-    assert "Invalid value for 'NAME': 'nope' is not one of 'paper', 'sim'" in result.output
+    assert "Invalid value for 'NAME': 'nope' is not one of 'kill', 'loop', 'paper'" in result.output

@@ -40,7 +40,8 @@ def _summary_line(s) -> str:
               help="Lockstep on sim time, as fast as the sim runs (sim only); default: "
                    "real time, as on hardware.")
 @click.option("--hops", type=click.IntRange(1, 100000), default=None,
-              help="Stop after this many hops (after the start-up hops).")
+              help="Stop after this many hops (the start-up hops at the first demand "
+                   "included).")
 @click.option("--duration", "duration_s", type=click.FloatRange(0.001, 86400), default=None,
               help="Stop after this many seconds. Default: run.duration_s (20 s).")
 @click.option("--demand", default=None, metavar="SPEC",
@@ -51,8 +52,8 @@ def _summary_line(s) -> str:
 @click.option("--treadmill-speed", "treadmill", type=float, default=None, metavar="M_S",
               help="Belt speed, m/s (sim: the belt moves; rig: the speed offset's input).")
 @click.option("--at", "events", multiple=True, callback=_events, metavar="HOP:KEY=VALUE",
-              help="Scenario event at the start of hop HOP (sim): ground=soft, belt=0.37. "
-                   "Repeat for several.")
+              help="Scenario event for hop HOP (sim), applied in the flight before it: "
+                   "ground=soft, belt=0.37. Repeat for several.")
 @click.option("--seed", type=click.IntRange(min=0), default=None,
               help="Seed of random demands and sim noise. Default: run.seed.")
 @click.option("--log", "log_path", type=click.Path(dir_okay=False, path_type=Path),

@@ -454,6 +454,12 @@ class SafetyConfig:
     beam_max_rad: float = number("highest plausible beam angle", unit="rad")
     accel_limit_m_s2: float = number("an accelerometer reading beyond this is a fault",
                                      unit="m/s^2", gt=0)
+    foot_depth_limit_m: float = number(
+        "encoders and string pot disagree when the foot is this far below the ground",
+        unit="m", gt=0)
+    foot_height_limit_m: float = number(
+        "encoders and string pot disagree when the foot is this far above the ground",
+        unit="m", gt=0)
 
     def problems(self) -> Iterator[tuple[str, str]]:
         for joint in ("hip", "knee"):
