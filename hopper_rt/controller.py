@@ -109,7 +109,15 @@ class HopperController:
         self.lookup = self.hop_controller.lookup
         h = cfg.controller.hop
         self.envelope = self.lookup.envelope(h.v_c_min_v, h.v_c_max_v)
-        self.leg = LegController(cfg.controller.flight, cfg.controller.stance, cfg.rig, dt)
+        self.leg = LegController(cfg.controller.flight, cfg.controller.stance, cfg.rig, dt,
+                                 p.stance_timeout_s)
+        g = cfg.rig.geometry
+        home = cfg.rig.home
+        # Foot bottom below the hip at the home pose, for the touchdown prediction.
+        self._home_drop_m = (g.thigh_length_m * math.cos(home.hip_rad)
+                             + g.shank_length_m * math.cos(home.hip_rad + home.knee_rad)
+                             + g.foot_radius_m)
+        self._g = cfg.rig.scaling.accel.g_m_s2
         self.belt_speed_m_s = belt_speed_m_s
         self.hops = 0
         self.v_c = self.lookup(self._clip(demand.period_s(0))[0])
@@ -135,8 +143,13 @@ class HopperController:
         elif event == LIFTOFF:
             self.leg.shaper_reset(s.theta1_rad)
             events = (EventRecord(s.t_s, "phase", f"lift-off, hop {self.hops - 1}"),)
+        belt = self.belt_speed_m_s
         if phase == STANCE:
-            joint = self.leg.stance(s.theta1_rad, s.theta2_rad, self.v_c)
+            joint = self.leg.stance(s.theta1_rad, s.theta2_rad, self.v_c,
+                                    s.t_s - self.phase.touchdown_s, belt)
+        elif belt != 0.0:
+            joint = self.leg.flight(s.theta1_rad, s.theta2_rad,
+                                    self._time_to_touchdown(state), belt)
         else:
             joint = self.leg.flight(s.theta1_rad, s.theta2_rad)
         try:
@@ -148,6 +161,15 @@ class HopperController:
         record = CommandRecord(hip_v, knee_v, True, self.v_c, joint.hip_ref_rad,
                                joint.knee_ref_rad, clamped)
         return TickOutput(command, state, record, hop, events, None)
+
+    def _time_to_touchdown(self, state: StateRecord) -> float:
+        """Ballistic prediction: when the foot, held at the home pose, meets the ground
+        (s from now; 0 if it should be there already)."""
+        h = state.hip_height_m - self._home_drop_m
+        v = state.hip_speed_m_s
+        if h <= 0.0:
+            return 0.0
+        return (v + math.sqrt(v * v + 2.0 * self._g * h)) / self._g
 
     def _touchdown(self, t_s: float) -> tuple[HopRecord, tuple[EventRecord, ...]]:
         demand, clipped = self._clip(self.demand.period_s(self.hops))

@@ -287,7 +287,7 @@ def _make_records(rng: random.Random):
             ("/command", CommandRecord(f(), f(), bool(i % 2), f(), f(), f(), i % 5 == 0)),
             ("/loop/tick", TimingRecord(rng.uniform(0, 5e-5), rng.uniform(1e-4, 3e-4),
                                         i // 500)),
-            ("/sim/truth", SimTruth(*(f() for _ in range(18)), rng.choice(["hard", "soft"]),
+            ("/sim/truth", SimTruth(*(f() for _ in range(20)), rng.choice(["hard", "soft"]),
                                     f())),
         ]
         if i % 100 == 0:

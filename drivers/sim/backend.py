@@ -45,6 +45,10 @@ class SimTruth:
         Height of the bottom of the foot above the ground surface (negative: pressed in).
     foot_force_n : float
         Normal contact force on the foot.
+    foot_x_m, foot_speed_x_m_s : float
+        Horizontal position of the foot's centre, and the horizontal speed of its lowest
+        point, the contact point (the sphere rolls as the shank turns): on the belt in
+        stance, this speed less the belt's is the slip.
     beam_rad, hip_rad, knee_rad : float
         Beam angle and the two relative joint angles.
     foot_spring_m : float
@@ -67,6 +71,8 @@ class SimTruth:
     hip_x_m: float
     foot_height_m: float
     foot_force_n: float
+    foot_x_m: float
+    foot_speed_x_m_s: float
     beam_rad: float
     hip_rad: float
     knee_rad: float
@@ -167,7 +173,8 @@ class SimBackend(Backend):
         self._tendons = (m.tendon("hip_cyl").id, m.tendon("knee_cyl").id)
         self._stroke_low = tuple(float(m.tendon_range[t][0]) for t in self._tendons)
         self._sensor = {name: m.sensor(name).adr[0] for name in
-                        ("imu", "foot_touch", "hip_pos", "hip_vel", "foot_pos")}
+                        ("imu", "foot_touch", "hip_pos", "hip_vel", "foot_pos", "foot_vel",
+                         "foot_angvel")}
         self._foot_radius = float(m.geom("foot").size[0])
 
     def _activate(self) -> None:
@@ -279,6 +286,10 @@ class SimBackend(Backend):
             hip_x_m=float(sd[s["hip_pos"]]),
             foot_height_m=float(sd[s["foot_pos"] + 2]) - self._foot_radius,
             foot_force_n=float(sd[s["foot_touch"]]),
+            foot_x_m=float(sd[s["foot_pos"]]),
+            # The contact point's speed: the centre's plus ω × (0, 0, -r).
+            foot_speed_x_m_s=float(sd[s["foot_vel"]])
+            - self._foot_radius * float(sd[s["foot_angvel"] + 1]),
             beam_rad=float(d.qpos[self._q_beam]),
             hip_rad=float(d.qpos[self._q_hip]),
             knee_rad=float(d.qpos[self._q_knee]),

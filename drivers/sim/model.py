@@ -114,7 +114,9 @@ def build_xml(cfg: Config, tendon_ranges: dict[str, tuple[float, float]] | None 
     return f"""
 <mujoco model="hopper-rig">
   <compiler angle="radian" autolimits="true"/>
-  <option timestep="{dt:.9g}" integrator="implicitfast" gravity="0 0 -9.81"/>
+  <!-- impratio and elliptic cones: stiff friction, so a loaded foot does not creep -->
+  <option timestep="{dt:.9g}" integrator="implicitfast" gravity="0 0 -9.81" cone="elliptic"
+          impratio="10"/>
   <default>
     <geom contype="0" conaffinity="0" density="0"/>
     <joint solreflimit="{CONTACT_TIMECONST_STEPS * dt:.9g} 1"/>
@@ -188,6 +190,8 @@ def build_xml(cfg: Config, tendon_ranges: dict[str, tuple[float, float]] | None 
     <framepos name="hip_pos" objtype="site" objname="hip"/>
     <framelinvel name="hip_vel" objtype="site" objname="hip"/>
     <framepos name="foot_pos" objtype="xbody" objname="foot"/>
+    <framelinvel name="foot_vel" objtype="xbody" objname="foot"/>
+    <frameangvel name="foot_angvel" objtype="xbody" objname="foot"/>
   </sensor>
 </mujoco>
 """

@@ -387,6 +387,10 @@ class StanceConfig:
     hip_kp_v_per_rad: float = number("hip P gain on the foot-under-hip angle", unit="V/rad",
                                      gt=0)
     hip_feedforward: float = number("hip volts per knee volt, so the leg extends straight")
+    belt_feedforward_v_s_per_m: float = number(
+        "hip volts per m/s of belt speed, so the hip follows the belt", unit="V s/m")
+    sweep_s: float = number("running: sweep the foot at belt speed this long before the "
+                            "predicted touchdown", unit="s", ge=0)
 
 
 @dataclass(frozen=True)

@@ -10,6 +10,15 @@ extended; with the hip held, an extending knee would drag the foot forward again
 ground's friction and stall, so the hip tracks the angle that keeps the foot under the hip
 for the current knee angle, with a feed-forward proportional to ``V_c``. (Departure:
 the paper does not describe the hip in stance.)
+
+Running (Secs. 5.2-5.3), with the belt moving at ``v`` (m/s, + towards +x): the flight
+controller predicts the touchdown from the ballistic flight of the hip, places the foot
+ahead of the target foothold and, in the last ``sweep_s`` before touchdown, sweeps it at
+the belt's speed, so it meets the belt without slipping. The target foothold is
+``-v t_s / 2`` from under the hip (``t_s`` the stance timeout), so the belt carries the
+foot through under the hip during stance; in stance the hip follows the belt's motion
+(target ``x = x_td + v (t - t_td)``, with a feed-forward on ``v``) instead of holding the
+foot under the hip.
 """
 
 from __future__ import annotations
@@ -31,11 +40,25 @@ class JointCommand:
     knee_ref_rad: float
 
 
-def foot_under_hip(theta2: float, l1: float, l2: float) -> float:
-    """The hip angle θ1 (rad) that puts the foot straight under the hip for knee angle
-    ``θ2``: ``l1 sin θ1 + l2 sin(θ1 + θ2) = 0``, so
-    ``tan θ1 = -l2 sin θ2 / (l1 + l2 cos θ2)``."""
-    return math.atan2(-l2 * math.sin(theta2), l1 + l2 * math.cos(theta2))
+def foot_under_hip(theta2: float, l1: float, l2: float, x_m: float = 0.0) -> float:
+    """The hip angle θ1 (rad) that puts the foot ``x_m`` ahead of the hip (straight under
+    it by default) for knee angle ``θ2``.
+
+    ``l1 sin θ1 + l2 sin(θ1 + θ2) = A sin θ1 + B cos θ1 = x`` with ``A = l1 + l2 cos θ2``,
+    ``B = l2 sin θ2``, so ``θ1 = asin(x / R) - atan2(B, A)``, ``R = √(A² + B²)``; for
+    ``x = 0``, ``tan θ1 = -l2 sin θ2 / (l1 + l2 cos θ2)``.
+    """
+    a, b = l1 + l2 * math.cos(theta2), l2 * math.sin(theta2)
+    r = math.hypot(a, b)
+    ratio = max(-1.0, min(1.0, x_m / r))
+    return math.asin(ratio) - math.atan2(b, a)
+
+
+def knee_for_reach(reach_m: float, l1: float, l2: float) -> float:
+    """The knee angle θ2 (rad, bent back: negative) that makes the hip-foot distance
+    ``reach_m``: ``reach² = l1² + l2² + 2 l1 l2 cos θ2``."""
+    c = (reach_m * reach_m - l1 * l1 - l2 * l2) / (2.0 * l1 * l2)
+    return -math.acos(max(-1.0, min(1.0, c)))
 
 
 class LegController:
@@ -49,13 +72,18 @@ class LegController:
         Link lengths and the home pose.
     dt_s : float
         Control period.
+    stance_s : float
+        The stance's expected length (the stance timeout), for the foothold.
     """
 
     def __init__(self, flight: FlightConfig, stance: StanceConfig, rig: RigConfig,
-                 dt_s: float) -> None:
+                 dt_s: float, stance_s: float) -> None:
         self.flight_cfg, self.stance_cfg = flight, stance
+        self.stance_s = stance_s
         self.home = (rig.home.hip_rad, rig.home.knee_rad)
         self._l1, self._l2 = rig.geometry.thigh_length_m, rig.geometry.shank_length_m
+        h1, h2 = self.home
+        self._home_z = -(self._l1 * math.cos(h1) + self._l2 * math.cos(h1 + h2))
         self.shaper = ZVDShaper(flight.zvd_freq_hz, flight.zvd_zeta, dt_s) if flight.zvd \
             else None
         self.shaper_reset(rig.home.hip_rad)
@@ -66,17 +94,36 @@ class LegController:
         if self.shaper is not None:
             self.shaper.reset(hip_rad)
 
-    def flight(self, theta1: float, theta2: float) -> JointCommand:
-        """Home-pose position control."""
+    def flight(self, theta1: float, theta2: float, to_touchdown_s: float = math.inf,
+               belt_m_s: float = 0.0) -> JointCommand:
+        """Home-pose position control; with a moving belt, the foot sweep before the
+        predicted touchdown (``to_touchdown_s`` from now)."""
         hip_home, knee_home = self.home
         ref = self.shaper(hip_home) if self.shaper is not None else hip_home
+        knee_ref = knee_home
+        if belt_m_s != 0.0:
+            early = min(max(to_touchdown_s, 0.0), self.stance_cfg.sweep_s)
+            x = self.foothold_x(belt_m_s) - belt_m_s * early
+            knee_ref = knee_for_reach(math.hypot(x, self._home_z), self._l1, self._l2)
+            ref += foot_under_hip(knee_ref, self._l1, self._l2, x) - hip_home
         f = self.flight_cfg
         return JointCommand(f.hip_kp_v_per_rad * (ref - theta1),
-                            f.knee_kp_v_per_rad * (knee_home - theta2), ref, knee_home)
+                            f.knee_kp_v_per_rad * (knee_ref - theta2), ref, knee_ref)
 
-    def stance(self, theta1: float, theta2: float, v_c: float) -> JointCommand:
-        """The knee at ``v_c``; the hip keeps the foot under the hip."""
-        target = foot_under_hip(theta2, self._l1, self._l2)
+    def foothold_x(self, belt_m_s: float) -> float:
+        """Where the foot meets the belt, m ahead (+x) of the hip: half a stance upstream."""
+        return -0.5 * belt_m_s * self.stance_s
+
+    def stance(self, theta1: float, theta2: float, v_c: float, since_touchdown_s: float = 0.0,
+               belt_m_s: float = 0.0) -> JointCommand:
+        """The knee at ``v_c``; the hip keeps the foot under the hip, or, with a moving
+        belt, lets the belt carry it from the foothold."""
         s = self.stance_cfg
-        hip_v = s.hip_kp_v_per_rad * (target - theta1) + s.hip_feedforward * v_c
+        x = 0.0
+        hip_v = s.hip_feedforward * v_c
+        if belt_m_s != 0.0:
+            x = self.foothold_x(belt_m_s) + belt_m_s * since_touchdown_s
+            hip_v += s.belt_feedforward_v_s_per_m * belt_m_s
+        target = foot_under_hip(theta2, self._l1, self._l2, x)
+        hip_v += s.hip_kp_v_per_rad * (target - theta1)
         return JointCommand(hip_v, v_c, target, theta2)
