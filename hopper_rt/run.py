@@ -49,6 +49,7 @@ class RunOptions:
     keep_timings: bool = False
     driver_options: dict = field(default_factory=dict)
     warn: Callable[[str], None] | None = None
+    calibration: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -120,6 +121,7 @@ def _metadata(cfg: Config, opts: RunOptions, seed: int, demand: str) -> dict:
             "events": ",".join(f"{e.hop}:{e.key}={e.value}" for e in opts.events),
         },
         "config": {"toml": dump_config(cfg)},
+        **({"calibration": dict(opts.calibration)} if opts.calibration else {}),
     }
 
 

@@ -121,7 +121,8 @@ def test_run_exits_0_with_a_hop_table_and_a_summary_line(cli_run):
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     lines = proc.stdout.splitlines()
-    assert lines[0] == "hopper-rt run: driver sim, lockstep, demand random:0.38:0.57"
+    assert lines[0] == ("hopper-rt run: driver sim, lockstep, demand random:0.38:0.57, "
+                        "lookup: Eq. 20")
     assert lines[1].split() == ["hop", "period", "s", "demand", "s", "error", "ms", "V_c", "V",
                                 "saturated"]
     rows = [line.split() for line in lines[2:-1]]
@@ -553,3 +554,27 @@ def test_log_info_and_recover_of_a_complete_log(cli_run, tmp_path):
     with open(copy, "rb") as f:
         stats = make_reader(f).get_summary().statistics
     assert stats.message_count == sum(doc["topics"].values())
+
+
+def test_run_with_a_calibration_file_uses_its_lookup_and_logs_it(tmp_path):
+    """A calibration file replaces Eq. 20 (the first hop's V_c is its f_ss of the first
+    demand) and lands in the log's metadata."""
+    import tomli_w
+    from mcap.reader import make_reader
+
+    cal = tmp_path / "cal.toml"
+    lookup = {"coefficients": [0.0, 0.0, 10.0, 0.0], "period_min_s": 0.35,
+              "period_max_s": 0.6, "speed_offset_v_per_m_s": 0.0, "speed_offset_v": 0.0}
+    meta = {"format": 1, "date": "2026-12-12T00:00:00+00:00", "driver": "sim",
+            "ground": "hard", "rig_config_hash": "sha256:none", "software_version": "0"}
+    cal.write_text(tomli_w.dumps({"calibration": meta, "controller": {"lookup": lookup}}))
+    log = tmp_path / "cal.mcap"
+    result = CliRunner().invoke(cli, ["run", "--fast", "--hops", "5", "--demand", "0.472",
+                                      "--calibration", str(cal), "--log", str(log), "--json"])
+    assert result.exit_code == 0, result.output
+    with open(log, "rb") as fh:
+        reader = make_reader(fh)
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        first_hop = next(json.loads(m.data) for _, ch, m in reader.iter_messages(["/hop"]))
+    assert meta["calibration"]["file"] == str(cal)
+    assert first_hop["ff_v"] == pytest.approx(10.0 * 0.472, abs=1e-12)  # f_ss(T) = 10 T

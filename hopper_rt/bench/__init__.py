@@ -17,6 +17,7 @@ from hopper_rt.errors import HopperError
 
 # name -> "module:function"
 REGISTRY: dict[str, str] = {
+    "calibration": "hopper_rt.bench.calibration:bench_calibration",
     "kill": "hopper_rt.bench.kill:bench_kill",
     "loop": "hopper_rt.bench.loop:bench_loop",
     "paper": "hopper_rt.bench.paper:bench_paper",

@@ -44,6 +44,8 @@ def bench_loop(repeat: int) -> BenchResult:
     from hopper_rt.run import RunOptions, execute
 
     cfg = load_config()
+    # The same scheduling for the bare loop and ours: ask for it before either runs.
+    request_realtime(cfg.loop)
     period = round(1e9 / cfg.loop.rate_hz)
     spin = round(cfg.loop.spin_s * 1e9)
     half = round(BENCH_LOOP_S * cfg.loop.rate_hz / 2)

@@ -11,6 +11,7 @@ import click
 
 from hopper_rt import __version__
 from hopper_rt.cli.bench import bench
+from hopper_rt.cli.calibrate import calibrate
 from hopper_rt.cli.config_cmd import config_group
 from hopper_rt.cli.log_cmd import log_group
 from hopper_rt.cli.paper import paper
@@ -47,6 +48,7 @@ def cli() -> None:
 cli.add_command(run)
 cli.add_command(paper)
 cli.add_command(plot)
+cli.add_command(calibrate)
 cli.add_command(bench)
 cli.add_command(config_group)
 cli.add_command(log_group)

@@ -60,9 +60,14 @@ def _summary_line(s) -> str:
               default=None, help="MCAP file to write. Default: logs/run-TIME-DRIVER.mcap.")
 @click.option("--json", "as_json", is_flag=True,
               help="Print the summary as JSON on stdout (no per-hop table).")
+@click.option("--calibration", "calibration_path",
+              type=click.Path(exists=True, dir_okay=False, path_type=Path), default=None,
+              help="Calibration file (hopper-rt calibrate) for the lookup and speed offset. "
+                   "Default: configs/calibration-GROUND.toml or configs/calibration.toml "
+                   "if present, else the config's (Eq. 20).")
 @config_option
 def run(driver, fast, hops, duration_s, demand, ground, treadmill, events, seed, log_path,
-        as_json, config_path) -> None:
+        as_json, calibration_path, config_path) -> None:
     """Run the two-state hopping controller at 1 kHz against a backend.
 
     With no option: about 20 s of random demands (0.38-0.57 s) on the simulated rig in
@@ -70,20 +75,31 @@ def run(driver, fast, hops, duration_s, demand, ground, treadmill, events, seed,
     replays with `hopper-rt replay`. Exit status: 0 done, 1 fault (valves nulled and
     disarmed), 130 Ctrl-C, 143 SIGTERM (both a controlled stop).
     """
+    from hopper_rt.calibration.file import apply_calibration, find_calibration, read_calibration
     from hopper_rt.run import RunOptions, execute
 
+    def warn(text: str) -> None:
+        click.echo(f"hopper-rt: warning: {text}", err=True)
+
     cfg = load_config(config_path)
+    calibration = calibration_path or find_calibration(ground or cfg.sim.ground.initial)
+    calibration_meta = {}
+    if calibration is not None:
+        cfg = apply_calibration(cfg, calibration, warn=warn)
+        calibration_meta = {"file": str(calibration),
+                            **{k: str(v) for k, v in read_calibration(calibration)[1].items()
+                               if not isinstance(v, list | dict)}}
     if fast and driver != "sim":
         raise click.UsageError("--fast runs on sim time: only with --driver sim")
     opts = RunOptions(
         driver=driver, fast=fast, hops=hops, duration_s=duration_s, demand=demand,
         ground=ground, treadmill_speed_m_s=treadmill, seed=seed, log_path=log_path,
-        events=events, print_hops=not as_json,
-        warn=lambda w: click.echo(f"hopper-rt: warning: {w}", err=True),
+        events=events, print_hops=not as_json, warn=warn, calibration=calibration_meta,
     )
     if not as_json:
+        lookup = f"calibration {calibration}" if calibration else "lookup: Eq. 20"
         click.echo(f"hopper-rt run: driver {driver}, {'lockstep' if fast else 'real time'}, "
-                   f"demand {demand or cfg.run.demand}")
+                   f"demand {demand or cfg.run.demand}, {lookup}")
     summary = execute(cfg, opts)
     if as_json:
         click.echo(json.dumps(summary.as_dict(), indent=1))

@@ -1,0 +1,845 @@
+"""The calibration procedure of ``hopper-rt calibrate``: the same on every driver.
+
+Two measurements, each made of independent *points*; every point is one fresh session of
+the ordinary run machinery: a backend from :func:`drivers.open_backend`, a
+:class:`~hopper_rt.controller.HopperController` and a :class:`~hopper_rt.loop.ControlLoop`
+(lockstep on the sim, real time on anything else), closed (valves nulled and disarmed)
+when the point ends. No second control loop: the controller is the normal stack, only
+configured differently per point (:func:`open_loop_config`, :func:`offset_search_config`).
+
+1. **Steady-state lookup** (Sec. 4.3.1, Fig. 12). For each command ``V`` of
+   ``points_v``, the controller is configured for an open-loop stance command: the
+   lookup is the constant polynomial ``[0, V]``, ``K_P = K_I = 0``, no adaptation, no
+   speed offset and ``V_c`` limits of the full DAC range, so ``V_c = V`` at every hop,
+   whatever the demand. The leg hops until the hop periods settle
+   (:mod:`hopper_rt.calibration.settle`: the last ``window`` periods agree within
+   ``tolerance`` and do not drift) or ``max_hops`` have gone by (the point is then
+   flagged unsettled and left out of the fit). Then ``measure_hops`` more hops are
+   measured: the steady period is their mean, its spread their standard deviation. Then
+   ``V_c = f_ss(T)`` is fitted (:func:`hopper_rt.calibration.fit.fit_lookup`) to the
+   settled points inside the demanded range and the nearest one beyond each end (all of
+   them with ``fit_all``): beyond those the map flattens where the valve saturates, and
+   a cubic bent to follow the plateau misses the points that matter.
+2. **Speed offset** (Sec. 5.3, Fig. 16). For each treadmill speed ``v`` (0 is always
+   measured: it is the baseline), the command that holds the reference period is found
+   by a closed loop of integral action only: a constant feed-forward ``V_0 = f_ss(T_ref)``
+   from step 1, ``K_P = 0`` (by default), ``K_I = offset_ki_v_per_s``, the demand
+   constant at ``T_ref``. The point ends when the launching commands of the last
+   ``window`` hops agree and do not drift (``offset_settle``) and the same hops' mean
+   period is within ``offset_period_tolerance_s`` of ``T_ref``; the command found is
+   that window's mean ``V_c(v)``, and the offset is ``V_c(v) - V_c(0)``. A line is
+   fitted through the offsets against ``|v|`` (the controller applies
+   ``speed_offset_v + speed_offset_v_per_m_s |v|`` for ``v != 0``).
+
+   The speed points run the controller as configured but for the hop controller, so the
+   running controller's foot sweep (Sec. 5.2, ``controller.stance.sweep_s``) is used
+   when the build has it. Without it (:func:`foot_sweep_s` is None or 0) the foot lands
+   with no horizontal speed and is dragged by the belt through the stance, and the
+   offsets are those of a dragged foot, not of running: the result then carries
+   :data:`FOOT_SWEEP_CAVEAT` as a warning.
+
+On the sim each point is an independent, seeded run, so points of one measurement may
+run in parallel worker processes (``jobs``); on a rig there is one leg and ``jobs`` must
+be 1 (the operator is asked, through ``prompt``, to set the treadmill before each speed).
+
+Stopping a point on settling: :meth:`ControlLoop.run` stops on a tick or hop count only,
+so a session runs the loop in short calls (``max_hops=0``: up to and including the next
+touchdown), resuming the same backend and controller each time; the first call covers
+the hops before a window can be full. In lockstep this costs nothing; in real time each
+resumption costs the loop's start-up (``gc.collect``, signal handlers) once per hop,
+right after a touchdown tick.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import itertools
+import math
+import os
+import signal
+import time
+from collections.abc import Callable, Sequence
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass, field
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from drivers import open_backend
+from hopper_rt import __version__
+from hopper_rt.calibration.fit import (
+    FitError,
+    LineFit,
+    LookupFit,
+    fit_line,
+    fit_lookup,
+    fit_selection,
+    flat_segments,
+    lookup_warnings,
+)
+from hopper_rt.calibration.settle import SettleDetector, SettleParams, Settling, window_stats
+from hopper_rt.config import dump_config
+from hopper_rt.config.schema import Config
+from hopper_rt.controller import HopperController
+from hopper_rt.demand import DemandSchedule
+from hopper_rt.errors import HopperError
+from hopper_rt.loop import STOP_SIGNALS, ControlLoop, Sink
+from hopper_rt.records import HopRecord
+from hopper_rt.run import MAX_HOP_S
+
+#: Default stance commands of the steady-state map, V: on the sim's hard ground they
+#: hold about 0.36-0.60 s, beyond the 0.38-0.57 s of Fig. 14.
+DEFAULT_POINTS_V = (2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 6.5, 7.0)
+#: Default treadmill speeds, m/s (Sec. 5.2-5.3).
+DEFAULT_SPEEDS_M_S = (0.0, 0.37, 0.71)
+#: The demanded period range the lookup must cover, s (Fig. 14).
+DEFAULT_DEMANDED_S = (0.38, 0.57)
+#: The period the speed offset holds, s (Fig. 16).
+REFERENCE_PERIOD_S = 0.472
+#: The fitted lookup must predict every measured steady period within this, s.
+PERIOD_RESIDUAL_LIMIT_S = 0.005
+
+def foot_sweep_s(cfg: Config) -> float | None:
+    """The running controller's foot sweep (``controller.stance.sweep_s``, s) when this
+    build has one, else None: without it the foot is dragged at belt speed."""
+    sweep = getattr(cfg.controller.stance, "sweep_s", None)
+    return float(sweep) if sweep is not None else None
+
+
+FOOT_SWEEP_CAVEAT = (
+    "no treadmill foot sweep (Sec. 5.2) in this build: at belt speed the foot is "
+    "dragged through the stance, so these offsets are a dragged foot's, not running's"
+)
+
+
+class CalibrationError(HopperError):
+    """The calibration cannot run or produced nothing usable."""
+
+
+class CalibrationInterrupted(CalibrationError):
+    """SIGINT or SIGTERM stopped a point (the valves were nulled and disarmed)."""
+
+    def __init__(self, message: str, signal: int | None = None) -> None:
+        super().__init__(message)
+        self.signal = signal
+
+
+@dataclass(frozen=True)
+class CalibrationSettings:
+    """What to measure and how (the ``hopper-rt calibrate`` options).
+
+    Attributes
+    ----------
+    driver : str
+        Backend name (``sim``, or a rig's).
+    points_v : tuple of float
+        Stance commands of the steady-state map, V.
+    speeds_m_s : tuple of float
+        Treadmill speeds of the offset, m/s; 0 is added when missing; empty: no offset.
+    demanded_s : (float, float)
+        Period range the lookup must cover, s (a warning otherwise).
+    reference_period_s : float
+        Period the speed offset holds, s.
+    ground : str or None
+        ``hard`` or ``soft``: the sim's ground (None: ``sim.ground.initial``); on a rig
+        what the operator set up, for the file's metadata.
+    seed : int or None
+        Sim noise seed (None: ``run.seed``).
+    max_hops : int
+        Hops after which a steady point gives up settling.
+    fit_all : bool
+        Fit every settled point; by default only those inside ``demanded_s`` and the
+        nearest beyond each end (:func:`~hopper_rt.calibration.fit.fit_selection`).
+    measure_hops : int
+        Hops measured after settling (steady points and offset runs alike); the steady
+        values are their mean and standard deviation (``<= 1``: the settled window's).
+    settle : SettleParams
+        Settling of the steady points' periods, s.
+    offset_settle : SettleParams
+        Settling of the offset runs' commands, V.
+    offset_period_tolerance_s : float
+        An offset run is settled only when its window's mean period is this close to
+        the reference, s.
+    offset_ki_v_per_s, offset_kp_v_per_s : float
+        Gains of the offset search loop.
+    offset_max_hops : int
+        Hops after which an offset run gives up.
+    jobs : int
+        Worker processes (sim only; 1 runs in this process).
+    realtime : bool or None
+        Clock; None: lockstep on the sim, real time on any other driver.
+    driver_options : dict
+        Extra backend keyword arguments.
+    log_dir : Path or None
+        Write one MCAP log per point there (None: no logs).
+    """
+
+    driver: str = "sim"
+    points_v: tuple[float, ...] = DEFAULT_POINTS_V
+    speeds_m_s: tuple[float, ...] = DEFAULT_SPEEDS_M_S
+    demanded_s: tuple[float, float] = DEFAULT_DEMANDED_S
+    reference_period_s: float = REFERENCE_PERIOD_S
+    ground: str | None = None
+    seed: int | None = None
+    max_hops: int = 60
+    fit_all: bool = False
+    measure_hops: int = 12
+    settle: SettleParams = field(default_factory=SettleParams)
+    offset_settle: SettleParams = field(default_factory=lambda: SettleParams(
+        window=10, tolerance=0.15, trend=0.06, skip=4, measure="range"))
+    offset_period_tolerance_s: float = 0.002
+    offset_ki_v_per_s: float = 10.0
+    offset_kp_v_per_s: float = 0.0
+    offset_max_hops: int = 80
+    jobs: int = 1
+    realtime: bool | None = None
+    driver_options: dict = field(default_factory=dict)
+    log_dir: Path | None = None
+
+    @property
+    def lockstep(self) -> bool:
+        return not self.realtime if self.realtime is not None else self.driver == "sim"
+
+    def speeds(self) -> tuple[float, ...]:
+        """The speeds measured: 0 first (the baseline), then the others, no repeats."""
+        if not self.speeds_m_s:
+            return ()
+        rest = sorted({abs(float(v)) for v in self.speeds_m_s} - {0.0})
+        return (0.0, *rest)
+
+    def problems(self) -> list[str]:
+        out = []
+        if not self.points_v:
+            out.append("no steady-state points (--points)")
+        for v in self.points_v:
+            if not (math.isfinite(v) and -10.0 <= v <= 10.0):
+                out.append(f"point {v!r} V: must be within the DAC's -10..10 V")
+        for v in self.speeds_m_s:
+            if not (math.isfinite(v) and abs(v) <= 5.0):
+                out.append(f"speed {v!r} m/s: must be within -5..5 m/s")
+        lo, hi = self.demanded_s
+        if not (0.05 <= lo < hi <= 5.0):
+            out.append(f"demanded range {lo!r}:{hi!r} s: need 0.05 <= min < max <= 5")
+        if not 0.05 <= self.reference_period_s <= 5.0:
+            out.append(f"reference period {self.reference_period_s!r} s: must be 0.05-5 s")
+        if self.jobs < 1:
+            out.append(f"jobs = {self.jobs}: must be >= 1")
+        if self.jobs > 1 and self.driver != "sim":
+            out.append(f"jobs = {self.jobs}: parallel points need --driver sim (one rig)")
+        if self.realtime is False and self.driver != "sim":
+            out.append("lockstep runs on sim time: only with --driver sim")
+        need = self.settle.skip + self.settle.window
+        if self.max_hops < need:
+            out.append(f"max_hops = {self.max_hops}: a settled window needs {need} hops")
+        if self.offset_max_hops < self.offset_settle.skip + self.offset_settle.window + 1:
+            out.append(f"offset_max_hops = {self.offset_max_hops}: too few for a window")
+        if not (self.offset_ki_v_per_s > 0 and self.offset_kp_v_per_s >= 0):
+            out.append("offset search gains: need K_I > 0 and K_P >= 0")
+        if self.ground not in (None, "hard", "soft"):
+            out.append(f"ground {self.ground!r}: must be hard or soft")
+        return out
+
+
+# --- results ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class SteadyPoint:
+    """One point of the steady-state map.
+
+    Attributes
+    ----------
+    v_c_v : float
+        The stance command held, V.
+    period_s, spread_s : float
+        Steady period (the settled window's mean) and its standard deviation, s.
+    range_s, drift_s : float
+        The window's ``max - min`` and least-squares drift, s.
+    settled : bool
+        The periods settled within ``max_hops``.
+    settle_hop : int or None
+        Hop at which they did (the hop whose period completed the window).
+    measured_from : int or None
+        First hop of the window the statistics come from: the ``measure_hops`` hops
+        after ``settle_hop`` (the settled window itself when ``measure_hops <= 1``, the
+        last window when unsettled).
+    hops : int
+        Hop periods measured.
+    periods_s : tuple of float
+        Every measured period, hop 0 (from the first touchdown) first.
+    fault : str or None
+        Why the point ended early, if it did.
+    wall_s : float
+        Wall time of the point.
+    """
+
+    v_c_v: float
+    period_s: float
+    spread_s: float
+    range_s: float
+    drift_s: float
+    settled: bool
+    settle_hop: int | None
+    measured_from: int | None
+    hops: int
+    periods_s: tuple[float, ...]
+    fault: str | None
+    wall_s: float
+
+
+@dataclass(frozen=True)
+class SpeedPoint:
+    """One treadmill speed of the offset measurement.
+
+    Attributes
+    ----------
+    speed_m_s : float
+        Belt speed, m/s.
+    v_c_v, v_c_spread_v : float
+        Mean and standard deviation of the launching commands over the settled window, V.
+    period_s, spread_s : float
+        Mean and standard deviation of the same hops' periods, s.
+    feedforward_v : float
+        The constant feed-forward ``V_0`` the integral started from, V.
+    settled : bool
+        The search settled within ``offset_max_hops``.
+    settle_hop : int or None
+        Hop at which it did.
+    hops : int
+        Hop periods measured.
+    periods_s, v_c_history_v : tuple of float
+        Per hop: the period and the command that launched it.
+    fault : str or None
+        Why the point ended early, if it did.
+    wall_s : float
+        Wall time.
+    """
+
+    speed_m_s: float
+    v_c_v: float
+    v_c_spread_v: float
+    period_s: float
+    spread_s: float
+    feedforward_v: float
+    settled: bool
+    settle_hop: int | None
+    hops: int
+    periods_s: tuple[float, ...]
+    v_c_history_v: tuple[float, ...]
+    fault: str | None
+    wall_s: float
+
+
+@dataclass
+class CalibrationResult:
+    """Everything one calibration measured and fitted.
+
+    Attributes
+    ----------
+    settings : CalibrationSettings
+    steady : list of SteadyPoint
+        In the order of ``points_v``.
+    fit : LookupFit or None
+        The lookup fitted to the settled steady points (None if it could not be).
+    speed : list of SpeedPoint
+        In the order of :meth:`CalibrationSettings.speeds`.
+    offsets_v : list of float
+        ``V_c(v) - V_c(0)`` per speed point (NaN where either is missing).
+    offset_fit : LineFit or None
+        The line through the settled offsets against ``|v|``.
+    foot_sweep_s : float or None
+        The foot sweep the speed points ran with (None: no sweep in this build, or no
+        speed measured).
+    warnings : list of str
+    wall_s : float
+    """
+
+    settings: CalibrationSettings
+    steady: list[SteadyPoint]
+    fit: LookupFit | None
+    speed: list[SpeedPoint] = field(default_factory=list)
+    offsets_v: list[float] = field(default_factory=list)
+    offset_fit: LineFit | None = None
+    foot_sweep_s: float | None = None
+    warnings: list[str] = field(default_factory=list)
+    wall_s: float = 0.0
+
+    def lookup_values(self) -> dict:
+        """The ``[controller.lookup]`` table this calibration gives."""
+        if self.fit is None:
+            raise CalibrationError("no steady-state lookup was fitted: nothing to write")
+        line = self.offset_fit
+        return {
+            "coefficients": list(self.fit.coefficients),
+            "period_min_s": self.fit.period_min_s,
+            "period_max_s": self.fit.period_max_s,
+            "speed_offset_v_per_m_s": line.slope if line is not None else 0.0,
+            "speed_offset_v": line.intercept if line is not None else 0.0,
+        }
+
+
+# --- controller configurations -----------------------------------------------------------
+
+
+def _with(cfg: Config, *, hop: dict, lookup: dict) -> Config:
+    c = cfg.controller
+    return dataclasses.replace(cfg, controller=dataclasses.replace(
+        c, hop=dataclasses.replace(c.hop, **hop), lookup=dataclasses.replace(c.lookup, **lookup)))
+
+
+def open_loop_config(cfg: Config, v_c: float) -> Config:
+    """``cfg`` with the hop controller made an open-loop source of ``V_c = v_c``.
+
+    Constant lookup ``[0, v_c]``, ``K_P = K_I = 0``, no adaptation, no speed offset,
+    ``V_c`` limits at the DAC range, so every hop's command is exactly ``v_c``.
+    """
+    return _with(cfg, hop={
+        "kp_v_per_s": 0.0, "ki_v_per_s": 0.0, "i_limit_v": 0.0, "adapt_kp": False,
+        "kp_min_v_per_s": 0.0, "kp_step": 0.0, "v_c_min_v": -10.0, "v_c_max_v": 10.0,
+    }, lookup={"coefficients": (0.0, float(v_c)), "speed_offset_v": 0.0,
+               "speed_offset_v_per_m_s": 0.0})
+
+
+def offset_search_config(cfg: Config, feedforward_v: float, ki_v_per_s: float,
+                         kp_v_per_s: float = 0.0, i_limit_v: float = 4.0) -> Config:
+    """``cfg`` with the hop controller made the offset search loop.
+
+    Constant feed-forward ``[0, feedforward_v]``, the given ``K_P`` (fixed) and ``K_I``,
+    the integral allowed ``±i_limit_v``, no speed offset; the configured ``V_c`` limits
+    stay (the loop is closed, the rig's limits apply).
+    """
+    return _with(cfg, hop={
+        "kp_v_per_s": float(kp_v_per_s), "ki_v_per_s": float(ki_v_per_s),
+        "i_limit_v": float(i_limit_v), "adapt_kp": False,
+        "kp_min_v_per_s": min(float(kp_v_per_s), cfg.controller.hop.kp_min_v_per_s),
+        "kp_max_v_per_s": max(float(kp_v_per_s), cfg.controller.hop.kp_max_v_per_s),
+    }, lookup={"coefficients": (0.0, float(feedforward_v)), "speed_offset_v": 0.0,
+               "speed_offset_v_per_m_s": 0.0})
+
+
+# --- one session: backend + controller + loop, advanced hop by hop -----------------------
+
+
+class _Fault(Exception):
+    """A point ended in the safe state before it was done."""
+
+
+class _Truth:
+    """``after_tick``: the sim's ground truth to the log."""
+
+    def __init__(self, backend, writer) -> None:
+        self.truth, self.writer = backend.truth, writer
+
+    def __call__(self, out, t_ns: int) -> None:
+        self.writer.log("/sim/truth", t_ns, self.truth())
+
+
+class HopSession:
+    """One backend, :class:`HopperController` and :class:`ControlLoop` for one point.
+
+    A context manager: the log writer (if any) starts first, the backend is configured
+    and activated, and on exit closed (valves nulled and disarmed), the log last.
+    :meth:`hops` advances the same loop by whole hops.
+
+    Parameters
+    ----------
+    cfg : Config
+        The configuration of this point (see :func:`open_loop_config`).
+    settings : CalibrationSettings
+        Driver, clock, seed, ground, logs.
+    demand_s : float
+        The constant demanded period.
+    belt_speed_m_s : float
+        Treadmill speed (set on the sim; the controller is told it on any driver).
+    log_name : str
+        File name of the point's MCAP log, when ``settings.log_dir`` is set.
+    warn : callable, optional
+        Told each real-time privilege the loop did not get.
+    """
+
+    def __init__(self, cfg: Config, settings: CalibrationSettings, demand_s: float,
+                 belt_speed_m_s: float = 0.0, log_name: str = "calibrate.mcap",
+                 warn: Callable[[str], None] | None = None) -> None:
+        self.cfg, self.settings = cfg, settings
+        self.demand_s, self.belt = float(demand_s), float(belt_speed_m_s)
+        self.log_name, self.warn = log_name, warn
+        self.records: list[HopRecord] = []
+        self._stack = contextlib.ExitStack()
+        self._calls = 0
+
+    def __enter__(self) -> HopSession:
+        s, cfg = self.settings, self.cfg
+        seed = cfg.run.seed if s.seed is None else s.seed
+        sim = s.driver == "sim"
+        try:
+            sink = Sink()
+            writer = None
+            if s.log_dir is not None:
+                from hopper_rt.mcaplog import LogWriter, run_topics
+
+                Path(s.log_dir).mkdir(parents=True, exist_ok=True)
+                writer = LogWriter(
+                    Path(s.log_dir) / self.log_name,
+                    {"hopper-rt": {"version": __version__, "driver": s.driver,
+                                   "seed": str(seed), "command": "calibrate",
+                                   "clock": "lockstep" if s.lockstep else "realtime",
+                                   "demand": f"{self.demand_s}", "events": ""},
+                     "config": {"toml": dump_config(cfg)}},
+                    run_topics(sim=sim), chunk_size=cfg.log.chunk_size_bytes,
+                    flush_interval_s=cfg.log.flush_interval_s)
+                writer.start()
+                self._stack.callback(writer.close)
+                sink = writer
+            options = dict(s.driver_options)
+            if sim:
+                options.update(seed=seed, ground=s.ground, belt_speed_m_s=self.belt)
+            backend = self._stack.enter_context(open_backend(s.driver, cfg, **options))
+            demand = DemandSchedule((self.demand_s,), 1, 0, f"{self.demand_s}")
+            self.controller = HopperController(cfg, demand, belt_speed_m_s=self.belt)
+            after = None
+            if writer is not None and sim and cfg.log.truth and hasattr(backend, "truth"):
+                after = _Truth(backend, writer)
+            self.backend = backend
+            self.loop = ControlLoop(backend, self.controller, cfg.loop, sink,
+                                    realtime=not s.lockstep, after_tick=after)
+        except BaseException:
+            self._stack.close()
+            raise
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self._stack.close()
+
+    def hops(self, n: int = 1) -> list[HopRecord]:
+        """Run the loop until ``n`` more touchdowns; their records.
+
+        Raises
+        ------
+        CalibrationInterrupted
+            A stop signal ended the loop.
+        _Fault
+            The loop faulted, or no touchdown came within ``MAX_HOP_S`` per hop.
+        """
+        rate = self.cfg.loop.rate_hz
+        result = self.loop.run(max_ticks=round(n * MAX_HOP_S * rate) + 1, max_hops=n - 1,
+                               warn=self.warn if self._calls == 0 else None)
+        self._calls += 1
+        self.records.extend(result.hop_records)
+        if result.signal is not None:
+            raise CalibrationInterrupted(f"calibration stopped: {result.fault}", result.signal)
+        if result.fault is not None:
+            raise _Fault(result.fault)
+        if len(result.hop_records) < n:
+            raise _Fault(f"no touchdown within {MAX_HOP_S:g} s: the leg stopped hopping")
+        return result.hop_records
+
+
+# --- the points ---------------------------------------------------------------------------
+
+
+def _periods(records: Sequence[HopRecord]) -> list[float]:
+    """Hop periods, hop 0 first (record ``k`` closes hop ``k - 1``)."""
+    return [r.period_s for r in records[1:]]
+
+
+def measure_steady_point(cfg: Config, settings: CalibrationSettings, v_c: float,
+                         warn: Callable[[str], None] | None = None) -> SteadyPoint:
+    """Hold ``V_c = v_c`` until the hop periods settle (or ``max_hops``), then measure."""
+    t0 = time.perf_counter()
+    p = settings.settle
+    detector = SettleDetector(p)
+    fault = None
+    name = f"calibrate-steady-{v_c:+.2f}V.mcap"
+    session = HopSession(open_loop_config(cfg, v_c), settings, settings.reference_period_s,
+                         log_name=name, warn=warn)
+    try:
+        with session:
+            # A window can first be full after skip + window periods, i.e. touchdowns.
+            session.hops(p.skip + p.window + 1)
+            detector.extend(_periods(session.records))
+            while not detector.settled and len(detector.values) < settings.max_hops:
+                session.hops(1)
+                detector.push(session.records[-1].period_s)
+            if detector.settled and settings.measure_hops > 1:
+                session.hops(settings.measure_hops)
+    except _Fault as err:
+        fault = str(err)
+    s: Settling = detector.result()
+    periods = _periods(session.records)
+    mean, std, rng, drift = s.mean, s.spread, s.range, s.drift
+    measured_from = s.start
+    after = periods[len(detector.values):]
+    if s.settled and fault is None and len(after) == settings.measure_hops > 1:
+        mean, std, rng, drift = window_stats(after)
+        measured_from = len(detector.values)
+    return SteadyPoint(
+        v_c_v=float(v_c), period_s=mean, spread_s=std, range_s=rng, drift_s=drift,
+        settled=s.settled and fault is None, settle_hop=s.index,
+        measured_from=measured_from, hops=len(periods), periods_s=tuple(periods),
+        fault=fault, wall_s=time.perf_counter() - t0)
+
+
+def measure_speed_point(cfg: Config, settings: CalibrationSettings, speed_m_s: float,
+                        feedforward_v: float,
+                        warn: Callable[[str], None] | None = None) -> SpeedPoint:
+    """Find the command that holds the reference period at one belt speed."""
+    t0 = time.perf_counter()
+    p, ref = settings.offset_settle, settings.reference_period_s
+    tol = settings.offset_period_tolerance_s
+    ccfg = offset_search_config(cfg, feedforward_v, settings.offset_ki_v_per_s,
+                                settings.offset_kp_v_per_s)
+
+    def pairs() -> tuple[list[float], list[float]]:
+        """Per hop k: its period and the command that launched it (record k's v_c)."""
+        recs = session.records
+        return [r.period_s for r in recs[1:]], [r.v_c for r in recs[:-1]]
+
+    def settled() -> bool:
+        periods, commands = pairs()
+        if len(periods) < p.skip + p.window:
+            return False
+        _, v_std, v_rng, v_drift = window_stats(commands[-p.window:])
+        spread = v_rng if p.measure == "range" else v_std
+        t_mean = math.fsum(periods[-p.window:]) / p.window
+        return spread <= p.tolerance and abs(v_drift) <= p.trend and abs(t_mean - ref) <= tol
+
+    fault, settled_at = None, None
+    name = f"calibrate-speed-{speed_m_s:.2f}m_s.mcap"
+    session = HopSession(ccfg, settings, ref, belt_speed_m_s=speed_m_s, log_name=name,
+                         warn=warn)
+    try:
+        with session:
+            session.hops(p.skip + p.window + 1)
+            while not settled() and len(session.records) - 1 < settings.offset_max_hops:
+                session.hops(1)
+            if settled():
+                settled_at = len(session.records) - 2
+                if settings.measure_hops > 1:
+                    session.hops(settings.measure_hops)
+    except _Fault as err:
+        fault = str(err)
+    periods, commands = pairs()
+    n = len(periods) - settled_at - 1 if settled_at is not None else 0
+    if n < 2 or n != settings.measure_hops:
+        n = min(p.window, len(periods))
+    if n >= 2:
+        v_mean, v_std, _, _ = window_stats(commands[-n:])
+        t_mean, t_std, _, _ = window_stats(periods[-n:])
+    else:
+        v_mean = v_std = t_mean = t_std = math.nan
+    return SpeedPoint(
+        speed_m_s=float(speed_m_s), v_c_v=v_mean, v_c_spread_v=v_std, period_s=t_mean,
+        spread_s=t_std, feedforward_v=float(feedforward_v),
+        settled=settled_at is not None and fault is None, settle_hop=settled_at,
+        hops=len(periods), periods_s=tuple(periods), v_c_history_v=tuple(commands),
+        fault=fault, wall_s=time.perf_counter() - t0)
+
+
+# --- running points, here or in workers -------------------------------------------------
+
+
+#: In a worker process: the stop signal that ended one of its points (then every point
+#: it is handed afterwards ends at once, so an interrupted pool drains quickly).
+_worker_stopped: int | None = None
+
+
+def _worker_signal(signum, frame) -> None:
+    """A worker's SIGINT/SIGTERM outside the loop (the loop has its own handlers)."""
+    global _worker_stopped
+    _worker_stopped = signum
+    raise CalibrationInterrupted(
+        f"calibration stopped by {signal.Signals(signum).name}", signum)
+
+
+def _worker_init() -> None:
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _worker_signal)
+
+
+def _task(job: tuple) -> SteadyPoint | SpeedPoint:
+    """Worker entry point (module level, so it pickles)."""
+    global _worker_stopped
+    if _worker_stopped is not None:
+        raise CalibrationInterrupted("calibration stopped", _worker_stopped)
+    kind, cfg, settings, args = job
+    fn = measure_steady_point if kind == "steady" else measure_speed_point
+    try:
+        return fn(cfg, settings, *args)
+    except CalibrationInterrupted as err:
+        _worker_stopped = err.signal or signal.SIGINT
+        raise
+
+
+Progress = Callable[[str, int, int, "SteadyPoint | SpeedPoint"], None]
+"""``progress(kind, done, total, point)`` after each finished point (kind: steady/speed)."""
+
+
+def _run_jobs(kind: str, jobs: list[tuple], settings: CalibrationSettings,
+              progress: Progress | None, warn: Callable[[str], None] | None,
+              prompt: Callable[[str], None] | None, prompts: list[str | None]) -> list:
+    total = len(jobs)
+    results: list = [None] * total
+    workers = min(settings.jobs, total)
+    if workers <= 1:
+        for i, job in enumerate(jobs):
+            if prompt is not None and prompts[i] is not None:
+                prompt(prompts[i])
+            k, cfg, s, args = job
+            fn = measure_steady_point if k == "steady" else measure_speed_point
+            results[i] = fn(cfg, s, *args, warn=warn if i == 0 else None)
+            if progress is not None:
+                progress(kind, i + 1, total, results[i])
+        return results
+    # Spawned workers: no inherited MuJoCo or writer state, nothing forked mid-thread.
+    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
+                             initializer=_worker_init) as pool:
+        futures = {pool.submit(_task, job): i for i, job in enumerate(jobs)}
+        pending = set(futures)
+        try:
+            while pending:
+                done, pending = wait(pending, return_when=FIRST_COMPLETED)
+                for fut in done:
+                    i = futures[fut]
+                    try:
+                        results[i] = fut.result()
+                    except BrokenProcessPool as err:
+                        raise CalibrationError(
+                            f"a calibration worker process died ({err}); run again with "
+                            "--jobs 1 to see why") from err
+                    if progress is not None:
+                        progress(kind, sum(r is not None for r in results), total, results[i])
+        except BaseException:
+            for fut in pending:
+                fut.cancel()
+            raise
+    return results
+
+
+def default_jobs(driver: str, points: int) -> int:
+    """Workers by default: the CPUs (at most one per point) on the sim, 1 elsewhere."""
+    if driver != "sim":
+        return 1
+    return max(1, min(os.cpu_count() or 1, points))
+
+
+def _feedforward(fit: LookupFit | None, steady: list[SteadyPoint], ref: float) -> float:
+    if fit is not None and fit.period_min_s <= ref <= fit.period_max_s:
+        return fit(ref)
+    pts = sorted((p.period_s, p.v_c_v) for p in steady if math.isfinite(p.period_s))
+    if not pts:
+        raise CalibrationError("no steady point measured a period: no feed-forward for the "
+                               "speed offset")
+    t, v = zip(*pts, strict=True)
+    return float(np.interp(ref, t, v))
+
+
+def run_calibration(cfg: Config, settings: CalibrationSettings,
+                    progress: Progress | None = None,
+                    warn: Callable[[str], None] | None = None,
+                    prompt: Callable[[str], None] | None = None) -> CalibrationResult:
+    """The whole procedure (module docstring); returns what it measured and fitted.
+
+    Parameters
+    ----------
+    cfg : Config
+        The resolved configuration (the rig's controller settings are kept but for the
+        hop controller and lookup, which each point replaces).
+    settings : CalibrationSettings
+    progress : callable, optional
+        ``progress(kind, done, total, point)`` after each point.
+    warn : callable, optional
+        Told each real-time privilege the loop did not get (once).
+    prompt : callable, optional
+        On drivers other than the sim, told what the operator must do before a point
+        (set the treadmill speed) and expected to return when it is done.
+
+    Raises
+    ------
+    CalibrationError
+        Bad settings, or no steady point settled at all.
+    CalibrationInterrupted
+        A stop signal ended a point.
+    """
+    problems = settings.problems()
+    if problems:
+        raise CalibrationError("calibrate: " + "; ".join(problems))
+    t0 = time.perf_counter()
+    rig = settings.driver != "sim"
+    warnings: list[str] = []
+
+    jobs = [("steady", cfg, settings, (float(v),)) for v in settings.points_v]
+    prompts: list[str | None] = [None] * len(jobs)
+    if rig and prompt is not None:
+        prompts[0] = "stop the treadmill (0 m/s) for the steady-state points"
+    steady = _run_jobs("steady", jobs, settings, progress, warn, prompt, prompts)
+    for p in steady:
+        if p.fault is not None:
+            warnings.append(f"point {p.v_c_v:.2f} V: {p.fault}; left out of the fit")
+        elif not p.settled:
+            warnings.append(f"point {p.v_c_v:.2f} V did not settle within {p.hops} hops "
+                            f"(last window {p.range_s * 1e3:.1f} ms wide, drift "
+                            f"{p.drift_s * 1e3:+.1f} ms); left out of the fit")
+    good = [p for p in steady if p.settled]
+    if not good:
+        raise CalibrationError("no steady-state point settled: nothing to fit (see the "
+                               "points above; raise --max-hops or check the leg)")
+    order = np.argsort([p.v_c_v for p in good])
+    periods = [good[i].period_s for i in order]
+    if any(b <= a for a, b in itertools.pairwise(periods)):
+        warnings.append("the steady periods do not rise with V_c at every point: the map "
+                        "is not monotonic in the measured points")
+    warnings.extend(flat_segments([p.v_c_v for p in good], [p.period_s for p in good]))
+    fitted = good
+    if not settings.fit_all:
+        fitted = [good[i] for i in fit_selection([p.period_s for p in good],
+                                                  settings.demanded_s)]
+        left = sorted(p.v_c_v for p in good if p not in fitted)
+        if left:
+            warnings.append("not fitted, beyond the demanded range and its nearest points: "
+                            + ", ".join(f"{v:.2f} V" for v in left) + " (--fit-all fits them)")
+    fit = None
+    try:
+        fit = fit_lookup([p.period_s for p in fitted], [p.v_c_v for p in fitted])
+    except FitError as err:
+        warnings.append(str(err))
+    if fit is not None:
+        warnings.extend(lookup_warnings(fit, settings.demanded_s))
+        worst = fit.max_abs_period_residual_s
+        if worst > PERIOD_RESIDUAL_LIMIT_S:
+            warnings.append(f"the fitted lookup misses a measured period by "
+                            f"{worst * 1e3:.1f} ms (> {PERIOD_RESIDUAL_LIMIT_S * 1e3:.0f} ms)")
+    result = CalibrationResult(settings, steady, fit, warnings=warnings)
+
+    speeds = settings.speeds()
+    if speeds:
+        ff = _feedforward(fit, good, settings.reference_period_s)
+        jobs = [("speed", cfg, settings, (v, ff)) for v in speeds]
+        prompts = [f"set the treadmill to {v:.2f} m/s" if rig else None for v in speeds]
+        result.speed = _run_jobs("speed", jobs, settings, progress, None, prompt, prompts)
+        base = result.speed[0]
+        for p in result.speed:
+            if p.fault is not None:
+                warnings.append(f"speed {p.speed_m_s:.2f} m/s: {p.fault}")
+            elif not p.settled:
+                warnings.append(
+                    f"speed {p.speed_m_s:.2f} m/s: the offset search did not settle within "
+                    f"{p.hops} hops (mean period {p.period_s:.4f} s); left out of the line")
+        ok = base.settled
+        result.offsets_v = [p.v_c_v - base.v_c_v if ok and p.settled else math.nan
+                            for p in result.speed]
+        xs = [p.speed_m_s for p, o in zip(result.speed, result.offsets_v, strict=True)
+              if math.isfinite(o)]
+        ys = [o for o in result.offsets_v if math.isfinite(o)]
+        if len(xs) >= 2:
+            result.offset_fit = fit_line(xs, ys)
+        else:
+            warnings.append("fewer than two settled speeds (0 included): no speed offset "
+                            "line; the file keeps offset 0")
+        result.foot_sweep_s = foot_sweep_s(cfg)
+        if len(speeds) > 1 and not result.foot_sweep_s:
+            warnings.append(FOOT_SWEEP_CAVEAT)
+    result.wall_s = time.perf_counter() - t0
+    return result
