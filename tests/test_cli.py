@@ -106,4 +106,7 @@ def test_bench_paper_reports_ratio_against_its_baseline(runner):
 def test_bench_rejects_unknown_name(runner):
     result = runner.invoke(cli, ["bench", "nope"])
     assert result.exit_code == 2
-    assert "Invalid value for 'NAME': 'nope' is not one of 'kill', 'loop', 'paper'" in result.output
+    from hopper_rt.bench import REGISTRY
+
+    known = ", ".join(f"'{name}'" for name in sorted(REGISTRY))
+    assert f"Invalid value for 'NAME': 'nope' is not one of {known}." in result.output
