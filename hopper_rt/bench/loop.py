@@ -27,14 +27,18 @@ def _pct(values: list[int]) -> dict[str, float]:
 
 
 def bare_loop(period_ns: int, spin_ns: int, ticks: int) -> list[int]:
-    """Latenesses (ns) of a loop that only waits for its deadlines."""
+    """Latenesses (ns) of a loop that only waits for its deadlines, re-aligning them after
+    a tick that started a whole period late, as the real loop does after an overrun."""
     clock = time.perf_counter_ns
     late = []
     deadline = clock() + period_ns
     for _ in range(ticks):
         _wait_until(deadline, spin_ns, clock)
-        late.append(clock() - deadline)
+        now = clock()
+        late.append(now - deadline)
         deadline += period_ns
+        if now > deadline:
+            deadline = now + period_ns
     return late
 
 
