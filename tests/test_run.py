@@ -34,6 +34,7 @@ import time
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 from click.testing import CliRunner
 from mcap.reader import make_reader
@@ -578,3 +579,20 @@ def test_run_with_a_calibration_file_uses_its_lookup_and_logs_it(tmp_path):
         first_hop = next(json.loads(m.data) for _, ch, m in reader.iter_messages(["/hop"]))
     assert meta["calibration"]["file"] == str(cal)
     assert first_hop["ff_v"] == pytest.approx(10.0 * 0.472, abs=1e-12)  # f_ss(T) = 10 T
+
+
+def test_running_on_the_belt_keeps_hopping_without_slipping(tmp_path):
+    """At 0.37 m/s the foot sweep meets the belt at its speed: the leg keeps hopping and
+    the contact point hardly slips in stance (measured: 95th percentile 0.009 m/s)."""
+    from hopper_rt.mcaplog import read_messages
+
+    log = tmp_path / "belt.mcap"
+    summary = execute(load_config(), RunOptions(
+        driver="sim", fast=True, hops=20, demand="0.472", treadmill_speed_m_s=0.37,
+        log_path=log, print_hops=False))
+    assert summary.exit_code == 0 and summary.hops == 20
+    slip = [abs(m["foot_speed_x_m_s"] - 0.37) for _, _, m in read_messages(log, ["/sim/truth"])
+            if m["foot_force_n"] > 50.0]
+    assert len(slip) > 1000
+    assert float(np.percentile(slip, 95)) < 0.03
+    assert summary.tracking.rms_error_s < 0.010  # measured: 3.8 ms at 40 hops
