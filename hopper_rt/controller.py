@@ -15,6 +15,7 @@ Per tick::
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -173,14 +174,10 @@ class HopperController:
 
     def _touchdown(self, t_s: float) -> tuple[HopRecord, tuple[EventRecord, ...]]:
         demand, clipped = self._clip(self.demand.period_s(self.hops))
-        d = self.hop_controller.on_touchdown(t_s, demand, self.belt_speed_m_s)
-        self.v_c = d.v_c
-        hop = HopRecord(
-            hop=self.hops, touchdown_s=t_s, period_s=d.period_s, demand_s=d.demand_s,
-            error_s=d.error_s, next_demand_s=demand, v_c=d.v_c, ff_v=d.ff_v, p_v=d.p_v,
-            i_v=d.i_v, offset_v=d.offset_v, kp_v_per_s=d.kp_v_per_s,
-            ki_v_per_s=d.ki_v_per_s, saturated=d.saturated, demand_clipped=clipped,
-        )
+        hop = self.hop_controller.on_touchdown(t_s, demand, self.belt_speed_m_s)
+        if clipped:
+            hop = dataclasses.replace(hop, demand_clipped=True)
+        self.v_c = hop.v_c
         events = [EventRecord(t_s, "phase", f"touchdown, hop {self.hops}")]
         if clipped:
             asked = self.demand.period_s(self.hops)

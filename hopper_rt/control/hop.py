@@ -72,6 +72,7 @@ from dataclasses import dataclass
 
 from hopper_rt.control.lookup import SteadyStateLookup
 from hopper_rt.errors import ModelError
+from hopper_rt.records import HopRecord
 
 
 @dataclass(frozen=True, slots=True)
@@ -145,46 +146,9 @@ class HopGains:
         return out
 
 
-@dataclass(frozen=True, slots=True)
-class HopDecision:
-    """What :meth:`HopController.on_touchdown` decided at one touchdown.
-
-    Attributes
-    ----------
-    hop : int
-        Touchdown count, from 0.
-    touchdown_s : float
-        Touchdown time, s.
-    period_s, demand_s, error_s : float
-        Period of the hop that just ended, its demand and ``demand_s - period_s``, s
-        (NaN at hop 0).
-    next_demand_s : float
-        Demanded period ``T_d`` of the hop the stance starting now launches, s.
-    v_c : float
-        Valve command for the stance, after saturation, V.
-    ff_v, p_v, i_v, offset_v : float
-        Its feed-forward ``f_ss(T_d)``, proportional ``K_P (T_d - T)``, integral
-        ``K_I Σ e`` and speed-offset terms, V; they sum to ``v_c`` unless saturated.
-    kp_v_per_s, ki_v_per_s : float
-        Gains used for this command (``K_P`` after this touchdown's adaptation), V/s.
-    saturated : bool
-        The sum of the terms was outside ``[v_c_min_v, v_c_max_v]`` and was clamped.
-    """
-
-    hop: int
-    touchdown_s: float
-    period_s: float
-    demand_s: float
-    error_s: float
-    next_demand_s: float
-    v_c: float
-    ff_v: float
-    p_v: float
-    i_v: float
-    offset_v: float
-    kp_v_per_s: float
-    ki_v_per_s: float
-    saturated: bool
+#: The decision of one touchdown is the ``/hop`` log record itself (``demand_clipped`` is
+#: set by the caller, who clips demands to the envelope).
+HopDecision = HopRecord
 
 
 class HopController:
@@ -335,7 +299,7 @@ class HopController:
             v_c = v
             saturated = False
 
-        decision = HopDecision(
+        decision = HopRecord(
             hop=self._hop,
             touchdown_s=t_s,
             period_s=period,
@@ -350,6 +314,7 @@ class HopController:
             kp_v_per_s=self._kp,
             ki_v_per_s=g.ki_v_per_s,
             saturated=saturated,
+            demand_clipped=False,
         )
         self._hop += 1
         self._t_prev = t_s
