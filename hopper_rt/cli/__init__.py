@@ -16,6 +16,7 @@ from hopper_rt.cli.config_cmd import config_group
 from hopper_rt.cli.log_cmd import log_group
 from hopper_rt.cli.paper import paper
 from hopper_rt.cli.plot import plot
+from hopper_rt.cli.replay import replay
 from hopper_rt.cli.run import run
 from hopper_rt.errors import HopperError
 
@@ -48,6 +49,7 @@ def cli() -> None:
 cli.add_command(run)
 cli.add_command(paper)
 cli.add_command(plot)
+cli.add_command(replay)
 cli.add_command(calibrate)
 cli.add_command(bench)
 cli.add_command(config_group)

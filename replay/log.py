@@ -1,0 +1,256 @@
+"""Opening a hopper-rt run log for replay: checks, the rebuilt run, the recorded ticks.
+
+:func:`open_run_log` checks that a file is an MCAP log made by a compatible hopper-rt
+with the topics replay needs, and rebuilds what the run was made of from its metadata: the
+resolved :class:`~hopper_rt.config.schema.Config` (the ``config.toml`` text, a full
+config), the demand schedule (exactly as :func:`hopper_rt.run.execute` built it), the
+scenario events and the initial belt speed. :meth:`RunLog.ticks` then yields the recorded
+``/sensors/raw`` samples with the ``/command`` of the same tick (both logged every tick
+with the same log time), in tick order. A file cut short is read up to its last complete
+chunk; :attr:`RunLog.warnings` says so in one line once the stream reached the cut.
+
+Every problem is a one-line :class:`~hopper_rt.mcaplog.LogError` (or the config loader's
+:class:`~hopper_rt.errors.ConfigError`), never a traceback.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import re
+import tempfile
+import tomllib
+from collections import deque
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import tomli_w
+
+from drivers.base import RawSample
+from hopper_rt import __version__
+from hopper_rt.config import load_config
+from hopper_rt.config.loader import read_toml
+from hopper_rt.config.schema import Config
+from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_demand, parse_event
+from hopper_rt.errors import HopperError
+from hopper_rt.mcaplog import LogError, log_info, read_messages
+from hopper_rt.mcaplog.errors import one_line
+
+RAW, COMMAND, HOP, EVENTS = "/sensors/raw", "/command", "/hop", "/events"
+REQUIRED_TOPICS = (RAW, COMMAND)
+RUN_METADATA = "hopper-rt"
+_RAW_FIELDS = ("board_time_us", "seq", "hip_counts", "knee_counts", "stringpot_counts",
+               "accel_counts", "status")
+
+
+def major_version(version: str) -> str:
+    """The major part of a version string (``"0.1.0"`` -> ``"0"``)."""
+    m = re.match(r"\s*(\d+)", version)
+    return m.group(1) if m else version.strip()
+
+
+def _merge(base: dict, over: dict) -> None:
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(base.get(key), dict):
+            _merge(base[key], value)
+        else:
+            base[key] = value
+
+
+def config_from_toml(text: str, override: Path | str | None = None, *,
+                     where: str = "log") -> Config:
+    """A :class:`Config` from a full config's TOML text, with ``override`` (a TOML file of
+    any subset of keys) merged on top.
+
+    Raises
+    ------
+    ConfigError
+        The override file is not a valid config (one line naming it), or the log's text
+        is not one.
+    LogError
+        The log's config text is not TOML.
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise LogError(f"{where}: its config metadata is not valid TOML: {one_line(err)}") from err
+    if override is not None:
+        load_config(override)  # the override's own problems, named by its file
+        _merge(data, read_toml(Path(override)))
+    fd, name = tempfile.mkstemp(prefix="hopper-rt-replay-", suffix=".toml")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            tomli_w.dump(data, fh)
+        return load_config(name)
+    finally:
+        os.unlink(name)
+
+
+def _limits(cfg: Config, run: dict[str, str]) -> int:
+    """The hops :func:`hopper_rt.run.execute` sized the demand schedule for."""
+    hops = run.get("hops", "")
+    duration = run.get("duration_s", "")
+    if hops:
+        return int(hops)
+    seconds = float(duration) if duration else cfg.run.duration_s
+    max_ticks = round(seconds * cfg.loop.rate_hz)
+    return math.ceil(max_ticks / 1000 / 0.3)
+
+
+def build_demand(cfg: Config, run: dict[str, str]) -> DemandSchedule:
+    """The run's demand schedule, as :func:`hopper_rt.run.execute` built it."""
+    seed = int(run.get("seed", cfg.run.seed))
+    spec = run.get("demand") or cfg.run.demand
+    return parse_demand(spec, seed=seed, hops=_limits(cfg, run) + 10,
+                        step_hops=cfg.run.step_hops, random_hold=cfg.run.random_hold_hops,
+                        start_hops=cfg.run.start_hops)
+
+
+def build_events(run: dict[str, str]) -> tuple[ScenarioEvent, ...]:
+    text = run.get("events", "")
+    return tuple(parse_event(item) for item in text.split(",") if item.strip())
+
+
+@dataclass(frozen=True, slots=True)
+class Tick:
+    """One recorded tick: its log time, the raw sample fed in and the command logged."""
+
+    t_ns: int
+    raw: RawSample
+    command: dict
+
+
+@dataclass
+class RunLog:
+    """A hopper-rt log opened for replay (see :func:`open_run_log`).
+
+    Attributes
+    ----------
+    path : str
+    complete : bool
+        False: cut short, read up to its last complete chunk.
+    metadata : dict
+        All metadata records by name.
+    run : dict
+        The ``hopper-rt`` metadata record.
+    config_toml : str
+        The resolved config the run used, as TOML.
+    config : Config
+        Rebuilt from ``config_toml`` (plus the override asked for).
+    demand : DemandSchedule
+    events : tuple of ScenarioEvent
+    belt_speed_m_s : float
+        Treadmill speed at the start.
+    topics : dict of str to int
+        Messages per topic (for a cut file: before the cut).
+    hops, phase_events : list
+        Filled while :meth:`ticks` runs: the recorded ``/hop`` messages and the ``/events``
+        messages of kind ``phase``.
+    warnings : list of str
+        One line each (a cut file, ticks that could not be paired).
+    """
+
+    path: str
+    complete: bool
+    metadata: dict[str, dict[str, str]]
+    run: dict[str, str]
+    config_toml: str
+    config: Config
+    demand: DemandSchedule
+    events: tuple[ScenarioEvent, ...]
+    belt_speed_m_s: float
+    topics: dict[str, int]
+    problem: str | None = None
+    hops: list[dict] = field(default_factory=list)
+    phase_events: list[dict] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+
+    def ticks(self) -> Iterator[Tick]:
+        """The recorded ticks in order; ``/hop`` and phase ``/events`` are collected on the
+        way (:attr:`hops`, :attr:`phase_events`)."""
+        self.hops.clear()
+        self.phase_events.clear()
+        messages = read_messages(self.path, (RAW, COMMAND, HOP, EVENTS))
+        raws: deque[tuple[int, dict]] = deque()
+        commands: deque[tuple[int, dict]] = deque()
+        unpaired = 0
+        for topic, t_ns, msg in messages:
+            if topic == RAW:
+                raws.append((t_ns, msg))
+            elif topic == COMMAND:
+                commands.append((t_ns, msg))
+            elif topic == HOP:
+                self.hops.append(msg)
+                continue
+            else:
+                if msg.get("kind") == "phase":
+                    self.phase_events.append(msg)
+                continue
+            while raws and commands:
+                tr, raw = raws[0]
+                tc, command = commands[0]
+                if tr == tc:
+                    raws.popleft()
+                    commands.popleft()
+                    yield Tick(tr, RawSample(*(raw[k] for k in _RAW_FIELDS)), command)
+                elif tr < tc:
+                    raws.popleft()
+                    unpaired += 1
+                else:
+                    commands.popleft()
+                    unpaired += 1
+        self.problem = messages.problem
+        if unpaired:
+            self.warnings.append(f"{self.path}: {unpaired} /sensors/raw or /command messages "
+                                 "without their pair (dropped records?) were skipped")
+        if not self.complete:
+            why = (self.problem or "no summary").removeprefix(f"{self.path}: ")
+            self.warnings.append(f"{self.path}: cut short ({why}); replayed the ticks up to "
+                                 "the last complete chunk")
+
+
+def open_run_log(path: str | os.PathLike, config_override: Path | str | None = None,
+                 calibration: Path | str | None = None, warn=None) -> RunLog:
+    """Open and check a hopper-rt log and rebuild its run (see the module docstring).
+
+    Raises
+    ------
+    LogError
+        Not an MCAP file, not made by hopper-rt, an incompatible version, missing topics,
+        unusable metadata (one line each).
+    ConfigError, CalibrationFileError
+        The override or calibration file is unusable (one line).
+    """
+    name = os.fspath(path)
+    info = log_info(name)  # LogError: missing, not MCAP, ...
+    run = info.metadata.get(RUN_METADATA)
+    if run is None:
+        raise LogError(f"{name}: not a hopper-rt log (no hopper-rt metadata)")
+    version = run.get("version", "")
+    if major_version(version) != major_version(__version__):
+        raise LogError(f"{name}: made by hopper-rt {version or '(unknown version)'}, this is "
+                       f"{__version__}: replay needs the same major version")
+    missing = [t for t in REQUIRED_TOPICS if t not in info.topics]
+    if missing:
+        raise LogError(f"{name}: not replayable: missing topic{'s' if len(missing) > 1 else ''} "
+                       f"{', '.join(missing)}")
+    toml = info.metadata.get("config", {}).get("toml")
+    if not toml:
+        raise LogError(f"{name}: no config metadata (config.toml): cannot rebuild the controller")
+    try:
+        cfg = config_from_toml(toml, config_override, where=name)
+        if calibration is not None:
+            from hopper_rt.calibration.file import apply_calibration
+            cfg = apply_calibration(cfg, calibration, warn=warn)
+        demand = build_demand(cfg, run)
+        events = build_events(run)
+        belt = float(run.get("treadmill_speed_m_s") or 0.0)
+    except (DemandError, ValueError) as err:
+        raise LogError(f"{name}: cannot rebuild the run from its metadata: {one_line(err)}") \
+            from err
+    except HopperError:
+        raise
+    return RunLog(name, info.complete, info.metadata, dict(run), toml, cfg, demand, events,
+                  belt, dict(info.topics), info.problem)
+

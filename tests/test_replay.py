@@ -1,0 +1,168 @@
+"""``hopper-rt replay``: determinism on fresh sim logs (plain, random demands, a belt event),
+an override changing V_c in the known direction, a log cut short, bad inputs (one line,
+exit 2), a process pool over two logs and ``-o`` writing the replayed topics."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+from mcap.reader import make_reader
+
+from hopper_rt.cli.replay import replay as replay_cmd
+from hopper_rt.config import load_config
+from hopper_rt.demand import parse_event
+from hopper_rt.run import RunOptions, execute
+from replay import open_run_log, replay
+
+KP_OVERRIDE = "[controller.hop]\nkp_v_per_s = 300.0\nkp_max_v_per_s = 400.0\nadapt_kp = false\n"
+
+
+def _record(path: Path, **kw) -> Path:
+    execute(load_config(), RunOptions(driver="sim", fast=True, hops=kw.pop("hops", 20),
+                                      log_path=path, print_hops=False, **kw))
+    return path
+
+
+@pytest.fixture(scope="module")
+def logs(tmp_path_factory) -> dict[str, Path]:
+    d = tmp_path_factory.mktemp("replay")
+    return {
+        "plain": _record(d / "plain.mcap", demand="0.472"),
+        "random": _record(d / "random.mcap", demand="random:0.38:0.57", seed=3,
+                          events=(parse_event("8:belt=0.3"),)),
+    }
+
+
+def _cli(*args):
+    return CliRunner().invoke(replay_cmd, [str(a) for a in args])
+
+
+@pytest.mark.parametrize("name", ["plain", "random"])
+def test_replay_is_identical_tick_for_tick(logs, name):
+    r = replay(logs[name])
+    log = open_run_log(logs[name])
+    assert r.identical and r.fault is None and r.complete
+    assert r.ticks == log.topics["/command"] > 5000
+    assert r.differing_ticks == 0 and not r.moved_events
+    assert all(not h.changed for h in r.hops) and len(r.hops) == log.topics["/hop"]
+
+
+def test_belt_event_is_applied_as_in_the_run(logs):
+    log = open_run_log(logs["random"])
+    assert [(e.hop, e.key, e.value) for e in log.events] == [(8, "belt", 0.3)]
+    assert log.demand.spec == "random:0.38:0.57"
+    # without the event the replay must differ: the event is what keeps it identical
+    import replay.engine as engine
+    opened = engine.open_run_log
+
+    def without_events(*a, **k):
+        rl = opened(*a, **k)
+        rl.events = ()
+        return rl
+
+    engine.open_run_log = without_events
+    try:
+        r = replay(logs["random"])
+    finally:
+        engine.open_run_log = opened
+    assert not r.identical and r.first_diff.t_s > 1.0
+
+
+def test_kp_override_moves_v_c_in_the_sign_of_the_period_error(logs, tmp_path):
+    override = tmp_path / "kp.toml"
+    override.write_text(KP_OVERRIDE)
+    r = replay(logs["plain"], override)
+    assert r.changed and r.valve_ticks > 0
+    checked = 0
+    for h in r.hops:
+        rec, rep = h.recorded, h.replayed
+        err = rec["next_demand_s"] - rec["period_s"]  # what the P term acts on
+        if not math.isfinite(err) or abs(err) < 1e-4 or rec["saturated"]:
+            continue
+        assert rep["period_s"] == rec["period_s"]  # open loop: same touchdowns, periods
+        assert rep["p_v"] == pytest.approx(300.0 * err)
+        assert math.copysign(1, rep["p_v"] - rec["p_v"]) == math.copysign(1, err)
+        if -1.5 < rep["v_c"] < 10.0 and rep["i_v"] == rec["i_v"]:
+            # V_c rises on hops whose demand exceeds the last period, falls otherwise
+            assert math.copysign(1, rep["v_c"] - rec["v_c"]) == math.copysign(1, err)
+            checked += 1
+    assert checked >= 5
+    assert not r.moved_events  # touchdowns come from the recorded sensors
+    res = _cli(logs["random"], "--config", override)
+    assert res.exit_code == 0, res.output
+    assert "would have commanded on the recorded sensor data" in res.output
+
+
+def test_cut_log_replays_what_is_there_with_a_warning(logs, tmp_path):
+    data = logs["plain"].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) // 2 + 777])
+    r = replay(cut)
+    assert not r.complete and r.identical and 0 < r.ticks < replay(logs["plain"]).ticks
+    assert any("cut short" in w for w in r.warnings)
+    res = _cli(cut)
+    assert res.exit_code == 2
+    assert "identical" in res.output and "cut short" in res.output
+
+
+def _other_mcap(path: Path) -> Path:
+    from mcap.writer import Writer
+
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        ch = w.register_channel("/x", "json", w.register_schema("x", "jsonschema", b"{}"))
+        w.add_message(ch, 1, b"{}", 1)
+        w.finish()
+    return path
+
+
+def _without_command(src: Path, path: Path) -> Path:
+    from mcap.writer import Writer
+
+    reader = make_reader(open(src, "rb"))  # noqa: SIM115
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start()
+        for m in reader.iter_metadata():
+            w.add_metadata(m.name, m.metadata)
+        w.finish()
+    return path
+
+
+def test_bad_inputs_are_one_line_exit_2(logs, tmp_path):
+    text = tmp_path / "text.mcap"
+    text.write_text("hello\n")
+    cases = {
+        text: "not an MCAP file",
+        _other_mcap(tmp_path / "other.mcap"): "not a hopper-rt log (no hopper-rt metadata)",
+        _without_command(logs["plain"], tmp_path / "empty.mcap"):
+            "missing topics /sensors/raw, /command",
+        tmp_path / "missing.mcap": "No such file",
+    }
+    for path, words in cases.items():
+        res = _cli(path)
+        assert res.exit_code == 2, (path, res.output)
+        lines = res.output.strip().splitlines()
+        assert len(lines) == 1 and words in lines[0] and "Traceback" not in res.output
+    res = _cli(logs["plain"], "--config", tmp_path / "nope.toml")
+    assert res.exit_code == 2 and res.output.count("\n") == 1
+
+
+def test_jobs_two_logs_and_output_file(logs, tmp_path):
+    res = _cli("--jobs", "2", logs["plain"], logs["random"])
+    assert res.exit_code == 0, res.output
+    rows = res.output.strip().splitlines()
+    assert len(rows) == 2 and all("identical" in row for row in rows)
+    out = tmp_path / "out.mcap"
+    res = _cli(logs["plain"], "-o", out, "--json")
+    assert res.exit_code == 0, res.output
+    with open(out, "rb") as f:
+        stats = make_reader(f).get_summary()
+        counts = {c.topic: stats.statistics.channel_message_counts.get(cid, 0)
+                  for cid, c in stats.channels.items()}
+    assert counts["/replay/command"] == counts["/command"] > 0
+    assert counts["/replay/hop"] == counts["/hop"]
