@@ -122,9 +122,11 @@ def test_unsaturated_v_c_is_exactly_the_sum_of_its_terms(scripted):
         assert h.v_c == h.ff_v + h.p_v + h.i_v + h.offset_v
         assert h.ff_v == controller.lookup(0.45)
         assert h.kp_v_per_s == CFG.controller.hop.kp_v_per_s  # constant demand: no adaptation
-    # Hop 1: 50 ms too short -> P = 60 V/s * 0.05 s, I = 8 V/s * 0.05 s.
+    # Hop 1: 50 ms too short -> P = K_P * 0.05 s, I = K_I * 0.05 s.
     h1 = outs[TOUCHDOWNS[1]].hop
-    assert h1.p_v == pytest.approx(3.0, abs=1e-9) and h1.i_v == pytest.approx(0.4, abs=1e-9)
+    gains = CFG.controller.hop
+    assert h1.p_v == pytest.approx(gains.kp_v_per_s * 0.05, abs=1e-9)
+    assert h1.i_v == pytest.approx(gains.ki_v_per_s * 0.05, abs=1e-9)
 
 
 def test_the_stance_knee_command_is_the_hops_v_c(scripted):

@@ -166,3 +166,28 @@ def test_jobs_two_logs_and_output_file(logs, tmp_path):
                   for cid, c in stats.channels.items()}
     assert counts["/replay/command"] == counts["/command"] > 0
     assert counts["/replay/hop"] == counts["/hop"]
+
+
+def test_sim_what_if_reruns_the_same_demands_and_compares(logs, tmp_path):
+    """--sim re-runs the log's run on the sim: with no override it reproduces the recorded
+    run exactly (same seed, demands, lockstep), and an override changes the outcome."""
+    import json
+
+    log = logs[next(iter(logs))]
+    same = _cli(str(log), "--sim", "--json")
+    assert same.exit_code == 0, same.output
+    report = json.loads(same.output)
+    assert report["sim"] == report["recorded"]  # deterministic: the same run again
+    override = tmp_path / "kp.toml"
+    override.write_text("[controller.hop]\nkp_v_per_s = 120.0\nadapt_kp = false\n")
+    changed = json.loads(_cli(str(log), "--sim", "--json", "--config", str(override)).output)
+    assert changed["sim"]["hops"] == report["recorded"]["hops"]
+    assert changed["sim"]["rms_error_s"] != report["recorded"]["rms_error_s"]
+
+
+def test_the_sample_log_replays_identically():
+    """logs/sample.mcap (README) must stay replayable: regenerate it with the command in
+    the README when the config or the controller changes."""
+    sample = Path(__file__).resolve().parents[1] / "logs" / "sample.mcap"
+    r = replay(sample)
+    assert r.identical and r.ticks == 2500

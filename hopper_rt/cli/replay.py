@@ -34,6 +34,29 @@ def _replay_one(path: str, config: str | None, calibration: str | None,
     return path, report, None, warnings + report.warnings
 
 
+def _whatif(logs, config, calibration, output, as_json) -> int:
+    """``--sim``: each log's run done again on the sim (replay.whatif)."""
+    from hopper_rt.errors import HopperError
+    from hopper_rt.mcaplog.errors import one_line
+    from replay.whatif import whatif_on_sim
+
+    status, rows = OK, []
+    for path in logs:
+        try:
+            report = whatif_on_sim(path, config, calibration, output)
+        except HopperError as err:
+            click.echo(f"Error: {one_line(err)}", err=True)
+            status = BAD_INPUT
+            continue
+        rows.append(report.as_dict())
+        if not as_json:
+            for line in report.lines():
+                click.echo(line)
+    if as_json:
+        click.echo(json.dumps(rows[0] if len(rows) == 1 else rows, indent=1))
+    return status
+
+
 def _status(report, error: str | None) -> int:
     if error is not None or (report is not None and not report.complete):
         return BAD_INPUT
@@ -53,9 +76,12 @@ def _status(report, error: str | None) -> int:
               help="Write OUT.mcap: the log's messages plus /replay/command and /replay/hop "
                    "(one LOG only).")
 @click.option("--json", "as_json", is_flag=True, help="Print the report(s) as JSON.")
+@click.option("--sim", "on_sim", is_flag=True,
+              help="Closed-loop what-if instead: re-run each log's demands and scenario on "
+                   "the sim with the new config; compare period errors (-o: that run's log).")
 @click.option("--jobs", type=click.IntRange(1, 256), default=None,
               help="Replay in a pool of N processes (default: one per log, at most the CPUs).")
-def replay(logs, config_path, calibration_path, output, as_json, jobs) -> None:
+def replay(logs, config_path, calibration_path, output, as_json, on_sim, jobs) -> None:
     """Feed each LOG's recorded sensor samples to a fresh controller rebuilt from the
     log's metadata and compare its commands with the recorded ones, bit for bit.
 
@@ -71,6 +97,8 @@ def replay(logs, config_path, calibration_path, output, as_json, jobs) -> None:
         raise click.UsageError("-o/--output takes one LOG")
     config = None if config_path is None else str(config_path)
     calibration = None if calibration_path is None else str(calibration_path)
+    if on_sim:
+        sys.exit(_whatif(logs, config, calibration, output, as_json))
     keep = output is not None
     args = [(str(p), config, calibration, keep) for p in logs]
     if len(logs) > 1 or jobs is not None:
