@@ -21,6 +21,7 @@ REGISTRY: dict[str, str] = {
     "kill": "hopper_rt.bench.kill:bench_kill",
     "loop": "hopper_rt.bench.loop:bench_loop",
     "paper": "hopper_rt.bench.paper:bench_paper",
+    "replay": "hopper_rt.bench.replay:bench_replay",
     "sim": "hopper_rt.bench.sim:bench_sim",
     "sim-fidelity": "hopper_rt.bench.sim:bench_sim_fidelity",
     "tracking": "hopper_rt.bench.tracking:bench_tracking",
