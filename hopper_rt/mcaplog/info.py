@@ -187,7 +187,10 @@ class LogMessages:
                     raise LogError(f"{self.path}: changed while being read")
                 reader, _ = found
                 topics = None if self.topics is None else sorted(self.topics)
-                for schema, channel, message in reader.iter_messages(topics=topics):
+                # File order: the writer writes in the loop's hand-off order, which is log
+                # time order, and skipping the reader's heap merge halves the read time.
+                for schema, channel, message in reader.iter_messages(
+                        topics=topics, log_time_order=False):
                     yield self._decode(decoders, channel, schema, message)
             return
         scan = Scan(self.path)
@@ -249,7 +252,8 @@ def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None, 
     Returns
     -------
     LogMessages
-        Iterable of ``(topic, log_time_ns, dict)``: in log-time order through the index
+        Iterable of ``(topic, log_time_ns, dict)``: in file order (the writer's, which is
+        log-time order) through the index
         when the file is complete (``.complete``), else in file order up to the last
         complete chunk (``.complete`` False, ``.problem`` set when the end is reached).
         Non-finite floats (written as ``null``) come back as NaN.
