@@ -68,7 +68,6 @@ import dataclasses
 import datetime as _dt
 import hashlib
 import math
-import tomllib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -76,7 +75,7 @@ from typing import Any
 import tomli_w
 
 from hopper_rt import __version__
-from hopper_rt.config.loader import config_to_dict, default_config_dir
+from hopper_rt.config.loader import config_to_dict, default_config_dir, read_toml
 from hopper_rt.config.schema import Config
 from hopper_rt.control.lookup import SteadyStateLookup
 from hopper_rt.errors import ConfigError, ModelError
@@ -242,15 +241,7 @@ def read_calibration(path: Path | str) -> tuple[dict, dict]:
     """
     path = Path(path)
     where = str(path)
-    try:
-        with open(path, "rb") as fh:
-            doc = tomllib.load(fh)
-    except FileNotFoundError as err:
-        raise CalibrationFileError(f"{where}: no such calibration file") from err
-    except OSError as err:
-        raise CalibrationFileError(f"{where}: cannot read: {err.strerror}") from err
-    except tomllib.TOMLDecodeError as err:
-        raise CalibrationFileError(f"{where}: not valid TOML: {err}") from err
+    doc = read_toml(path, CalibrationFileError, "calibration file")
     extra = sorted(set(doc) - {"calibration", "controller"})
     if extra:
         raise CalibrationFileError(f"{where}: unknown table [{extra[0]}] in a calibration "

@@ -40,17 +40,19 @@ def default_files() -> list[Path]:
     )
 
 
-def read_toml(path: Path) -> dict[str, Any]:
-    """Parse one TOML file, wrapping every failure into a one-line :class:`ConfigError`."""
+def read_toml(path: Path, error: type[ConfigError] = ConfigError,
+              what: str = "config file") -> dict[str, Any]:
+    """Parse one TOML file, wrapping every failure into a one-line ``error`` that names
+    the file (``what`` says what kind of file was expected)."""
     try:
         with open(path, "rb") as fh:
             return tomllib.load(fh)
     except FileNotFoundError as err:
-        raise ConfigError(f"{path}: no such config file") from err
+        raise error(f"{path}: no such {what}") from err
     except OSError as err:
-        raise ConfigError(f"{path}: cannot read: {err.strerror}") from err
+        raise error(f"{path}: cannot read: {err.strerror}") from err
     except tomllib.TOMLDecodeError as err:
-        raise ConfigError(f"{path}: not valid TOML: {err}") from err
+        raise error(f"{path}: not valid TOML: {err}") from err
 
 
 def _merge(base: dict, over: dict, source: str, sources: Sources, prefix: str = "") -> None:
