@@ -35,7 +35,7 @@ def _summary_line(s) -> str:
 
 @click.command(short_help="Hop the leg to demanded periods (sim or rig), logging to MCAP.")
 @click.option("--driver", type=click.Choice(backend_names()), default="sim", show_default=True,
-              help="Backend: the simulated rig or the serial I/O board.")
+              help="Backend by name: sim, the simulated rig; mock, scripted samples (tests).")
 @click.option("--fast", is_flag=True,
               help="Lockstep on sim time, as fast as the sim runs (sim only); default: "
                    "real time, as on hardware.")
