@@ -40,6 +40,7 @@ __all__ = [
 
 BACKENDS: dict[str, str] = {
     "mock": "drivers.mock:MockBackend",
+    "serial": "drivers.serial.backend:SerialBackend",
     "sim": "drivers.sim.backend:SimBackend",
 }
 """Backend name -> ``"module:Class"``; the module is imported on first use."""

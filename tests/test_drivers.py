@@ -57,7 +57,7 @@ def scaling_with(**encoder) -> Scaling:
 
 
 def test_backend_names_lists_every_registered_backend():
-    assert backend_names() == ["mock", "sim"]
+    assert backend_names() == ["mock", "serial", "sim"]
     assert BACKENDS["mock"] == "drivers.mock:MockBackend"
     assert BACKENDS["sim"] == "drivers.sim.backend:SimBackend"
 
@@ -84,7 +84,7 @@ def test_backend_class_returns_the_registered_class():
 def test_unknown_backend_names_the_known_ones():
     with pytest.raises(UnknownBackendError) as info:
         backend_class("foo")
-    assert str(info.value) == "unknown driver 'foo'; known: mock, sim"
+    assert str(info.value) == "unknown driver 'foo'; known: mock, serial, sim"
     assert isinstance(info.value, DriverError)
 
 

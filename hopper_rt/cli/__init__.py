@@ -13,6 +13,7 @@ from hopper_rt import __version__
 from hopper_rt.cli.bench import bench
 from hopper_rt.cli.calibrate import calibrate
 from hopper_rt.cli.config_cmd import config_group
+from hopper_rt.cli.emulate import emulate
 from hopper_rt.cli.log_cmd import log_group
 from hopper_rt.cli.paper import paper
 from hopper_rt.cli.plot import plot
@@ -53,6 +54,7 @@ cli.add_command(replay)
 cli.add_command(calibrate)
 cli.add_command(bench)
 cli.add_command(config_group)
+cli.add_command(emulate)
 cli.add_command(log_group)
 
 

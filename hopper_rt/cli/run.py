@@ -35,7 +35,11 @@ def _summary_line(s) -> str:
 
 @click.command(short_help="Hop the leg to demanded periods (sim or rig), logging to MCAP.")
 @click.option("--driver", type=click.Choice(backend_names()), default="sim", show_default=True,
-              help="Backend by name: sim, the simulated rig; mock, scripted samples (tests).")
+              help="Backend by name: sim, the simulated rig; serial, the I/O board (--port); "
+                   "mock, scripted samples (tests).")
+@click.option("--port", default=None, metavar="DEVICE_OR_URL",
+              help="Serial driver: the board's device (/dev/ttyUSB0, an emulator's pty) or a "
+                   "pyserial URL (socket://host:port).")
 @click.option("--fast", is_flag=True,
               help="Lockstep on sim time, as fast as the sim runs (sim only); default: "
                    "real time, as on hardware.")
@@ -66,7 +70,7 @@ def _summary_line(s) -> str:
                    "Default: configs/calibration-GROUND.toml or configs/calibration.toml "
                    "if present, else the config's (Eq. 20).")
 @config_option
-def run(driver, fast, hops, duration_s, demand, ground, treadmill, events, seed, log_path,
+def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events, seed, log_path,
         as_json, calibration_path, config_path) -> None:
     """Run the two-state hopping controller at 1 kHz against a backend.
 
@@ -91,10 +95,13 @@ def run(driver, fast, hops, duration_s, demand, ground, treadmill, events, seed,
                                if not isinstance(v, list | dict)}}
     if fast and driver != "sim":
         raise click.UsageError("--fast runs on sim time: only with --driver sim")
+    if driver == "serial" and not port:
+        raise click.UsageError("--driver serial needs --port (the board's device or URL)")
     opts = RunOptions(
         driver=driver, fast=fast, hops=hops, duration_s=duration_s, demand=demand,
         ground=ground, treadmill_speed_m_s=treadmill, seed=seed, log_path=log_path,
         events=events, print_hops=not as_json, warn=warn, calibration=calibration_meta,
+        driver_options={"port": port} if driver == "serial" else {},
     )
     if not as_json:
         lookup = f"calibration {calibration}" if calibration else "lookup: Eq. 20"
