@@ -197,7 +197,10 @@ def test_run_driver_serial_hops_against_the_emulator(tmp_path):
         with board.run_in_thread():
             summary = execute(cfg, RunOptions(
                 driver="serial", hops=8, demand="0.472", log_path=tmp_path / "serial.mcap",
-                print_hops=False, driver_options={"port": name}))
+                print_hops=False,
+                # A generous link timeout: this shared VM stalls for up to ~0.2 s at times,
+                # and a stall longer than the timeout is (rightly) a link-loss fault.
+                driver_options={"port": name, "timeout_s": 0.5}))
     finally:
         master.close()
         os.close(slave_fd)
