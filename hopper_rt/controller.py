@@ -29,7 +29,7 @@ from hopper_rt.control.phase import LIFTOFF, TOUCHDOWN, PhaseDetector
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.estimator import StateEstimator
 from hopper_rt.records import STANCE, CommandRecord, EventRecord, HopRecord, StateRecord
-from hopper_rt.safety import Safety
+from hopper_rt.safety import FreezeWatch, Safety
 
 _NO_EVENTS: tuple[EventRecord, ...] = ()
 
@@ -101,6 +101,8 @@ class HopperController:
         self.cfg, self.demand = cfg, demand
         self.scaling = Scaling(cfg.rig.scaling)
         self.safety = Safety(cfg.safety, cfg.rig.scaling.dac.range_v)
+        self.freeze_watch = FreezeWatch(cfg.safety)
+        self._applied = (0.0, 0.0)  # valve volts in effect since the last sample
         self.estimator = StateEstimator(cfg.rig, cfg.estimator, dt,
                                         cfg.rig.scaling.accel.g_m_s2)
         p = cfg.controller.phase
@@ -129,7 +131,8 @@ class HopperController:
     def step(self, raw: RawSample) -> TickOutput:
         """One tick (see the module docstring)."""
         s = self.scaling.scale(raw)
-        fault = self.safety.check_sample(s)
+        fault = (self.safety.check_sample(s)
+                 or self.freeze_watch.check(raw, *self._applied))
         if fault is not None:
             return self._safe(fault, None)
         event = self.phase.update(s.t_s, s.accel_m_s2)
@@ -159,6 +162,7 @@ class HopperController:
         except ValueError as err:
             return self._safe(str(err), state)
         command = ValveCommand(hip_v, knee_v, True)
+        self._applied = (hip_v, knee_v)
         record = CommandRecord(hip_v, knee_v, True, self.v_c, joint.hip_ref_rad,
                                joint.knee_ref_rad, clamped)
         return TickOutput(command, state, record, hop, events, None)
@@ -188,5 +192,6 @@ class HopperController:
         return hop, tuple(events)
 
     def _safe(self, fault: str, state: StateRecord | None) -> TickOutput:
+        self._applied = (0.0, 0.0)
         record = CommandRecord(0.0, 0.0, False, self.v_c, math.nan, math.nan, True)
         return TickOutput(ValveCommand.safe(), state, record, None, _NO_EVENTS, fault)

@@ -35,9 +35,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from drivers.base import Backend, ValveCommand
+from drivers.errors import DriverError
 from hopper_rt.config.schema import LoopConfig
 from hopper_rt.controller import HopperController, TickOutput
-from hopper_rt.records import EventRecord, HopRecord, TimingRecord
+from hopper_rt.records import CommandRecord, EventRecord, HopRecord, TimingRecord
 
 #: Signals that stop a run: name -> exit status the command returns (128 + number).
 STOP_SIGNALS = {signal.SIGINT: 130, signal.SIGTERM: 143}
@@ -55,6 +56,11 @@ class LoopResult:
         Ticks whose work ran past the next deadline.
     fault : str or None
         Why the run stopped early, if it did (``None``: it ran to its end).
+    fault_tick : int or None
+        The tick (0-based) in which the fault was found; the safe command was written in
+        the same tick (logged on ``/command``).
+    fault_monotonic_s : float or None
+        ``time.monotonic()`` just after the safe command was written.
     signal : int or None
         The stop signal, when one ended the run.
     hop_records : list of HopRecord
@@ -69,6 +75,8 @@ class LoopResult:
     hops: int = 0
     overruns: int = 0
     fault: str | None = None
+    fault_tick: int | None = None
+    fault_monotonic_s: float | None = None
     signal: int | None = None
     hop_records: list[HopRecord] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
@@ -141,6 +149,9 @@ class ControlLoop:
         self.spin_ns = round(cfg.spin_s * 1e9)
         self._stop_signal: int | None = None
         self._last_t_ns = 0  # log time of the last tick, to stamp a fault found between ticks
+        # The backend's link statistics (serial), logged on /loop/link once a second.
+        self._link_record = getattr(backend, "link_record", None)
+        self._link_every = max(1, round(cfg.rate_hz))
 
     def run(self, max_ticks: int | None = None, max_hops: int | None = None,
             warn: Callable[[str], None] | None = None) -> LoopResult:
@@ -163,6 +174,7 @@ class ControlLoop:
         except Exception as err:  # a fault like any other: safe state, say why
             self._fault(result, f"exception: {type(err).__name__}: {err}", None)
         finally:
+            self._log_link()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
             gc.unfreeze()
@@ -190,9 +202,14 @@ class ControlLoop:
             if realtime:
                 _wait_until(deadline, spin, clock)
             start = clock()
-            raw = backend.read()
+            try:
+                raw = backend.read()
+            except DriverError as err:  # link lost, stale, bad frames: the same tick
+                self._fault(result, str(err), None)
+                return
             out = controller.step(raw)
-            if out.fault is not None:
+            if out.fault is not None:  # keep the sample that was rejected, then stop
+                sink.log("/sensors/raw", raw.board_time_us * 1000, raw)
                 self._fault(result, out.fault, raw.board_time_us * 1000)
                 return
             backend.write(out.command)
@@ -239,6 +256,8 @@ class ControlLoop:
                     return
             sink.log("/loop/tick", t_ns, TimingRecord(late * 1e-9, compute * 1e-9,
                                                       result.overruns))
+            if result.ticks % self._link_every == 0:
+                self._log_link()
             if (max_ticks is not None and result.ticks >= max_ticks) or (
                     max_hops is not None and result.hops > max_hops):
                 return
@@ -252,11 +271,24 @@ class ControlLoop:
             self.backend.write(ValveCommand.safe())
         except Exception as err:
             reason += f" (and the safe command failed: {err}; closing the backend retries it)"
+        result.fault_monotonic_s = time.monotonic()
         result.fault = reason
+        result.fault_tick = result.ticks
         kind = "operator" if result.signal is not None else "fault"
         t_ns = self._last_t_ns if t_ns is None else t_ns
         with contextlib.suppress(Exception):
+            nan = float("nan")
+            self.sink.log("/command", t_ns, CommandRecord(
+                0.0, 0.0, False, self.controller.v_c, nan, nan, True))
             self.sink.log("/events", t_ns, EventRecord(t_ns * 1e-9, kind, reason))
+
+    def _log_link(self) -> None:
+        if self._link_record is None:
+            return
+        with contextlib.suppress(Exception):  # statistics never stop the loop
+            record = self._link_record()
+            if record is not None:
+                self.sink.log("/loop/link", round(record.t_s * 1e9), record)
 
 
 def _wait_until(deadline_ns: int, spin_ns: int, clock) -> None:

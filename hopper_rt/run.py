@@ -70,6 +70,7 @@ class RunSummary:
     warnings: list[str]
     timing_us: dict[str, float]
     loop: LoopResult = field(repr=False)
+    link: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         t = self.tracking
@@ -84,7 +85,7 @@ class RunSummary:
             "demand_steps": t.steps, "steps_within_one_hop": t.steps_within_one_hop,
             "overruns": self.overruns, "fault": self.fault, "exit_code": self.exit_code,
             "dropped_records": self.dropped_records, "warnings": self.warnings,
-            "timing_us": self.timing_us,
+            "timing_us": self.timing_us, **({"link": self.link} if self.link else {}),
         }
 
 
@@ -180,18 +181,26 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     path = opts.log_path or default_log_path(cfg, opts.driver)
     path.parent.mkdir(parents=True, exist_ok=True)
     writer = LogWriter(path, _metadata(cfg, opts, seed, spec),
-                       run_topics(sim=opts.driver == "sim"),
+                       run_topics(sim=opts.driver == "sim", link=opts.driver == "serial"),
                        chunk_size=cfg.log.chunk_size_bytes,
                        flush_interval_s=cfg.log.flush_interval_s, print_hops=opts.print_hops)
     writer.start()
     try:
         with backend:
+            board = getattr(backend, "board", None)
+            if board is not None:
+                writer.log("/events", 0, EventRecord(0.0, "info", (
+                    f"I/O board 0x{board.board_id:08x} firmware {board.firmware_version >> 8}."
+                    f"{board.firmware_version & 0xFF}, protocol v{board.protocol_version}, "
+                    f"sample period {board.sample_period_us} us on {backend.url}; "
+                    f"low latency: {backend.low_latency}")))
             scenario = _Scenario(backend, controller, writer, opts.events,
                                  cfg.log.truth and opts.driver == "sim")
             loop = ControlLoop(backend, controller, cfg.loop, writer, realtime=not opts.fast,
                                after_tick=scenario, keep_timings=opts.keep_timings)
             result = loop.run(max_ticks=max_ticks, max_hops=max_hops, warn=opts.warn)
             sim_time = backend.latest().board_time_us * 1e-6 if result.ticks else 0.0
+            link = link_summary(backend)
     finally:
         stats = writer.close()
     exit_code = 0
@@ -208,5 +217,18 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         log_path=str(path), ticks=result.ticks, hops=max(result.hops - 1, 0),
         sim_time_s=sim_time, tracking=tracking(result.hop_records), overruns=result.overruns,
         fault=result.fault, exit_code=exit_code, dropped_records=stats.dropped,
-        warnings=result.warnings, timing_us=timing, loop=result,
+        warnings=result.warnings, timing_us=timing, loop=result, link=link,
     )
+
+
+def link_summary(backend: Backend) -> dict:
+    """A serial backend's link counters and round-trip percentiles over the run ({} for
+    backends without a link)."""
+    stats = getattr(backend, "link_stats", None)
+    if stats is None:
+        return {}
+    from drivers.serial.health import percentiles
+
+    p50, p99, worst = percentiles(backend.rtt_us)
+    return {**stats, "rtt_p50_us": _finite(p50), "rtt_p99_us": _finite(p99),
+            "rtt_max_us": _finite(worst), "low_latency": backend.low_latency}

@@ -9,13 +9,14 @@ non-finite reading or command, a joint angle beyond its soft limit by more than 
 margin (the leg cannot be there: the sensor or its wiring is wrong), a beam angle outside
 its plausible range, an accelerometer reading beyond its limit, and the encoders and the
 string pot disagreeing (together they put the foot deeper in the ground or higher above
-it than the rig allows).
+it than the rig allows), and a frozen sensor (:class:`FreezeWatch`).
 """
 
 from __future__ import annotations
 
 import math
 
+from drivers.base import RawSample
 from drivers.scaling import ScaledSample
 from hopper_rt.config.schema import SafetyConfig
 
@@ -80,3 +81,52 @@ class Safety:
         if (angle >= soft[1] and volts > 0.0) or (angle <= soft[0] and volts < 0.0):
             return 0.0
         return volts
+
+
+class FreezeWatch:
+    """Frozen sensors: a channel that stopped updating while the leg moves.
+
+    A board that lost a sensor may keep sending its last good reading (``docs/protocol.md``),
+    and a stuck ADC or encoder interface repeats one code. The string pot and the
+    accelerometer carry tens of counts of noise, so one code for ``analog_freeze_s`` is a
+    dead channel. An encoder may stand still legitimately, but not while its valve is
+    driven at ``encoder_freeze_min_v`` or more: a count unchanged for ``encoder_freeze_s``
+    under such a command is a dead encoder (the P loop would otherwise drive the joint to
+    its stroke end on a reading that never moves). Times are the board's sample times.
+    """
+
+    def __init__(self, cfg: SafetyConfig) -> None:
+        self.analog_s = cfg.analog_freeze_s
+        self.encoder_s = cfg.encoder_freeze_s
+        self.min_v = cfg.encoder_freeze_min_v
+        self._last: list[int] | None = None
+        self._since = [0.0, 0.0, 0.0, 0.0]  # hip, knee, string pot, accel: last change, s
+
+    def check(self, raw: RawSample, hip_v: float, knee_v: float) -> str | None:
+        """A fault description when a channel is frozen, else None. ``hip_v`` and
+        ``knee_v`` are the valve commands in effect since the previous sample."""
+        t = raw.board_time_us * 1e-6
+        values = [raw.hip_counts, raw.knee_counts, raw.stringpot_counts, raw.accel_counts]
+        last, since = self._last, self._since
+        self._last = values
+        if last is None:
+            self._since = [t, t, t, t]
+            return None
+        for i in range(4):
+            if values[i] != last[i]:
+                since[i] = t
+        for i, volts in ((0, hip_v), (1, knee_v)):
+            if abs(volts) < self.min_v:
+                since[i] = t
+        if self.analog_s > 0.0:
+            for i, name in ((2, "string pot ADC"), (3, "accelerometer")):
+                if t - since[i] >= self.analog_s:
+                    return (f"sensor frozen: {name} reads {values[i]} counts, unchanged for "
+                            f"{(t - since[i]) * 1e3:.0f} ms (limit {self.analog_s * 1e3:g} ms)")
+        if self.encoder_s > 0.0:
+            for i, name in ((0, "hip"), (1, "knee")):
+                if t - since[i] >= self.encoder_s:
+                    return (f"sensor frozen: {name} encoder reads {values[i]} counts, "
+                            f"unchanged for {(t - since[i]) * 1e3:.0f} ms while its valve "
+                            f"was driven at {self.min_v:g} V or more")
+        return None

@@ -65,7 +65,7 @@ def test_dump_round_trips(tmp_path):
          "h0_m, omega_n_rad_s, zeta"),
         ("[robot]\nmass_kg = 18.0\n",
          "unknown table [robot]; allowed: controller, estimator, log, loop, paper, rig, "
-         "run, safety, sim"),
+         "run, safety, serial, sim"),
         ("[paper]\nmassless = 3\n", "paper.massless = 3: must be a table [paper.massless]"),
         ("[paper]\ndemand_min_m = 0.2\n",
          "paper.demand_max_m = 0.15: must be above demand_min_m = 0.2"),

@@ -8,16 +8,16 @@ import itertools
 import math
 
 import pytest
+from scripted import SCRIPTED_CONFIG
 
 from drivers.base import RawSample, ValveCommand
 from drivers.scaling import Scaling
-from hopper_rt.config import load_config
 from hopper_rt.control.leg import JointCommand
 from hopper_rt.controller import HopperController
 from hopper_rt.demand import DemandSchedule, parse_demand
 from hopper_rt.records import FLIGHT, STANCE
 
-CFG = load_config()
+CFG = SCRIPTED_CONFIG  # scripted, noise-free samples: no frozen-sensor checks
 SCALING = Scaling(CFG.rig.scaling)
 HOME = (CFG.rig.home.hip_rad, CFG.rig.home.knee_rad)
 G = CFG.rig.scaling.accel.g_m_s2

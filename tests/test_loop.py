@@ -9,18 +9,18 @@ import signal
 import time
 
 import pytest
+from scripted import SCRIPTED_CONFIG
 
 from drivers.base import ValveCommand
 from drivers.mock import MockBackend
 from drivers.scaling import Scaling
-from hopper_rt.config import load_config
 from hopper_rt.control.leg import JointCommand
 from hopper_rt.controller import HopperController
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.loop import STOP_SIGNALS, ControlLoop, Sink
 from hopper_rt.records import EventRecord, HopRecord, TimingRecord
 
-CFG = load_config()
+CFG = SCRIPTED_CONFIG  # scripted, noise-free samples: no frozen-sensor checks
 SAFE = ValveCommand(0.0, 0.0, False)
 G = CFG.rig.scaling.accel.g_m_s2
 SCALING = Scaling(CFG.rig.scaling)
@@ -150,7 +150,7 @@ def _controller_exception(monkeypatch):
 def _read_error(monkeypatch):
     # The (N+1)-th read is tick N's.
     return (MockBackend(CFG, fail_on={"read": N + 1}),
-            {}, "exception: DriverError: mock: OSError: mock: injected failure of read #10", N)
+            {}, "mock: OSError: mock: injected failure of read #10", N)
 
 
 def _write_error(monkeypatch):
@@ -204,8 +204,13 @@ def test_every_fault_writes_the_safe_command_last_in_its_tick(kind, monkeypatch)
     assert len(faults) == 1 and faults[0][1].text == result.fault
     assert sink.records[-1][0] == "/events" and sink.records[-1][2] is faults[0][1]
     # No tick's records after the fault's tick.
+    # The sample a check rejected is kept; the fault's tick logs its safe command.
     raw_times = [t for t, _ in sink.topic("/sensors/raw")]
-    assert raw_times == [k * 1_000_000 for k in range(fault_tick)]
+    kept = fault_tick + 1 if kind in ("sensor", "non-finite") else fault_tick
+    assert raw_times == [k * 1_000_000 for k in range(kept)]
+    (_t_cmd, safe), = sink.topic("/command")[-1:]
+    assert not safe.armed and safe.hip_v == safe.knee_v == 0.0
+    assert result.fault_tick == fault_tick
 
 
 def test_a_sensor_fault_is_logged_at_its_samples_time(monkeypatch):

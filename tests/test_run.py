@@ -38,6 +38,7 @@ import numpy as np
 import pytest
 from click.testing import CliRunner
 from mcap.reader import make_reader
+from scripted import SCRIPTED_CONFIG
 
 from drivers.mock import MockBackend
 from hopper_rt import __version__
@@ -52,7 +53,7 @@ try:
 except ImportError:  # not in every venv: the hand-written check below runs either way
     jsonschema = None
 
-CFG = load_config()
+CFG = SCRIPTED_CONFIG  # scripted, noise-free samples: no frozen-sensor checks
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 TOPICS = {"/sensors/raw", "/state", "/command", "/hop", "/loop", "/events", "/sim/truth"}
 SUMMARY_KEYS = {
@@ -346,7 +347,7 @@ def test_a_sensor_fault_through_the_cli_is_exit_1_and_one_line(tmp_path):
     info = log_info(log)
     assert info.complete and info.ended == "closed"
     assert [text for _, text in info.faults] == [line.split(": ", 1)[1].split(";")[0]]
-    assert info.topics["/sensors/raw"] == 0  # the faulty tick logs no sample
+    assert info.topics["/sensors/raw"] == 1  # the rejected sample is kept
     listed = run_cli("log", "info", str(log), cwd=tmp_path)
     assert listed.returncode == 0 and "complete" in listed.stdout.splitlines()[0]
     assert "  fault: sensor out of range: theta1 (hip encoder)" in listed.stdout
@@ -366,7 +367,8 @@ def test_a_mock_sensor_fault_through_execute_leaves_a_complete_log(tmp_path):
     info = log_info(log)
     assert info.complete and info.driver == "mock"
     assert info.faults == [(20_000_000, s.fault)]
-    assert info.topics["/sensors/raw"] == info.topics["/command"] == 20
+    # The rejected sample is kept, and the safe command written in its tick.
+    assert info.topics["/sensors/raw"] == info.topics["/command"] == 21
     assert "/sim/truth" not in info.topics
 
 

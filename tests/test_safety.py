@@ -9,7 +9,7 @@ import pytest
 from drivers.base import RawSample
 from drivers.scaling import ScaledSample, Scaling
 from hopper_rt.config import load_config
-from hopper_rt.safety import Safety
+from hopper_rt.safety import FreezeWatch, Safety
 
 CFG = load_config()
 S = CFG.safety  # hip -0.25..1.30, knee -1.65..-0.08, margin 0.25, beam +/-0.45, accel 150
@@ -152,3 +152,55 @@ def test_encoder_string_pot_disagreement_is_a_fault(safety, foot_height, word):
 def test_encoder_string_pot_agreement_passes(safety):
     assert safety.check_state(-0.05) is None  # a compressed pad
     assert safety.check_state(0.3) is None  # a high hop
+
+
+# --- frozen sensors ------------------------------------------------------------------------
+
+
+def _stream(ticks, *, hold=None, volts=(0.0, 0.0), seed=3):
+    """``ticks`` samples at 1 kHz with noisy analog channels and moving encoders; the
+    channel named by ``hold`` repeats its first value. Returns the first fault and its
+    tick, or (None, None)."""
+    import numpy as np
+
+    rng = np.random.default_rng(seed)
+    watch = FreezeWatch(S)
+    first = None
+    for k in range(ticks):
+        values = {"hip_counts": 1000 + k, "knee_counts": -2000 - k,
+                  "stringpot_counts": 32768 + int(rng.integers(-20, 21)),
+                  "accel_counts": 2048 + int(rng.integers(-40, 41))}
+        if hold is not None:
+            values[hold] = {"hip_counts": 1000, "knee_counts": -2000,
+                            "stringpot_counts": 32768, "accel_counts": 2048}[hold]
+        fault = watch.check(RawSample(k * 1000, k, **values), *volts)
+        if fault is not None and first is None:
+            first = (fault, k)
+    return first or (None, None)
+
+
+def test_noisy_moving_sensors_are_not_frozen():
+    assert _stream(500, volts=(5.0, -5.0)) == (None, None)
+
+
+@pytest.mark.parametrize(("hold", "name", "limit_s"), [
+    ("stringpot_counts", "string pot ADC", S.analog_freeze_s),
+    ("accel_counts", "accelerometer", S.analog_freeze_s),
+])
+def test_an_analog_channel_stuck_on_one_code_is_frozen(hold, name, limit_s):
+    fault, tick = _stream(200, hold=hold)
+    assert fault.startswith(f"sensor frozen: {name} reads") and "\n" not in fault
+    assert tick == round(limit_s * 1000)  # the first tick at the limit
+
+
+@pytest.mark.parametrize(("hold", "name"), [("hip_counts", "hip"), ("knee_counts", "knee")])
+def test_a_driven_encoder_that_does_not_move_is_frozen(hold, name):
+    driven = (S.encoder_freeze_min_v, -S.encoder_freeze_min_v)
+    fault, tick = _stream(200, hold=hold, volts=driven)
+    assert fault.startswith(f"sensor frozen: {name} encoder reads") and "driven" in fault
+    assert tick == round(S.encoder_freeze_s * 1000)
+
+
+def test_an_encoder_standing_still_under_a_small_command_is_fine():
+    small = 0.9 * S.encoder_freeze_min_v
+    assert _stream(200, hold="hip_counts", volts=(small, small)) == (None, None)

@@ -44,6 +44,12 @@ def pty():
     os.close(slave_fd)
 
 
+def _backend(name: str, timeout_s: float) -> SerialBackend:
+    """A host against a lockstep board (no real clock: no stale-age check)."""
+    return SerialBackend(CONFIG, port=name, link_timeout_s=timeout_s,
+                         handshake_timeout_s=timeout_s, stale_age_s=0.0)
+
+
 def _wait_until(cond, timeout=2.0):
     deadline = time.monotonic() + timeout
     while not cond():
@@ -57,7 +63,7 @@ def test_handshake_ticks_and_close(pty):
     master, name = pty
     board = BoardEmulator(CONFIG, master)
     board.sim.set_noise(0.0)
-    backend = SerialBackend(CONFIG, port=name, timeout_s=0.5)
+    backend = _backend(name, 0.5)
     with board.run_in_thread():
         with backend:
             assert backend.board is not None
@@ -94,7 +100,7 @@ def test_handshake_ticks_and_close(pty):
 def test_version_mismatch_is_one_line(pty):
     master, name = pty
     board = BoardEmulator(CONFIG, master, protocol_version=2)
-    backend = SerialBackend(CONFIG, port=name, timeout_s=0.3)
+    backend = _backend(name, 0.3)
     with board.run_in_thread(), pytest.raises(DriverError) as info, backend:
         pass
     msg = str(info.value)
@@ -104,14 +110,14 @@ def test_version_mismatch_is_one_line(pty):
 def test_no_board_answers(pty):
     _master, name = pty  # nobody runs the emulator
     with pytest.raises(DriverError, match="no HELLO_ACK") as info:
-        SerialBackend(CONFIG, port=name, timeout_s=0.02, hello_attempts=2).configure()
+        SerialBackend(CONFIG, port=name, handshake_timeout_s=0.02, hello_attempts=2).configure()
     assert "\n" not in str(info.value)
 
 
 def test_link_loss_raises(pty):
     master, name = pty
     board = BoardEmulator(CONFIG, master)
-    backend = SerialBackend(CONFIG, port=name, timeout_s=0.2)
+    backend = _backend(name, 0.2)
     with board.run_in_thread():
         backend.configure()
         backend.activate()
@@ -200,7 +206,7 @@ def test_run_driver_serial_hops_against_the_emulator(tmp_path):
                 print_hops=False,
                 # A generous link timeout: this shared VM stalls for up to ~0.2 s at times,
                 # and a stall longer than the timeout is (rightly) a link-loss fault.
-                driver_options={"port": name, "timeout_s": 0.5}))
+                driver_options={"port": name, "link_timeout_s": 0.5, "stale_age_s": 0.0}))
     finally:
         master.close()
         os.close(slave_fd)

@@ -1,22 +1,33 @@
 """The ``serial`` backend: the I/O board over a serial link (``docs/protocol.md``).
 
+Settings and fault limits: the ``[serial]`` table (``configs/serial.toml``); keyword
+arguments override any of its fields (tests, ``--port``).
+
 ``configure()`` opens the port (any pyserial URL: a device path, ``socket://``,
-``loop://``), sends HELLO and checks the board's HELLO_ACK (protocol version), then sends
-CONFIGURE (watchdog timeout, sample period) and checks the HELLO_ACK that answers it.
-``activate()`` sends one null, disarmed COMMAND, so that a lockstep board (the emulator)
-has a SAMPLE on the way for the first ``read()``.
+``loop://``, ``spy://``), asks a USB serial adapter for low latency where the OS allows,
+sends HELLO and checks the board's HELLO_ACK (protocol version), sends CONFIGURE (watchdog
+timeout, sample period) and checks the HELLO_ACK that answers it, then FAULT_RESET (a
+watchdog trip latched by an earlier session is not this run's fault). ``activate()``
+sends one null, disarmed COMMAND.
 
-Per tick, ``read()`` waits (at most ``timeout_s``) for the next SAMPLE; several waiting
-SAMPLEs mean the host fell behind: the newest is returned and the older ones are counted
-as ``stale``. Its ``seq`` is the board's u16 frame sequence extended to an increasing int.
-``write()`` sends one COMMAND (DAC codes; disarmed -> codes 0, arm 0). No SAMPLE within
-``timeout_s`` is a link loss: :class:`~drivers.errors.DriverError`.
+Per tick, ``read()`` takes what is waiting on the port (one buffered read, split into
+frames) and waits, at most ``link_timeout_s``, for the next SAMPLE; several waiting SAMPLEs
+mean the host fell behind: the newest is returned and the older ones count as ``stale``.
+Its ``seq`` is the board's u16 frame sequence extended to an increasing int. ``write()``
+sends one COMMAND (DAC codes; disarmed -> codes 0, arm 0).
 
-Link counters: :attr:`SerialBackend.link_stats`.
+Faults (:class:`LinkFault`, a :class:`~drivers.errors.DriverError`; the loop nulls and
+disarms in the same tick): no SAMPLE within ``link_timeout_s``, a burst of bad frames, a
+stale sample, COMMANDs the board does not echo, a latched board fault, a board that
+restarted its session (see :mod:`drivers.serial.health`).
+
+Link counters: :attr:`SerialBackend.link_stats`; the ``/loop/link`` record:
+:meth:`SerialBackend.link_record`; round trips: :attr:`SerialBackend.rtt_us`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
 
 import serial
@@ -24,14 +35,15 @@ import serial
 from drivers.base import Backend, RawSample, ValveCommand
 from drivers.errors import DriverError
 from drivers.scaling import Scaling
+from drivers.serial.health import LinkMonitor, LinkRecord
 from drivers.serial.protocol import (
     BOARD_TO_HOST,
-    DEFAULT_WATCHDOG_TIMEOUT_US,
     PROTOCOL_VERSION,
     Command,
     Configure,
     Error,
     ErrorCode,
+    FaultReset,
     Frame,
     FrameDecoder,
     Hello,
@@ -42,9 +54,13 @@ from drivers.serial.protocol import (
 )
 from hopper_rt.config.schema import Config
 
-__all__ = ["SerialBackend"]
+__all__ = ["LinkFault", "SerialBackend"]
 
-_POLL_S = 0.0001
+_POLL_S = 0.00005
+
+
+class LinkFault(DriverError):
+    """The serial link failed one of its health rules: a fault, valves to null."""
 
 
 class SerialBackend(Backend):
@@ -53,88 +69,106 @@ class SerialBackend(Backend):
     Parameters
     ----------
     config : Config
-        The resolved configuration (``rig.scaling``, ``loop.rate_hz``).
-    port : str
-        pyserial URL of the port.
-    baudrate : int
-        Line rate (ignored by virtual ports).
-    timeout_s : float
-        Longest wait for an answer to HELLO/CONFIGURE and for each SAMPLE.
-    hello_attempts : int
-        HELLOs sent before giving up on the handshake.
-    watchdog_timeout_us : int
-        Board watchdog timeout sent in CONFIGURE.
+        The resolved configuration (``serial``, ``rig.scaling``, ``loop.rate_hz``).
+    **overrides
+        Fields of :class:`~hopper_rt.config.schema.SerialConfig` to replace (``port``,
+        ``link_timeout_s``, ...).
     """
 
     name = "serial"
 
-    def __init__(self, config: Config, *, port: str = "loop://", baudrate: int = 2_000_000,
-                 timeout_s: float = 0.05, hello_attempts: int = 3,
-                 watchdog_timeout_us: int = DEFAULT_WATCHDOG_TIMEOUT_US) -> None:
+    def __init__(self, config: Config, **overrides) -> None:
         super().__init__()
-        self.config = config
-        self.url = port
-        self.baudrate = baudrate
-        self.timeout_s = float(timeout_s)
-        self.hello_attempts = max(1, int(hello_attempts))
-        self.watchdog_timeout_us = int(watchdog_timeout_us)
+        try:
+            link = dataclasses.replace(config.serial, **overrides)
+        except TypeError as err:
+            raise DriverError(f"serial: unknown option: {err}") from None
+        self.config, self.link = config, link
+        self.url = link.port
         self.sample_period_us = round(1e6 / config.loop.rate_hz)
         self.scaling = Scaling(config.rig.scaling)
         self.board: HelloAck | None = None
         self.last_error: Error | None = None
+        self.low_latency: str = "not asked"
         self._port = None
         self._decoder = FrameDecoder(BOARD_TO_HOST)
-        self._pending: list[Frame] = []
+        self._monitor = LinkMonitor(link)
+        self._pending: list[tuple[Frame, float]] = []  # frames and their arrival, s
         self._seq = 0
         self._last_sample_seq: int | None = None
         self._sample_seq = 0
+        self._bad_seen = 0
+        self._resets_seen = 0
         self._stats = {"samples": 0, "seq_gaps": 0, "stale": 0, "cmd_stale": 0,
                        "link_resets": 0, "errors": 0}
 
     # counters ---------------------------------------------------------------------------
     @property
     def link_stats(self) -> dict[str, int]:
-        """Decoder counters (``bad_crc``, ``lost``, ...) plus ``samples``, ``seq_gaps``
-        (SAMPLEs that followed lost frames), ``stale`` (SAMPLEs superseded before being
-        read), ``cmd_stale`` (SAMPLEs flagged CMD_STALE by the board), ``link_resets``
-        (board restarts: sequence went backwards or an unasked-for HELLO_ACK) and
-        ``errors`` (ERROR frames received)."""
-        stats = self._decoder.counters.as_dict()
+        """Decoder counters (``bad_crc``, ``lost``, ...; ``dropped`` their sum) plus
+        ``samples``, ``seq_gaps`` (SAMPLEs that followed lost frames), ``stale`` (SAMPLEs
+        superseded before being read), ``cmd_stale`` (SAMPLEs flagged CMD_STALE by the
+        board), ``link_resets`` (board session restarts) and ``errors`` (ERROR frames)."""
+        counters = self._decoder.counters
+        stats = counters.as_dict()
+        stats["dropped"] = counters.dropped
         stats.update(self._stats)
         stats["link_resets"] += stats["seq_resets"]
         return stats
 
+    @property
+    def rtt_us(self):
+        """Every COMMAND round trip of the session (sent -> first SAMPLE echoing it), µs."""
+        return self._monitor.rtt_us
+
+    def link_record(self) -> LinkRecord | None:
+        """The ``/loop/link`` record: counters, and latencies since the last call."""
+        if self._latest is None:
+            return None
+        return self._monitor.record(self._latest.board_time_us * 1e-6, self.link_stats)
+
     # transport --------------------------------------------------------------------------
-    def _send(self, msg) -> None:
-        self._port.write(msg.encode(self._seq))
-        self._seq = (self._seq + 1) & 0xFFFF
+    def _send(self, msg) -> int:
+        seq = self._seq
+        self._port.write(msg.encode(seq))
+        self._seq = (seq + 1) & 0xFFFF
+        return seq
 
     def _poll(self) -> None:
-        """Move the bytes waiting on the port into ``_pending`` frames."""
+        """Move the bytes waiting on the port into ``_pending`` (one read of all of them)."""
         n = self._port.in_waiting
-        if n:
-            lost = self._decoder.counters.lost
-            for frame in self._decoder.feed(self._port.read(n)):
-                if frame.type == MsgType.SAMPLE and self._decoder.counters.lost != lost:
-                    self._stats["seq_gaps"] += 1
-                    lost = self._decoder.counters.lost
-                self._pending.append(frame)
+        if not n:
+            return
+        now = time.monotonic()
+        counters = self._decoder.counters
+        lost = counters.lost
+        for frame in self._decoder.feed(self._port.read(n)):
+            if frame.type == MsgType.SAMPLE and counters.lost != lost:
+                self._stats["seq_gaps"] += 1
+                lost = counters.lost
+            self._pending.append((frame, now))
+        bad = counters.dropped + counters.lost
+        if bad != self._bad_seen and self.state.value == "active":
+            fault = self._monitor.bad_frames(bad - self._bad_seen, now)
+            self._bad_seen = bad
+            if fault is not None:
+                raise LinkFault(fault)
 
-    def _wait(self, types: set[int], what: str) -> Frame:
-        """The first pending frame of ``types`` within ``timeout_s`` (ERRORs are noted,
-        other frames dropped)."""
-        deadline = time.monotonic() + self.timeout_s
+    def _wait(self, types: set[int], what: str, timeout_s: float) -> tuple[Frame, float]:
+        """The first pending frame of ``types`` and its arrival time, within
+        ``timeout_s`` (ERRORs are noted, other frames dropped)."""
+        deadline = time.monotonic() + timeout_s
         while True:
             self._poll()
             while self._pending:
-                frame = self._pending.pop(0)
+                frame, arrival = self._pending.pop(0)
                 if frame.type in types:
-                    return frame
+                    return frame, arrival
                 if frame.type == MsgType.ERROR:
                     self._note_error(frame)
             if time.monotonic() >= deadline:
-                raise DriverError(f"serial: no {what} from the board on {self.url} "
-                                  f"within {self.timeout_s * 1e3:g} ms")
+                raise LinkFault(f"serial: no {what} from the board on {self.url} "
+                                f"within {timeout_s * 1e3:g} ms")
             time.sleep(_POLL_S)
 
     def _note_error(self, frame: Frame) -> Error:
@@ -145,29 +179,15 @@ class SerialBackend(Backend):
 
     # lifecycle --------------------------------------------------------------------------
     def _configure(self) -> None:
-        self._port = serial.serial_for_url(self.url, baudrate=self.baudrate, timeout=0)
+        link = self.link
+        self._port = serial.serial_for_url(link.port, baudrate=link.baudrate, timeout=0)
+        self.low_latency = _ask_low_latency(self._port, link.low_latency)
         self._port.reset_input_buffer()
         self._port.write(b"\x00")
-        ack = None
-        for _ in range(self.hello_attempts):
-            self._seq = 0
-            self._send(Hello(PROTOCOL_VERSION))
-            try:
-                frame = self._wait({MsgType.HELLO_ACK}, "HELLO_ACK")
-            except DriverError:
-                continue
-            ack = HelloAck.unpack(frame.payload)
-            break
-        if ack is None:
-            raise DriverError(
-                f"serial: no HELLO_ACK from the board on {self.url} after "
-                f"{self.hello_attempts} HELLO(s), {self.timeout_s * 1e3:g} ms each")
-        if ack.protocol_version != PROTOCOL_VERSION:
-            raise DriverError(
-                f"serial: protocol version mismatch: the board on {self.url} speaks "
-                f"v{ack.protocol_version}, this host v{PROTOCOL_VERSION}")
-        self._send(Configure(self.watchdog_timeout_us, self.sample_period_us))
-        frame = self._wait({MsgType.HELLO_ACK, MsgType.ERROR}, "answer to CONFIGURE")
+        self.board = self._handshake()
+        self._send(Configure(round(link.watchdog_timeout_s * 1e6), self.sample_period_us))
+        frame, _ = self._wait({MsgType.HELLO_ACK, MsgType.ERROR}, "answer to CONFIGURE",
+                              link.handshake_timeout_s)
         if frame.type == MsgType.ERROR:
             err = self._note_error(frame)
             raise DriverError(f"serial: the board refused CONFIGURE "
@@ -176,32 +196,67 @@ class SerialBackend(Backend):
         if ack.sample_period_us != self.sample_period_us:
             raise DriverError(f"serial: the board runs at {ack.sample_period_us} us, "
                               f"not the configured {self.sample_period_us} us")
+        self._send(FaultReset())
         self.board = ack
         self._last_sample_seq = None
 
+    def _handshake(self) -> HelloAck:
+        link = self.link
+        for _ in range(link.hello_attempts):
+            self._seq = 0
+            self._send(Hello(PROTOCOL_VERSION))
+            try:
+                frame, _ = self._wait({MsgType.HELLO_ACK}, "HELLO_ACK",
+                                      link.handshake_timeout_s)
+            except LinkFault:
+                continue
+            ack = HelloAck.unpack(frame.payload)
+            if ack.protocol_version != PROTOCOL_VERSION:
+                raise DriverError(
+                    f"serial: protocol version mismatch: the board on {self.url} speaks "
+                    f"v{ack.protocol_version}, this host v{PROTOCOL_VERSION}")
+            return ack
+        raise DriverError(
+            f"serial: no HELLO_ACK from the board on {self.url} after "
+            f"{link.hello_attempts} HELLO(s), {link.handshake_timeout_s * 1e3:g} ms each")
+
     def _activate(self) -> None:
+        # Frames of the handshake phase are not this session's link errors.
+        counters = self._decoder.counters
+        self._bad_seen = counters.dropped + counters.lost
+        self._resets_seen = counters.seq_resets
         self._write(ValveCommand.safe())
 
     def _read(self) -> RawSample:
-        frame = self._wait({MsgType.SAMPLE, MsgType.HELLO_ACK}, "SAMPLE (link lost)")
-        while frame.type == MsgType.HELLO_ACK:  # the board restarted its session
+        types = {MsgType.SAMPLE, MsgType.HELLO_ACK}
+        frame, arrival = self._wait(types, "SAMPLE (link lost)", self.link.link_timeout_s)
+        if frame.type == MsgType.HELLO_ACK:
             self._stats["link_resets"] += 1
-            self._last_sample_seq = None
-            frame = self._wait({MsgType.SAMPLE, MsgType.HELLO_ACK}, "SAMPLE (link lost)")
+            raise LinkFault("serial link: the board restarted its session (HELLO_ACK "
+                            "unasked): it has nulled and disarmed the valves")
         # Newer SAMPLEs already waiting supersede this one.
-        newer = [f for f in self._pending if f.type == MsgType.SAMPLE]
+        newer = [p for p in self._pending if p[0].type == MsgType.SAMPLE]
         if newer:
-            for f in [*newer[:-1], frame]:
+            for f, _ in [*newer[:-1], (frame, arrival)]:
                 self._account(f)
             self._stats["stale"] += len(newer)
-            frame = newer[-1]
-            self._pending = [f for f in self._pending if f.type != MsgType.SAMPLE]
+            frame, arrival = newer[-1]
+            self._pending = [p for p in self._pending if p[0].type != MsgType.SAMPLE]
+        if self._decoder.counters.seq_resets != self._resets_seen:
+            raise LinkFault("serial link: the board's sequence numbers went back: it "
+                            "restarted")
         seq = self._account(frame)
         sample = Sample.unpack(frame.payload)
         if sample.status & Status.CMD_STALE:
             self._stats["cmd_stale"] += 1
         self._stats["samples"] += 1
-        return sample.to_raw(seq)
+        fault = self._monitor.sample(sample.board_time_us, sample.cmd_seq_echo, sample.status,
+                                     arrival, time.monotonic())
+        raw = sample.to_raw(seq)
+        if fault is not None:
+            self._latest = raw  # the log's last word is this sample's time
+            raise LinkFault(fault)
+        return raw
 
     def _account(self, frame: Frame) -> int:
         """Extend the SAMPLE's u16 sequence number; returns the extended value."""
@@ -213,8 +268,9 @@ class SerialBackend(Backend):
         return self._sample_seq
 
     def _write(self, command: ValveCommand) -> None:
-        armed = command.armed
-        self._send(Command.from_valve(command, self.scaling) if armed else Command(0, 0, 0))
+        msg = Command.from_valve(command, self.scaling) if command.armed else Command(0, 0, 0)
+        seq = self._send(msg)
+        self._monitor.command_sent(seq, time.monotonic())
 
     def _close(self) -> None:
         port, self._port = self._port, None
@@ -223,6 +279,21 @@ class SerialBackend(Backend):
                 port.flush()
             finally:
                 port.close()
+
+
+def _ask_low_latency(port, wanted: bool) -> str:
+    """Ask the OS for low latency on a USB serial adapter (Linux ASYNC_LOW_LATENCY via
+    pyserial); returns what happened, for the run's events."""
+    if not wanted:
+        return "not asked"
+    setter = getattr(port, "set_low_latency_mode", None)
+    if setter is None:
+        return "not available on this port type"
+    try:
+        setter(True)
+    except (OSError, ValueError, NotImplementedError) as err:
+        return f"refused: {err}"
+    return "on"
 
 
 def _code_name(code: int) -> str:

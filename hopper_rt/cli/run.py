@@ -33,13 +33,24 @@ def _summary_line(s) -> str:
             f"{s.overruns} overruns; log: {s.log_path}")
 
 
+def _link_line(link: dict) -> str:
+    def us(key: str) -> str:
+        return "n/a" if link.get(key) is None else f"{link[key]:.0f} us"
+
+    return (f"serial link: {link['samples']} samples, {link['dropped']} bad frames "
+            f"({link['bad_crc']} CRC), {link['lost']} lost in {link['seq_gaps']} gaps, "
+            f"{link['stale']} stale, {link['cmd_stale']} command-stale, "
+            f"{link['link_resets']} resets; round trip p50 {us('rtt_p50_us')}, p99 "
+            f"{us('rtt_p99_us')}, max {us('rtt_max_us')}; low latency: {link['low_latency']}")
+
+
 @click.command(short_help="Hop the leg to demanded periods (sim or rig), logging to MCAP.")
 @click.option("--driver", type=click.Choice(backend_names()), default="sim", show_default=True,
               help="Backend by name: sim, the simulated rig; serial, the I/O board (--port); "
                    "mock, scripted samples (tests).")
 @click.option("--port", default=None, metavar="DEVICE_OR_URL",
               help="Serial driver: the board's device (/dev/ttyUSB0, an emulator's pty) or a "
-                   "pyserial URL (socket://host:port).")
+                   "pyserial URL (socket://host:port, spy://DEVICE). Default: serial.port.")
 @click.option("--fast", is_flag=True,
               help="Lockstep on sim time, as fast as the sim runs (sim only); default: "
                    "real time, as on hardware.")
@@ -95,13 +106,13 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
                                if not isinstance(v, list | dict)}}
     if fast and driver != "sim":
         raise click.UsageError("--fast runs on sim time: only with --driver sim")
-    if driver == "serial" and not port:
-        raise click.UsageError("--driver serial needs --port (the board's device or URL)")
+    if port is not None and driver != "serial":
+        raise click.UsageError("--port is for --driver serial")
     opts = RunOptions(
         driver=driver, fast=fast, hops=hops, duration_s=duration_s, demand=demand,
         ground=ground, treadmill_speed_m_s=treadmill, seed=seed, log_path=log_path,
         events=events, print_hops=not as_json, warn=warn, calibration=calibration_meta,
-        driver_options={"port": port} if driver == "serial" else {},
+        driver_options={"port": port} if port else {},
     )
     if not as_json:
         lookup = f"calibration {calibration}" if calibration else "lookup: Eq. 20"
@@ -112,6 +123,8 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
         click.echo(json.dumps(summary.as_dict(), indent=1))
     else:
         click.echo(_summary_line(summary))
+        if summary.link:
+            click.echo(_link_line(summary.link))
     if summary.exit_code:
         reason = summary.fault or "stopped"
         click.echo(f"hopper-rt: {reason}; valves nulled and disarmed; log: {summary.log_path}",

@@ -464,6 +464,14 @@ class SafetyConfig:
     foot_height_limit_m: float = number(
         "encoders and string pot disagree when the foot is this far above the ground",
         unit="m", gt=0)
+    analog_freeze_s: float = number(
+        "string pot or accelerometer code unchanged this long: frozen (0: no check)",
+        unit="s", ge=0)
+    encoder_freeze_s: float = number(
+        "encoder count unchanged this long while its valve is driven: frozen (0: no check)",
+        unit="s", ge=0)
+    encoder_freeze_min_v: float = number("valve command that must move its joint", unit="V",
+                                         gt=0)
 
     def problems(self) -> Iterator[tuple[str, str]]:
         for joint in ("hip", "knee"):
@@ -471,6 +479,30 @@ class SafetyConfig:
                 yield f"{joint}_soft_max_rad", f"must be above {joint}_soft_min_rad"
         if not self.beam_min_rad < self.beam_max_rad:
             yield "beam_max_rad", "must be above beam_min_rad"
+
+
+@dataclass(frozen=True)
+class SerialConfig:
+    """The serial link to the I/O board and its fault limits (``docs/protocol.md``)."""
+
+    port: str = text("pyserial URL of the board: a device path, socket://, loop://, spy://")
+    baudrate: int = integer("line rate (virtual ports ignore it)", unit="baud", gt=0)
+    low_latency: bool = flag("ask the USB serial driver for low latency, where allowed")
+    handshake_timeout_s: float = number("wait for each HELLO_ACK", unit="s", gt=0, le=5)
+    hello_attempts: int = integer("HELLOs sent before giving up", ge=1, le=100)
+    link_timeout_s: float = number("no SAMPLE this long: link lost", unit="s", gt=0, le=5)
+    stale_age_s: float = number("a SAMPLE older than this when used is stale (0: no check)",
+                                unit="s", ge=0, le=1)
+    bad_frame_limit: int = integer("bad frames within bad_frame_window_s that are a fault",
+                                   ge=1)
+    bad_frame_window_s: float = number("window of the bad-frame count", unit="s", gt=0)
+    cmd_loss_limit: int = integer("COMMANDs in a row the board did not echo: a fault", ge=2)
+    watchdog_timeout_s: float = number("the board's watchdog: no valid COMMAND this long",
+                                       unit="s", ge=0.002, le=1.0)
+
+    def problems(self) -> Iterator[tuple[str, str]]:
+        if not self.port.strip():
+            yield "port", "must name a port (a device path or a pyserial URL)"
 
 
 @dataclass(frozen=True)
@@ -508,5 +540,6 @@ class Config:
     estimator: EstimatorConfig
     controller: ControllerConfig
     safety: SafetyConfig
+    serial: SerialConfig
     run: RunConfig
     log: LogConfig

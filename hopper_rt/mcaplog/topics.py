@@ -308,15 +308,19 @@ LOOP_TICK = Topic("/loop/tick", TimingRecord, internal=True)
 HOP = Topic("/hop", HopRecord, rate="hop")
 EVENTS = Topic("/events", EventRecord, rate="event")
 SIM_TRUTH = Topic("/sim/truth", "drivers.sim.backend:SimTruth", optional=True)
+LINK = Topic("/loop/link", "drivers.serial.health:LinkRecord", rate="1 Hz", optional=True)
 
 TOPICS: tuple[Topic, ...] = (SENSORS_RAW, STATE, COMMAND, LOOP, LOOP_TICK, HOP, EVENTS,
-                             SIM_TRUTH)
-"""Every topic of the project; ``/loop/tick`` is internal, ``/sim/truth`` sim only."""
+                             SIM_TRUTH, LINK)
+"""Every topic of the project; ``/loop/tick`` is internal, ``/sim/truth`` sim only,
+``/loop/link`` serial only."""
 
 
-def run_topics(*, sim: bool = False) -> tuple[Topic, ...]:
-    """The topics of one run: all of :data:`TOPICS`, ``/sim/truth`` only when ``sim``."""
-    return tuple(t for t in TOPICS if sim or t is not SIM_TRUTH)
+def run_topics(*, sim: bool = False, link: bool = False) -> tuple[Topic, ...]:
+    """The topics of one run: all of :data:`TOPICS`, ``/sim/truth`` only when ``sim``,
+    ``/loop/link`` only when ``link``."""
+    return tuple(t for t in TOPICS
+                 if (sim or t is not SIM_TRUTH) and (link or t is not LINK))
 
 
 def encode_str(text: str) -> bytes:

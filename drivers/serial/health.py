@@ -1,0 +1,208 @@
+"""Link health on the host: the rules that turn a failing serial link into a fault.
+
+:class:`LinkMonitor` sees every SAMPLE the host takes, every bad frame the decoder drops
+and every COMMAND sent, and answers with a fault text (or None) each time:
+
+- **bad frames**: CRC, COBS, length or version errors and frames lost in a sequence gap
+  are counted; an isolated one is tolerated, ``bad_frame_limit`` of them within
+  ``bad_frame_window_s`` is a fault;
+- **stale**: a SAMPLE's age when the controller gets it, ``now - (board_time + offset)``,
+  with ``offset`` the smallest ``arrival - board_time`` of the last ~2 s (the best latency
+  seen, which also follows a board crystal that drifts against the host's clock), must not
+  exceed ``stale_age_s``;
+- **commands not echoed**: the board echoes the ``seq`` of the last COMMAND it applied;
+  ``cmd_loss_limit`` of ours sent after the last echoed one is a link that works one way;
+- **latched board faults** (watchdog, sensor faults): the board has nulled the valves.
+
+It also keeps the round-trip time of each COMMAND (sent -> first SAMPLE that echoes it),
+and the counters that :meth:`LinkMonitor.record` puts on ``/loop/link``.
+"""
+
+from __future__ import annotations
+
+from array import array
+from collections import deque
+from dataclasses import dataclass
+
+from drivers.serial.protocol import LATCHED, Status
+from hopper_rt.config.schema import SerialConfig
+
+__all__ = ["LinkMonitor", "LinkRecord"]
+
+_BLOCK = 256  # samples per block of the windowed minimum ...
+_BLOCKS = 8  # ... and blocks kept: the offset is the best of the last ~2 s at 1 kHz
+_WRAP_US = 1 << 32
+
+
+@dataclass(frozen=True, slots=True)
+class LinkRecord:
+    """Serial link counters and latencies (``/loop/link``, about once a second).
+
+    Counters are totals since the session started; latencies cover the last window.
+
+    Attributes
+    ----------
+    t_s : float
+        Board time of the last sample.
+    samples : int
+        SAMPLEs handed to the controller.
+    bad_frames : int
+        Frames the decoder dropped (CRC, COBS, length, version, type, value).
+    bad_crc : int
+        Of those, CRC mismatches.
+    lost_frames : int
+        Frames missing according to the sequence numbers.
+    seq_gaps : int
+        SAMPLEs that followed a gap.
+    stale : int
+        SAMPLEs superseded by a newer one before the controller took them.
+    cmd_stale : int
+        SAMPLEs in which the board said no COMMAND had arrived since the previous one.
+    link_resets : int
+        Board session restarts seen.
+    errors : int
+        ERROR frames received.
+    rtt_p50_us, rtt_p99_us, rtt_max_us : float
+        COMMAND round trip (sent -> first SAMPLE echoing it) in the window, µs.
+    age_max_us : float
+        Largest SAMPLE age in the window, µs (see the module docstring).
+    """
+
+    t_s: float
+    samples: int
+    bad_frames: int
+    bad_crc: int
+    lost_frames: int
+    seq_gaps: int
+    stale: int
+    cmd_stale: int
+    link_resets: int
+    errors: int
+    rtt_p50_us: float
+    rtt_p99_us: float
+    rtt_max_us: float
+    age_max_us: float
+
+
+class LinkMonitor:
+    """The link-health rules of one session (see the module docstring).
+
+    Parameters
+    ----------
+    cfg : SerialConfig
+        The limits.
+    """
+
+    def __init__(self, cfg: SerialConfig) -> None:
+        self.cfg = cfg
+        self._bad: deque[float] = deque()  # times of recent bad frames, s
+        self._blocks: deque[float] = deque(maxlen=_BLOCKS)
+        self._block_min = float("inf")
+        self._block_n = 0
+        self._wraps = 0
+        self._last_board_us: int | None = None
+        self._sent: dict[int, float] = {}  # COMMAND seq -> send time, s
+        self._last_cmd_seq: int | None = None
+        self._unechoed = 0
+        self._last_echo: int | None = None
+        self.rtt_us = array("d")  # every round trip of the session, µs
+        self._window_start = 0
+        self._age_max_s = 0.0
+        self.age_s = 0.0  # of the last sample
+
+    # inputs -----------------------------------------------------------------------------
+    def bad_frames(self, n: int, now_s: float) -> str | None:
+        """``n`` bad or lost frames seen at ``now_s``; a fault text on a burst."""
+        if n <= 0:
+            return None
+        bad, window = self._bad, self.cfg.bad_frame_window_s
+        bad.extend([now_s] * n)
+        while bad and bad[0] < now_s - window:
+            bad.popleft()
+        if len(bad) >= self.cfg.bad_frame_limit:
+            return (f"serial link: burst of bad frames: {len(bad)} within "
+                    f"{window * 1e3:g} ms (limit {self.cfg.bad_frame_limit})")
+        return None
+
+    def command_sent(self, seq: int, now_s: float) -> None:
+        """A COMMAND with ``seq`` went out at ``now_s``."""
+        sent = self._sent
+        sent[seq] = now_s
+        if len(sent) > 64:  # keep the recent ones only
+            del sent[next(iter(sent))]
+        self._last_cmd_seq = seq
+        self._unechoed += 1
+
+    def sample(self, board_time_us: int, cmd_seq_echo: int, status: int, arrival_s: float,
+               now_s: float) -> str | None:
+        """The SAMPLE the controller gets now: its age, its echo, its status."""
+        board_s = self._unwrap(board_time_us) * 1e-6
+        self._offset_update(arrival_s - board_s)
+        age = now_s - board_s - self._offset()
+        self.age_s = age
+        if age > self._age_max_s:
+            self._age_max_s = age
+        self._echo(cmd_seq_echo, arrival_s)
+        if status & LATCHED:
+            names = "|".join(f.name for f in Status if f & LATCHED & status)
+            return f"serial link: the board reports {names} and has nulled the valves"
+        limit = self.cfg.stale_age_s
+        if limit > 0.0 and age > limit:
+            return (f"serial link: stale sample: {age * 1e3:.1f} ms old when used "
+                    f"(limit {limit * 1e3:g} ms)")
+        if self._unechoed >= self.cfg.cmd_loss_limit:
+            return (f"serial link: the board has applied none of our last {self._unechoed} "
+                    f"COMMANDs (limit {self.cfg.cmd_loss_limit})")
+        return None
+
+    # helpers ----------------------------------------------------------------------------
+    def _unwrap(self, board_time_us: int) -> int:
+        last = self._last_board_us
+        if last is not None and board_time_us < last - (_WRAP_US >> 1):
+            self._wraps += 1
+        self._last_board_us = board_time_us
+        return board_time_us + self._wraps * _WRAP_US
+
+    def _offset_update(self, offset_s: float) -> None:
+        if offset_s < self._block_min:
+            self._block_min = offset_s
+        self._block_n += 1
+        if self._block_n >= _BLOCK:
+            self._blocks.append(self._block_min)
+            self._block_min, self._block_n = float("inf"), 0
+
+    def _offset(self) -> float:
+        return min(self._block_min, *self._blocks) if self._blocks else self._block_min
+
+    def _echo(self, echo: int, arrival_s: float) -> None:
+        if echo == self._last_echo:
+            return
+        self._last_echo = echo
+        sent = self._sent.pop(echo, None)
+        if sent is None:
+            return  # not one of our COMMANDs of this session (0 before the first)
+        self.rtt_us.append((arrival_s - sent) * 1e6)
+        last = self._last_cmd_seq
+        self._unechoed = 0 if last is None else (last - echo) & 0xFFFF
+
+    # output -----------------------------------------------------------------------------
+    def record(self, t_s: float, counters: dict[str, int]) -> LinkRecord:
+        """The ``/loop/link`` record of the window since the last call."""
+        window = self.rtt_us[self._window_start:]
+        self._window_start = len(self.rtt_us)
+        p50, p99, worst = percentiles(window)
+        age, self._age_max_s = self._age_max_s, 0.0
+        return LinkRecord(
+            t_s, counters["samples"], counters["dropped"], counters["bad_crc"],
+            counters["lost"], counters["seq_gaps"], counters["stale"], counters["cmd_stale"],
+            counters["link_resets"], counters["errors"], p50, p99, worst, age * 1e6)
+
+
+def percentiles(values) -> tuple[float, float, float]:
+    """``(p50, p99, max)`` of ``values`` (NaN when empty)."""
+    if not len(values):
+        nan = float("nan")
+        return nan, nan, nan
+    ordered = sorted(values)
+    n = len(ordered)
+    return (ordered[(n - 1) // 2], ordered[min(n - 1, round(0.99 * (n - 1)))], ordered[-1])

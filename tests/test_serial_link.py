@@ -1,0 +1,249 @@
+"""The serial backend over pyserial's ``loop://`` against a scripted board.
+
+``LoopBoard`` sits behind ``loop://``: it decodes what the host writes (the host's own
+frames are not echoed back) and answers with the frames each test scripts, so every byte
+the host sends and every frame it receives is known: the handshake and COMMANDs bit for
+bit, and each link-health rule (bad-frame bursts, sequence gaps, stale samples, COMMANDs
+not echoed, latched board faults, a board restart, link loss) one by one.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+serial = pytest.importorskip("serial")
+
+from drivers.base import ValveCommand  # noqa: E402
+from drivers.errors import DriverError  # noqa: E402
+from drivers.scaling import Scaling  # noqa: E402
+from drivers.serial.backend import LinkFault, SerialBackend  # noqa: E402
+from drivers.serial.protocol import (  # noqa: E402
+    HOST_TO_BOARD,
+    Command,
+    Configure,
+    FaultReset,
+    FrameDecoder,
+    Hello,
+    HelloAck,
+    MsgType,
+    Sample,
+    Status,
+)
+from hopper_rt.config import load_config  # noqa: E402
+
+CONFIG = load_config()
+LINK = CONFIG.serial
+
+
+class LoopBoard:
+    """A scripted board behind ``loop://`` (see the module docstring).
+
+    Each COMMAND is answered by :meth:`reply` (default: one good SAMPLE echoing it);
+    ``auto = False`` leaves the answering to the test.
+    """
+
+    def __init__(self, monkeypatch) -> None:
+        self.host_bytes = bytearray()
+        self.frames = []
+        self.decoder = FrameDecoder(HOST_TO_BOARD)
+        self.seq = 0
+        self.board_us = 0
+        self.auto = True
+        real = serial.serial_for_url
+
+        def open_port(url, **kwargs):
+            port = real(url, **kwargs)
+            self._inject = port.write
+            port.write = self._host_wrote
+            return port
+
+        monkeypatch.setattr(serial, "serial_for_url", open_port)
+
+    def _host_wrote(self, data) -> int:
+        self.host_bytes += data
+        for frame in self.decoder.feed(bytes(data)):
+            self.frames.append(frame)
+            if frame.type in (MsgType.HELLO, MsgType.CONFIGURE):
+                if frame.type == MsgType.HELLO:
+                    self.seq = 0
+                self.send(HelloAck(1, 0xB0A2D001, 0x0100, 1000))
+            elif frame.type == MsgType.COMMAND and self.auto:
+                self.sample(echo=frame.seq)
+        return len(data)
+
+    def send(self, msg, *, seq: int | None = None) -> bytes:
+        wire = msg.encode(self.seq if seq is None else seq)
+        self.seq = (self.seq if seq is None else seq) + 1 & 0xFFFF
+        self._inject(wire)
+        return wire
+
+    def sample(self, *, echo: int, status: int = Status.ARMED, dt_us: int = 1000,
+               seq: int | None = None) -> bytes:
+        self.board_us += dt_us
+        return self.send(Sample(self.board_us, echo, 1000, -2000, 32768, 2048, status),
+                         seq=seq)
+
+    def last_command_seq(self) -> int:
+        return [f for f in self.frames if f.type == MsgType.COMMAND][-1].seq
+
+
+@pytest.fixture
+def board(monkeypatch):
+    return LoopBoard(monkeypatch)
+
+
+def _active(**overrides) -> SerialBackend:
+    backend = SerialBackend(CONFIG, port="loop://", **overrides)
+    backend.configure()
+    backend.activate()
+    return backend
+
+
+def test_the_handshake_and_commands_bit_for_bit(board):
+    backend = _active()
+    period = round(1e6 / CONFIG.loop.rate_hz)
+    expected = (b"\x00" + Hello(1).encode(0)
+                + Configure(round(LINK.watchdog_timeout_s * 1e6), period).encode(1)
+                + FaultReset().encode(2) + Command(0, 0, 0).encode(3))
+    assert bytes(board.host_bytes) == expected
+    assert backend.board.board_id == 0xB0A2D001
+    raw = backend.read()
+    assert (raw.board_time_us, raw.hip_counts, raw.knee_counts) == (1000, 1000, -2000)
+    before = len(board.host_bytes)
+    backend.write(ValveCommand(2.5, -1.0, armed=True))
+    scaling = Scaling(CONFIG.rig.scaling)
+    assert bytes(board.host_bytes[before:]) == Command(
+        scaling.dac_code(2.5), scaling.dac_code(-1.0), 1).encode(4)
+    before = len(board.host_bytes)
+    backend.write(ValveCommand(2.5, -1.0, armed=False))  # disarmed: null codes, arm 0
+    assert bytes(board.host_bytes[before:]) == Command(0, 0, 0).encode(5)
+    backend.read()  # the newest of the two SAMPLEs waiting: it echoes COMMAND 5
+    assert backend.link_stats["stale"] == 1
+    assert len(backend.rtt_us) == 2 and all(0 < r < 1e6 for r in backend.rtt_us)
+    backend.close()
+
+
+def test_nobody_on_loop_is_one_line(monkeypatch):
+    with pytest.raises(DriverError) as info:
+        SerialBackend(CONFIG, port="loop://", handshake_timeout_s=0.01,
+                      hello_attempts=2).configure()
+    msg = str(info.value)
+    assert "\n" not in msg and "no HELLO_ACK" in msg and "loop://" in msg
+    assert "2 HELLO(s)" in msg
+
+
+def test_an_unknown_option_is_one_line():
+    with pytest.raises(DriverError, match="serial: unknown option"):
+        SerialBackend(CONFIG, port="loop://", timeout=1)
+
+
+def _corrupt(wire: bytes) -> bytes:
+    body = bytearray(wire)
+    body[5] ^= 0x40 if body[5] != 0x40 else 0x41  # a byte inside the COBS body
+    return bytes(body)
+
+
+def test_isolated_bad_frames_are_tolerated_a_burst_is_a_fault(board):
+    backend = _active()
+    backend.read()
+    board.auto = False
+    for _ in range(LINK.bad_frame_limit - 1):  # one corrupt frame before each good one
+        backend.write(ValveCommand.safe())
+        board._inject(_corrupt(Sample(0, 0, 0, 0, 0, 0, 0).encode(999)))
+        board.sample(echo=board.last_command_seq())
+        backend.read()
+    stats = backend.link_stats
+    assert stats["bad_crc"] + stats["bad_cobs"] == LINK.bad_frame_limit - 1
+    backend.write(ValveCommand.safe())
+    board._inject(_corrupt(Sample(0, 0, 0, 0, 0, 0, 0).encode(999)))
+    board.sample(echo=board.last_command_seq())
+    with pytest.raises(LinkFault, match=f"burst of bad frames: {LINK.bad_frame_limit} within"):
+        backend.read()
+    backend.close()
+
+
+def test_a_sequence_gap_counts_its_lost_frames(board):
+    backend = _active()
+    backend.read()
+    board.auto = False
+    backend.write(ValveCommand.safe())
+    board.sample(echo=board.last_command_seq(), seq=board.seq + LINK.bad_frame_limit - 1)
+    raw = backend.read()
+    stats = backend.link_stats
+    assert stats["lost"] == LINK.bad_frame_limit - 1 and stats["seq_gaps"] == 1
+    assert raw.seq == LINK.bad_frame_limit  # the extended sequence counts the lost ones
+    backend.write(ValveCommand.safe())
+    board.sample(echo=board.last_command_seq(), seq=board.seq + 1)
+    with pytest.raises(LinkFault, match="burst of bad frames"):
+        backend.read()
+
+
+def test_a_stale_sample_is_a_fault(board):
+    backend = _active()
+    for _ in range(20):  # the best latency: immediate
+        backend.read()
+        backend.write(ValveCommand.safe())
+    board.auto = False
+    time.sleep(4 * LINK.stale_age_s)  # the board's clock says 1 ms passed; 16 ms did
+    board.sample(echo=board.last_command_seq())
+    with pytest.raises(LinkFault, match=r"stale sample: \d+\.\d ms old when used"):
+        backend.read()
+
+
+def test_commands_the_board_never_echoes_are_a_fault(board):
+    backend = _active()
+    backend.read()
+    board.auto = False
+    echo = board.last_command_seq()
+    for k in range(LINK.cmd_loss_limit):
+        backend.write(ValveCommand.safe())
+        board.sample(echo=echo)  # the board applies none of them
+        if k < LINK.cmd_loss_limit - 1:
+            backend.read()
+    with pytest.raises(LinkFault, match=f"none of our last {LINK.cmd_loss_limit} COMMANDs"):
+        backend.read()
+
+
+def test_a_latched_board_fault_is_a_fault(board):
+    backend = _active()
+    backend.read()
+    board.auto = False
+    backend.write(ValveCommand.safe())
+    board.sample(echo=board.last_command_seq(), status=Status.WATCHDOG_TRIPPED)
+    with pytest.raises(LinkFault, match="the board reports WATCHDOG_TRIPPED"):
+        backend.read()
+
+
+def test_a_board_restart_is_a_fault(board):
+    backend = _active()
+    backend.read()
+    board.auto = False
+    backend.write(ValveCommand.safe())
+    board.send(HelloAck(1, 0xB0A2D001, 0x0100, 1000), seq=0)
+    with pytest.raises(LinkFault, match="restarted its session"):
+        backend.read()
+
+
+def test_link_loss_within_the_link_timeout(board):
+    backend = _active(link_timeout_s=0.01)
+    backend.read()
+    board.auto = False
+    backend.write(ValveCommand.safe())
+    with pytest.raises(LinkFault, match="within 10 ms") as info:
+        backend.read()
+    assert "link lost" in str(info.value) and "\n" not in str(info.value)
+
+
+def test_the_link_record_carries_the_counters(board):
+    backend = _active()
+    for _ in range(10):
+        backend.read()
+        backend.write(ValveCommand.safe())
+    record = backend.link_record()
+    assert record.samples == 10 and record.bad_frames == 0 and record.lost_frames == 0
+    assert record.t_s == pytest.approx(0.010)
+    assert 0 < record.rtt_p50_us <= record.rtt_p99_us <= record.rtt_max_us
+    again = backend.link_record()  # latencies are per window
+    assert again.samples == 10 and again.rtt_max_us != again.rtt_max_us  # NaN: none
