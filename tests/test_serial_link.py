@@ -106,10 +106,11 @@ def test_the_handshake_and_commands_bit_for_bit(board):
     period = round(1e6 / CONFIG.loop.rate_hz)
     expected = (b"\x00" + Hello(1).encode(0)
                 + Configure(round(LINK.watchdog_timeout_s * 1e6), period).encode(1)
-                + FaultReset().encode(2) + Command(0, 0, 0).encode(3))
-    assert bytes(board.host_bytes) == expected
+                + FaultReset().encode(2))
+    assert bytes(board.host_bytes) == expected  # no COMMAND yet: the watchdog waits
     assert backend.board.board_id == 0xB0A2D001
-    raw = backend.read()
+    raw = backend.read()  # nothing streamed: a null, disarmed COMMAND asks for a SAMPLE
+    assert bytes(board.host_bytes) == expected + Command(0, 0, 0).encode(3)
     assert (raw.board_time_us, raw.hip_counts, raw.knee_counts) == (1000, 1000, -2000)
     before = len(board.host_bytes)
     backend.write(ValveCommand(2.5, -1.0, armed=True))

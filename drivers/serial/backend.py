@@ -8,7 +8,9 @@ arguments override any of its fields (tests, ``--port``).
 sends HELLO and checks the board's HELLO_ACK (protocol version), sends CONFIGURE (watchdog
 timeout, sample period) and checks the HELLO_ACK that answers it, then FAULT_RESET (a
 watchdog trip latched by an earlier session is not this run's fault). ``activate()``
-sends one null, disarmed COMMAND.
+sends nothing: the board's watchdog starts with the first COMMAND, the loop's first
+``write()``; the first ``read()`` discards what the board streamed before it but the
+newest SAMPLE.
 
 Per tick, ``read()`` takes what is waiting on the port (one buffered read, split into
 frames) and waits, at most ``link_timeout_s``, for the next SAMPLE; several waiting SAMPLEs
@@ -99,6 +101,7 @@ class SerialBackend(Backend):
         self._sample_seq = 0
         self._bad_seen = 0
         self._resets_seen = 0
+        self._first_read = True
         self._stats = {"samples": 0, "seq_gaps": 0, "stale": 0, "cmd_stale": 0,
                        "link_resets": 0, "errors": 0}
 
@@ -221,13 +224,26 @@ class SerialBackend(Backend):
             f"{link.hello_attempts} HELLO(s), {link.handshake_timeout_s * 1e3:g} ms each")
 
     def _activate(self) -> None:
-        # Frames of the handshake phase are not this session's link errors.
+        # No COMMAND yet: the board's watchdog starts with the first one, which the loop's
+        # first tick sends; what the board streams until then is not this run's data.
+        self._first_read = True
+
+    def _start_session(self) -> None:
+        """At the first read: forget the samples streamed since the handshake but the
+        newest (the host was setting up, not late), and the bad frames; a board that
+        waits for a COMMAND (lockstep) gets a null, disarmed one."""
+        self._poll()
+        self._pending = [p for p in self._pending if p[0].type == MsgType.SAMPLE][-1:]
+        if not self._pending:  # a lockstep board sends its first SAMPLE for a COMMAND
+            self._write(ValveCommand.safe())
         counters = self._decoder.counters
         self._bad_seen = counters.dropped + counters.lost
         self._resets_seen = counters.seq_resets
-        self._write(ValveCommand.safe())
+        self._first_read = False
 
     def _read(self) -> RawSample:
+        if self._first_read:
+            self._start_session()
         types = {MsgType.SAMPLE, MsgType.HELLO_ACK}
         frame, arrival = self._wait(types, "SAMPLE (link lost)", self.link.link_timeout_s)
         if frame.type == MsgType.HELLO_ACK:

@@ -1,9 +1,8 @@
-"""``hopper-rt emulate``: the I/O board's emulator on a pseudo-terminal, backed by the sim."""
+"""``hopper-rt emulate``: the I/O board's emulator on a pseudo-terminal, backed by the sim,
+with fault injection (``docs/emulator.md``)."""
 
 from __future__ import annotations
 
-import os
-import time
 from pathlib import Path
 
 import click
@@ -12,38 +11,85 @@ from hopper_rt.cli.config_cmd import config_option
 from hopper_rt.config import load_config
 
 
+class _Window(click.ParamType):
+    """``LO:HI``, seconds of board time, 0 <= LO <= HI."""
+
+    name = "LO:HI"
+
+    def convert(self, value, param, ctx):
+        if isinstance(value, tuple):
+            return value
+        lo, sep, hi = str(value).partition(":")
+        try:
+            window = (float(lo), float(hi))
+        except ValueError:
+            window = None
+        if not sep or window is None or not 0 <= window[0] <= window[1]:
+            self.fail(f"{value!r} is not LO:HI with 0 <= LO <= HI (seconds of board time)",
+                      param, ctx)
+        return window
+
+
 @click.command(short_help="Emulate the serial I/O board on a pseudo-terminal (sim behind).")
 @click.option("--port-link", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also make this symlink to the pseudo-terminal's device.")
+@click.option("--fault", "fault_texts", multiple=True, metavar="SPEC",
+              help="Inject a fault, KIND[:TARGET]@WHEN[+DURATION][xCOUNT] in board seconds, "
+                   "e.g. drop@2.0x3, drop:rx@2.0+0.05, corrupt@3.1, delay@2.5+0.03, "
+                   "freeze:accel@2.0, range:stringpot@2.2+0.1, disconnect@3.0, drop@rand. "
+                   "Repeatable.")
+@click.option("--seed", type=int, default=None,
+              help="Seed of the WHEN=rand draws (default: fresh entropy).")
+@click.option("--fault-window", type=_Window(), default=None,
+              help="Board-time window of WHEN=rand, seconds.")
+@click.option("--lockstep/--free-run", default=False,
+              help="Lockstep: one tick per COMMAND (deterministic). Free-run (default): "
+                   "ticks by the wall clock at the configured rate, like the real board.")
 @click.option("--duration", "duration_s", type=click.FloatRange(min=0.1), default=None,
-              help="Stop after this many seconds (default: until Ctrl-C).")
+              help="Stop after this many seconds (default: until Ctrl-C or SIGTERM).")
+@click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=Path),
+              default=None, help="Write the board's record of the run here (JSON).")
 @config_option
-def emulate(port_link: Path | None, duration_s: float | None, config_path: Path | None) -> None:
+def emulate(port_link: Path | None, fault_texts: tuple[str, ...], seed: int | None,
+            fault_window: tuple[float, float] | None, lockstep: bool,
+            duration_s: float | None, report_path: Path | None,
+            config_path: Path | None) -> None:
     """Speak the board protocol (docs/protocol.md) on a pseudo-terminal, with the simulated
-    rig behind it, in lockstep: each COMMAND advances the sim one tick and is answered by
-    one SAMPLE. Prints the device to give `hopper-rt run --driver serial --port`.
+    rig behind it. Free running by default: the board streams one SAMPLE per sample period
+    by the wall clock, as the real one does, and applies the host's latest COMMAND;
+    --lockstep ticks once per COMMAND instead. Prints the device to give
+    `hopper-rt run --driver serial --port`.
 
-    Fault injection (--fault) is not built yet.
+    Faults (--fault) act in board time (the sim's clock; see docs/emulator.md). On exit
+    (--duration, Ctrl-C, SIGTERM) --report gets the board's record: fault onsets, disarms
+    and their causes, commands received, true joint-angle range, link counters.
     """
-    from drivers.serial.emulator import BoardEmulator, open_pty
+    import numpy as np
 
-    cfg = load_config(config_path)
-    master, name, slave_fd = open_pty()
-    if port_link is not None:
-        if port_link.is_symlink() or port_link.exists():
-            port_link.unlink()
-        port_link.symlink_to(name)
-    click.echo(f"board emulator on {name}" + (f" ({port_link})" if port_link else ""))
-    board = BoardEmulator(cfg, master)
-    end = None if duration_s is None else time.monotonic() + duration_s
+    from drivers.serial.faults import FaultSpecError, parse_faults
+    from drivers.serial.serve import serve
+
     try:
-        while end is None or time.monotonic() < end:
-            if not board.step():
-                time.sleep(0.0001)
-    except KeyboardInterrupt:
-        pass
-    finally:
-        master.close()
-        os.close(slave_fd)
-        if port_link is not None and port_link.is_symlink():
-            port_link.unlink()
+        specs = parse_faults(fault_texts, rng=np.random.default_rng(seed),
+                             window_s=fault_window)
+    except FaultSpecError as err:
+        raise click.BadParameter(str(err), param_hint="'--fault'") from None
+    if port_link is not None and port_link.exists() and not port_link.is_symlink():
+        raise click.BadParameter(f"{port_link} exists and is not a symlink",
+                                 param_hint="'--port-link'")
+    cfg = load_config(config_path)
+    for spec in specs:
+        click.echo(f"fault {spec.text}: {spec.describe()}")
+    mode = "lockstep" if lockstep else f"free running at {cfg.loop.rate_hz:g} Hz"
+
+    def ready(name: str) -> None:
+        link = f" ({port_link})" if port_link else ""
+        click.echo(f"board emulator on {name}{link}, {mode}")
+
+    report = serve(cfg, port_link=port_link, faults=specs, lockstep=lockstep,
+                   duration_s=duration_s, report_path=report_path, on_ready=ready)
+    click.echo(f"stopped at board time {report['board_time_s']:.3f} s: "
+               f"{report['samples_sent']} samples sent, "
+               f"{report['commands']['received']} commands received, "
+               f"watchdog {'tripped' if report['watchdog_tripped'] else 'not tripped'}"
+               + (f"; report {report_path}" if report_path else ""))
