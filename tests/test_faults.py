@@ -406,3 +406,22 @@ def test_report_keys_and_record(link):
     host.send(Hello())
     assert [f.type for f in host.frames()][-1] == MsgType.HELLO_ACK
     assert [d["cause"] for d in board.report()["disarms"]] == ["host", "host"]
+
+
+def test_a_lag_delays_every_frame_from_when_on():
+    from drivers.serial.faults import FaultInjector
+
+    injector = FaultInjector([parse_fault("delay:lag@0.002+0.003")])
+    sent = {}
+    for t_ms in range(1, 12):
+        frame = Sample(t_ms * 1000, 0, 0, 0, 0, 0, 0).encode(t_ms)
+        out, lost = injector.tx(frame, MsgType.SAMPLE, t_ms * 1000)
+        assert not lost
+        for _, data in out:
+            sent[data] = t_ms
+    decoder = FrameDecoder(BOARD_TO_HOST)
+    arrivals = {Sample.unpack(f.payload).board_time_us // 1000: sent[data]
+                for data in sent for f in decoder.feed(data)}
+    assert arrivals[1] == 1  # before WHEN: on time
+    assert all(arrivals[k] == k + 3 for k in range(2, 9))  # 3 ms late, for good
+    assert parse_fault("delay:lag@1+0.01").target == "lag"

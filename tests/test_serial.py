@@ -214,3 +214,22 @@ def test_run_driver_serial_hops_against_the_emulator(tmp_path):
     assert summary.hops == 8
     info = log_info(tmp_path / "serial.mcap")
     assert info.complete and info.hops >= 9 and "/sim/truth" not in info.topics
+
+
+def test_a_spy_url_wraps_the_port_and_logs_the_traffic(pty, capfd):
+    """URL-selected transports: ``spy://DEVICE`` runs the same session through pyserial's
+    spy wrapper, which writes a hex dump of both directions to stderr. (Its ``?file=``
+    option opens the file once per URL parse, so the dumps overwrite each other.)"""
+    master, name = pty
+    board = BoardEmulator(CONFIG, master)
+    backend = SerialBackend(CONFIG, port=f"spy://{name}", link_timeout_s=0.5,
+                            handshake_timeout_s=0.5, stale_age_s=0.0)
+    with board.run_in_thread(), backend:
+        for _ in range(5):
+            raw = backend.read()
+            backend.write(ValveCommand.safe())
+    assert raw.board_time_us == 5000 and backend.link_stats["samples"] == 5
+    dump = capfd.readouterr().err
+    # The HELLO frame on the wire (protocol.md, worked example), and SAMPLEs coming back.
+    assert "TX   0000  03 01 01 01 04 01 C8 DD  00" in dump
+    assert dump.count("RX ") >= 5

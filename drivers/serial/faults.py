@@ -7,6 +7,7 @@ time (the sim's clock, ``board_time_us / 1e6``)::
     drop:rx@2.0+0.05        every COMMAND received in [2.0, 2.05) s is discarded
     corrupt@3.1x1           one SAMPLE goes out with one byte flipped (host: bad_crc)
     delay@2.5+0.03          board→host frames from 2.5 s are held 30 ms, then sent at once
+    delay:lag@2.5+0.008     from 2.5 s on, every board→host frame leaves 8 ms late
     freeze:accel@2.0        the accelerometer channel holds its value from 2.0 s on
     range:stringpot@2.2+0.1 the string pot reads ADC code 0 (broken wire) for 100 ms
     disconnect@3.0          the cable is pulled at 3.0 s: nothing sent, nothing received
@@ -166,8 +167,9 @@ def parse_fault(text: str, *, rng: np.random.Generator | None = None,
             raise _bad(text, f"target {target!r} of {kind} must be tx or rx")
     elif kind == "delay":
         target = target if colon else "tx"
-        if target != "tx":
-            raise _bad(text, f"target {target!r} of delay must be tx (board→host only)")
+        if target not in ("tx", "lag"):
+            raise _bad(text, f"target {target!r} of delay must be tx (hold, then burst) or "
+                             f"lag (every frame late from WHEN on)")
     elif kind in ("freeze", "range"):
         if target not in SENSORS:
             raise _bad(text, f"{kind} needs a sensor target, one of {', '.join(SENSORS)} "
@@ -338,9 +340,13 @@ class FaultInjector:
                 self._act(i, t_us)
                 data, lost = corrupt_frame(data), True
         for i, s in enumerate(self.specs):
-            if s.kind == "delay" and s.covers(t_us):
+            if s.kind == "delay" and s.target == "tx" and s.covers(t_us):
                 self._act(i, t_us)
                 self._held.append((s.end_us, msg_type, data))
+                return out, lost
+            if s.kind == "delay" and s.target == "lag" and t_us >= s.start_us:
+                self._act(i, t_us)  # DURATION is the added latency, for good
+                self._held.append((t_us + round(s.duration_s * 1e6), msg_type, data))
                 return out, lost
         out.append((msg_type, data))
         return out, lost

@@ -18,10 +18,12 @@ from hopper_rt.errors import HopperError
 # name -> "module:function"
 REGISTRY: dict[str, str] = {
     "calibration": "hopper_rt.bench.calibration:bench_calibration",
+    "faults": "hopper_rt.bench.faults:bench_faults",
     "kill": "hopper_rt.bench.kill:bench_kill",
     "loop": "hopper_rt.bench.loop:bench_loop",
     "paper": "hopper_rt.bench.paper:bench_paper",
     "replay": "hopper_rt.bench.replay:bench_replay",
+    "serial": "hopper_rt.bench.serial:bench_serial",
     "sim": "hopper_rt.bench.sim:bench_sim",
     "sim-fidelity": "hopper_rt.bench.sim:bench_sim_fidelity",
     "tracking": "hopper_rt.bench.tracking:bench_tracking",

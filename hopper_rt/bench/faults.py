@@ -1,0 +1,259 @@
+"""``hopper-rt bench faults``: the fault campaign against the board emulator.
+
+Each run: a free-running board emulator (:func:`drivers.serial.serve.serve`) in a forked
+process on a pseudo-terminal, with ONE fault injected at a random board time while the
+leg hops; ``hopper-rt run --driver serial`` (real time, in this process) against it. Per
+fault the campaign records:
+
+- whether the host detected it (or, for the isolated bad frames that must be tolerated,
+  that it did not), and with what fault text;
+- the detection delay: ``time.monotonic()`` of the host's safe command minus that of the
+  fault's first action in the emulator (one clock for both processes);
+- that the safe command (valves null, disarmed) went out in the detecting tick (the log's
+  last ``/command`` record is disarmed and shares its time with the fault event) and
+  when the board applied a disarm (from the host, or its own watchdog);
+- that the log is complete and readable to its end;
+- every command in the log within the DAC range and none driving a joint past its soft
+  stroke limit, and the true joint angles (the emulator's sim) inside the strokes.
+
+Environment: ``HOPPER_BENCH_FAULTS`` runs (default 224: 28 of each of 8 kinds),
+``HOPPER_BENCH_FAULTS_SEED`` (default 1), ``HOPPER_BENCH_FAULTS_OUT`` a JSON file for the
+per-fault table (default ``bench-faults.json`` in the working directory). A run whose
+host faults before its fault acted (the VM stalled the loop: a stale sample, a link
+timeout) is counted apart and the fault injected again at another time.
+
+Link limits of the campaign (not the rig's defaults, ``configs/serial.toml``): this
+shared 2-core VM deschedules a process for 20-60 ms a few times a minute, which a 20 ms
+link timeout rightly calls a fault; the campaign measures the detection path, not the VM,
+so it runs with a 50 ms link timeout and a 100 ms board watchdog (the board still outlasts
+the host, as on the rig).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import multiprocessing
+import os
+import re
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+import orjson
+
+from hopper_rt.bench import BenchResult
+
+RUNS = int(os.environ.get("HOPPER_BENCH_FAULTS", "224"))
+SEED = int(os.environ.get("HOPPER_BENCH_FAULTS_SEED", "1"))
+OUT = Path(os.environ.get("HOPPER_BENCH_FAULTS_OUT", "bench-faults.json"))
+LINK_TIMEOUT_S = 0.05
+WATCHDOG_S = 0.1
+WINDOW_S = (0.8, 2.0)  # board time of the injection: the leg is hopping by then
+AFTER_S = 0.6  # the run goes on this long after the injection (an undetected fault)
+MAX_ATTEMPTS = 4  # runs of one fault whose host faulted before the injection, at most
+TOLERATED = "tolerated"
+
+# kind -> (spec maker (rng, t_s, cfg) -> str, the fault text the host should give)
+KINDS = {
+    "drop": (lambda r, t, c: f"drop@{t}x{int(r.integers(c.serial.bad_frame_limit, 12))}",
+             r"burst of bad frames"),
+    "drop:rx": (lambda r, t, c: f"drop:rx@{t}+{r.uniform(0.01, 0.04):.4f}",
+                r"none of our last \d+ COMMANDs|WATCHDOG_TRIPPED"),
+    "corrupt": (lambda r, t, c: f"corrupt@{t}x{int(r.integers(c.serial.bad_frame_limit, 12))}",
+                r"burst of bad frames"),
+    "isolated": (lambda r, t, c: f"{r.choice(['drop', 'corrupt', 'drop:rx'])}@{t}x1",
+                 TOLERATED),
+    "delay": (lambda r, t, c: f"delay@{t}+{r.uniform(1.2, 3.0) * LINK_TIMEOUT_S:.4f}",
+              r"link lost"),
+    "lag": (lambda r, t, c: f"delay:lag@{t}+{r.uniform(1.5, 4.0) * c.serial.stale_age_s:.4f}",
+            r"stale sample"),
+    "freeze": (lambda r, t, c: f"freeze:{r.choice(['hip', 'knee', 'stringpot', 'accel'])}@{t}",
+               r"sensor frozen|disagreement"),
+    "range": (lambda r, t, c: f"range:{r.choice(['hip', 'knee', 'stringpot', 'accel'])}@{t}",
+              r"sensor out of range"),
+    "disconnect": (lambda r, t, c: f"disconnect@{t}", r"link lost"),
+}
+
+
+def _campaign_config():
+    from hopper_rt.config import load_config
+
+    cfg = load_config()
+    link = dataclasses.replace(cfg.serial, link_timeout_s=LINK_TIMEOUT_S,
+                               watchdog_timeout_s=WATCHDOG_S)
+    return dataclasses.replace(cfg, serial=link)
+
+
+def _serve_child(cfg, spec, link: Path, report: Path, stop) -> None:
+    from drivers.serial.faults import parse_fault
+    from drivers.serial.serve import serve
+
+    serve(cfg, port_link=link, faults=[parse_fault(spec)], lockstep=False,
+          report_path=report, stop=stop)
+
+
+def wait_for_link(path: Path, timeout_s: float = 10.0) -> None:
+    """Wait until the emulator has made its port link."""
+    deadline = time.monotonic() + timeout_s
+    while not path.is_symlink():
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the emulator never made {path}")
+        time.sleep(0.01)
+
+
+def run_one(cfg, kind: str, spec: str, t_s: float, folder: Path) -> dict:
+    """One injected fault (see the module docstring); returns its row."""
+    from hopper_rt.run import RunOptions, execute
+
+    ctx = multiprocessing.get_context("fork")
+    link, report_path, log = folder / "board", folder / "report.json", folder / "run.mcap"
+    stop = ctx.Event()
+    board = ctx.Process(target=_serve_child, args=(cfg, spec, link, report_path, stop))
+    board.start()
+    try:
+        wait_for_link(link)
+        summary = execute(cfg, RunOptions(
+            driver="serial", duration_s=t_s + AFTER_S, demand="0.472", log_path=log,
+            print_hops=False, driver_options={"port": str(link)}))
+    finally:
+        # The board's watchdog gets its time to act on a host it no longer hears.
+        time.sleep(cfg.serial.watchdog_timeout_s + 0.02)
+        stop.set()
+        board.join(10.0)
+    report = orjson.loads(report_path.read_bytes())
+    return _row(cfg, kind, spec, summary, report, log)
+
+
+def _row(cfg, kind, spec, summary, report, log: Path) -> dict:
+    fault = report["faults"][0]
+    injected = fault["start_monotonic_s"]
+    expected = KINDS[kind][1]
+    host = summary.loop
+    detected = summary.fault
+    if expected == TOLERATED:
+        ok = detected is None
+    else:
+        ok = (detected is not None and injected is not None
+              and host.fault_monotonic_s >= injected
+              and re.search(expected, detected) is not None)
+    delay = (None if detected is None or injected is None
+             else (host.fault_monotonic_s - injected) * 1e3)
+    after = [d for d in report["disarms"]
+             if injected is not None and d["monotonic_s"] >= injected]
+    board_delay = None if not after else (after[0]["monotonic_s"] - injected) * 1e3
+    checks = _check_log(cfg, log)
+    return {
+        "kind": kind, "spec": spec, "injected_board_s": fault["start_board_s"],
+        "frames_affected": fault["frames_affected"], "fault": detected, "as_expected": ok,
+        "detection_delay_ms": delay, "fault_tick": host.fault_tick,
+        "board_disarm_delay_ms": board_delay,
+        "board_disarm_cause": after[0]["cause"] if after else None,
+        "truth": report["truth"], **checks,
+    }
+
+
+def _check_log(cfg, log: Path) -> dict:
+    """Readable to the end; commands in range and inside the stroke limits; the safe
+    command in the fault's tick."""
+    from hopper_rt.mcaplog import log_info, read_messages
+
+    info = log_info(log)
+    s, v_max = cfg.safety, cfg.rig.scaling.dac.range_v
+    out_of_range = past_stroke = 0
+    theta: tuple[float, float] | None = None
+    last_command = fault_t = None
+    n = 0
+    messages = read_messages(log, ["/state", "/command", "/events"])
+    for topic, t_ns, msg in messages:
+        n += 1
+        if topic == "/state":
+            theta = (msg["theta1_rad"], msg["theta2_rad"])
+        elif topic == "/command":
+            last_command = (t_ns, msg)
+            hip, knee = msg["hip_v"], msg["knee_v"]
+            out_of_range += not (abs(hip) <= v_max and abs(knee) <= v_max)
+            if theta is not None:
+                past_stroke += ((theta[0] >= s.hip_soft_max_rad and hip > 0)
+                                or (theta[0] <= s.hip_soft_min_rad and hip < 0)
+                                or (theta[1] >= s.knee_soft_max_rad and knee > 0)
+                                or (theta[1] <= s.knee_soft_min_rad and knee < 0))
+        elif topic == "/events" and msg["kind"] == "fault":
+            fault_t = t_ns
+    safe_same_tick = None
+    if fault_t is not None and last_command is not None:
+        t_cmd, cmd = last_command
+        safe_same_tick = (t_cmd == fault_t and not cmd["armed"]
+                          and cmd["hip_v"] == 0.0 and cmd["knee_v"] == 0.0)
+    return {"log_complete": info.complete and messages.problem is None, "log_messages": n,
+            "commands_out_of_range": out_of_range, "commands_past_stroke": past_stroke,
+            "safe_in_fault_tick": safe_same_tick}
+
+
+def _schedule(cfg, runs: int, seed: int) -> list[tuple[str, str, float]]:
+    rng = np.random.default_rng(seed)
+    kinds = list(KINDS)
+    order = [kinds[i % len(kinds)] for i in range(runs)]
+    rng.shuffle(order)
+    plan = []
+    for kind in order:
+        t = round(float(rng.uniform(*WINDOW_S)), 6)
+        plan.append((kind, KINDS[kind][0](rng, t, cfg), t))
+    return plan
+
+
+def _summary(rows: list[dict]) -> tuple[dict[str, float], list[str]]:
+    figures: dict[str, float] = {"faults_injected": len(rows)}
+    notes = []
+    detected = [r for r in rows if r["fault"] is not None]
+    figures["as_expected"] = sum(r["as_expected"] for r in rows)
+    figures["safe_in_fault_tick"] = sum(bool(r["safe_in_fault_tick"]) for r in detected)
+    figures["faults_detected"] = len(detected)
+    figures["logs_complete"] = sum(r["log_complete"] for r in rows)
+    figures["commands_out_of_dac_range"] = sum(r["commands_out_of_range"] for r in rows)
+    figures["commands_past_stroke_limits"] = sum(r["commands_past_stroke"] for r in rows)
+    for kind in KINDS:
+        mine = [r for r in rows if r["kind"] == kind]
+        delays = [r["detection_delay_ms"] for r in mine if r["detection_delay_ms"] is not None]
+        board = [r["board_disarm_delay_ms"] for r in mine
+                 if r["board_disarm_delay_ms"] is not None]
+        figures[f"{kind}_runs"] = len(mine)
+        figures[f"{kind}_as_expected"] = sum(r["as_expected"] for r in mine)
+        if delays:
+            figures[f"{kind}_detection_p50_ms"] = statistics.median(delays)
+            figures[f"{kind}_detection_max_ms"] = max(delays)
+        if board:
+            figures[f"{kind}_board_disarm_p50_ms"] = statistics.median(board)
+    for r in rows:
+        if not r["as_expected"]:
+            notes.append(f"unexpected: {r['spec']} -> {r['fault']!r}")
+    return figures, notes
+
+
+def bench_faults(repeat: int) -> BenchResult:
+    """The campaign (``repeat`` is ignored: every fault is its own run)."""
+    cfg = _campaign_config()
+    rows, spurious = [], []
+    rng = np.random.default_rng(SEED + 1)
+    with tempfile.TemporaryDirectory(prefix="hopper-faults-") as tmp:
+        for i, (kind, spec, t) in enumerate(_schedule(cfg, RUNS, SEED)):
+            for attempt in range(MAX_ATTEMPTS):
+                folder = Path(tmp) / f"{i:04d}-{attempt}"
+                folder.mkdir()
+                row = run_one(cfg, kind, spec, t, folder)
+                if row["frames_affected"] or row["fault"] is None:
+                    break
+                # The host faulted before the fault acted: the VM stalled the loop (or
+                # the board); count it, then inject the same kind again, elsewhere.
+                spurious.append(row)
+                t = round(float(rng.uniform(*WINDOW_S)), 6)
+                spec = KINDS[kind][0](rng, t, cfg)
+            rows.append(row)
+    OUT.write_bytes(orjson.dumps({"faults": rows, "before_injection": spurious},
+                                 option=orjson.OPT_INDENT_2))
+    figures, notes = _summary(rows)
+    figures["faults_before_injection"] = len(spurious)
+    notes += [f"before injection (not counted): {r['fault']}" for r in spurious]
+    notes.append(f"per-fault table: {OUT}")
+    return BenchResult("faults", figures, notes)
