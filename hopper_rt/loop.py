@@ -91,8 +91,33 @@ class Sink:
         pass
 
 
+def saved_scheduling() -> Callable[[], None]:
+    """The process's scheduling policy, CPU affinity and memory locking as they are now,
+    as a function that puts them back. A run must not leave its process SCHED_FIFO:
+    everything it forks or spawns afterwards (a board emulator, replay workers) would
+    inherit the policy, and real-time tasks that spin starve each other and get
+    throttled by the kernel for tens of ms at a time."""
+    try:
+        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
+        affinity = os.sched_getaffinity(0)
+    except (OSError, AttributeError):
+        return lambda: None
+
+    def restore() -> None:
+        with contextlib.suppress(OSError, AttributeError):
+            os.sched_setscheduler(0, policy, param)
+        with contextlib.suppress(OSError, AttributeError):
+            os.sched_setaffinity(0, affinity)
+        libc_name = ctypes.util.find_library("c")
+        if libc_name:
+            ctypes.CDLL(libc_name).munlockall()
+
+    return restore
+
+
 def request_realtime(cfg: LoopConfig) -> list[str]:
-    """Ask for SCHED_FIFO, locked memory and a pinned CPU; a warning line for each refused."""
+    """Ask for SCHED_FIFO, locked memory and a pinned CPU; a warning line for each refused.
+    (:func:`saved_scheduling` first, to put things back afterwards.)"""
     warnings = []
     if cfg.realtime_priority > 0:
         try:
@@ -160,6 +185,7 @@ class ControlLoop:
         ``warn`` is told each real-time privilege the process did not get (before the
         first tick)."""
         result = LoopResult()
+        restore_scheduling = saved_scheduling() if self.realtime else (lambda: None)
         if self.realtime:
             result.warnings = request_realtime(self.cfg)
             for warning in result.warnings:
@@ -174,6 +200,7 @@ class ControlLoop:
         except Exception as err:  # a fault like any other: safe state, say why
             self._fault(result, f"exception: {type(err).__name__}: {err}", None)
         finally:
+            restore_scheduling()
             self._log_link()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)

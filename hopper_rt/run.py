@@ -200,7 +200,13 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                                after_tick=scenario, keep_timings=opts.keep_timings)
             result = loop.run(max_ticks=max_ticks, max_hops=max_hops, warn=opts.warn)
             sim_time = backend.latest().board_time_us * 1e-6 if result.ticks else 0.0
-            link = link_summary(backend)
+        link = link_summary(backend)
+        confirmed = getattr(backend, "disarm_confirmed", None)
+        if confirmed is not None:  # the board's word on the safe state, after close()
+            writer.log("/events", round(sim_time * 1e9), EventRecord(sim_time, "info", (
+                "the board confirmed valves null and disarmed" if confirmed else
+                "the board did not confirm the safe state: its watchdog nulls and "
+                "disarms the valves")))
     finally:
         stats = writer.close()
     exit_code = 0
@@ -231,4 +237,5 @@ def link_summary(backend: Backend) -> dict:
 
     p50, p99, worst = percentiles(backend.rtt_us)
     return {**stats, "rtt_p50_us": _finite(p50), "rtt_p99_us": _finite(p99),
-            "rtt_max_us": _finite(worst), "low_latency": backend.low_latency}
+            "rtt_max_us": _finite(worst), "low_latency": backend.low_latency,
+            "disarm_confirmed": backend.disarm_confirmed}

@@ -51,6 +51,7 @@ class LoopBoard:
         self.seq = 0
         self.board_us = 0
         self.auto = True
+        self.ignore = 0  # COMMANDs to leave unanswered
         real = serial.serial_for_url
 
         def open_port(url, **kwargs):
@@ -69,8 +70,11 @@ class LoopBoard:
                 if frame.type == MsgType.HELLO:
                     self.seq = 0
                 self.send(HelloAck(1, 0xB0A2D001, 0x0100, 1000))
+            elif frame.type == MsgType.COMMAND and self.ignore:
+                self.ignore -= 1  # lost on the way: no answer
             elif frame.type == MsgType.COMMAND and self.auto:
-                self.sample(echo=frame.seq)
+                armed = Command.unpack(frame.payload).arm == 1
+                self.sample(echo=frame.seq, status=Status.ARMED if armed else 0)
         return len(data)
 
     def send(self, msg, *, seq: int | None = None) -> bytes:
@@ -248,3 +252,27 @@ def test_the_link_record_carries_the_counters(board):
     assert 0 < record.rtt_p50_us <= record.rtt_p99_us <= record.rtt_max_us
     again = backend.link_record()  # latencies are per window
     assert again.samples == 10 and again.rtt_max_us != again.rtt_max_us  # NaN: none
+
+
+def test_close_repeats_the_safe_command_until_the_board_confirms(board):
+    backend = _active()
+    backend.read()
+    backend.write(ValveCommand(1.0, 1.0, armed=True))
+    backend.read()
+    board.ignore = 3  # the close's first safe COMMANDs are lost
+    before = len([f for f in board.frames if f.type == MsgType.COMMAND])
+    backend.close()
+    assert backend.disarm_confirmed is True
+    safe = [f for f in board.frames if f.type == MsgType.COMMAND][before:]
+    assert len(safe) == 4 and all(f.payload == Command(0, 0, 0).pack() for f in safe)
+
+
+def test_close_gives_up_after_the_watchdog_timeout(board):
+    backend = _active(watchdog_timeout_s=0.02)
+    backend.read()
+    board.auto = False  # the board is gone
+    t0 = time.monotonic()
+    backend.close()
+    waited = time.monotonic() - t0
+    assert backend.disarm_confirmed is False
+    assert 0.02 <= waited < 1.0  # the board's watchdog has acted by then

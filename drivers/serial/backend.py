@@ -23,13 +23,19 @@ disarms in the same tick): no SAMPLE within ``link_timeout_s``, a burst of bad f
 stale sample, COMMANDs the board does not echo, a latched board fault, a board that
 restarted its session (see :mod:`drivers.serial.health`).
 
+``close()`` repeats the null, disarmed COMMAND until a SAMPLE shows the board disarmed (at
+most the board's watchdog timeout: after a link fault the first one may be lost):
+:attr:`SerialBackend.disarm_confirmed`.
+
 Link counters: :attr:`SerialBackend.link_stats`; the ``/loop/link`` record:
 :meth:`SerialBackend.link_record`; round trips: :attr:`SerialBackend.rtt_us`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
+import select
 import time
 
 import serial
@@ -92,7 +98,10 @@ class SerialBackend(Backend):
         self.board: HelloAck | None = None
         self.last_error: Error | None = None
         self.low_latency: str = "not asked"
+        #: After close(): whether the board confirmed it is disarmed (None: never asked).
+        self.disarm_confirmed: bool | None = None
         self._port = None
+        self._fd: int | None = None
         self._decoder = FrameDecoder(BOARD_TO_HOST)
         self._monitor = LinkMonitor(link)
         self._pending: list[tuple[Frame, float]] = []  # frames and their arrival, s
@@ -169,9 +178,22 @@ class SerialBackend(Backend):
                     return frame, arrival
                 if frame.type == MsgType.ERROR:
                     self._note_error(frame)
-            if time.monotonic() >= deadline:
+            now = time.monotonic()
+            if now >= deadline:
                 raise LinkFault(f"serial: no {what} from the board on {self.url} "
                                 f"within {timeout_s * 1e3:g} ms")
+            self._idle(deadline - now)
+
+    def _idle(self, most_s: float) -> None:
+        """Wait for bytes: on a port with a file descriptor, in ``select()`` (awake the
+        moment they arrive, no CPU spent meanwhile); else a short sleep (``loop://``)."""
+        fd = self._fd
+        if fd is None:
+            time.sleep(_POLL_S)
+            return
+        try:
+            select.select((fd,), (), (), most_s)
+        except (OSError, ValueError):  # closed under us: the next read says so
             time.sleep(_POLL_S)
 
     def _note_error(self, frame: Frame) -> Error:
@@ -185,6 +207,7 @@ class SerialBackend(Backend):
         link = self.link
         self._port = serial.serial_for_url(link.port, baudrate=link.baudrate, timeout=0)
         self.low_latency = _ask_low_latency(self._port, link.low_latency)
+        self._fd = _fileno(self._port)
         self._port.reset_input_buffer()
         self._port.write(b"\x00")
         self.board = self._handshake()
@@ -274,6 +297,26 @@ class SerialBackend(Backend):
             raise LinkFault(fault)
         return raw
 
+    def _confirm_disarmed(self) -> bool:
+        """Repeat the null, disarmed COMMAND once a period until a SAMPLE echoing one of
+        them shows the board disarmed, for at most the board's watchdog timeout (plus
+        margin): after a link fault the first safe COMMAND may be lost on the way, and
+        the board would hold the last armed one until its watchdog fires."""
+        period = self.sample_period_us * 1e-6
+        deadline = time.monotonic() + self.link.watchdog_timeout_s + 5 * period
+        sent: set[int] = set()
+        while time.monotonic() < deadline:
+            sent.add(self._send(Command(0, 0, 0)))
+            until = min(deadline, time.monotonic() + period)
+            while (now := time.monotonic()) < until:
+                self._pending.clear()
+                with contextlib.suppress(LinkFault):  # bad frames while closing: go on
+                    self._poll()
+                if any(_disarmed_echo(f, sent) for f, _ in self._pending):
+                    return True
+                self._idle(until - now)
+        return False
+
     def _account(self, frame: Frame) -> int:
         """Extend the SAMPLE's u16 sequence number; returns the extended value."""
         last = self._last_sample_seq
@@ -289,12 +332,33 @@ class SerialBackend(Backend):
         self._monitor.command_sent(seq, time.monotonic())
 
     def _close(self) -> None:
+        if self._port is not None and self.board is not None:
+            try:
+                self.disarm_confirmed = self._confirm_disarmed()
+            except Exception:  # closing must not stop on a dead port: the watchdog acts
+                self.disarm_confirmed = False
         port, self._port = self._port, None
         if port is not None:
             try:
                 port.flush()
             finally:
                 port.close()
+
+
+def _disarmed_echo(frame: Frame, sent: set[int]) -> bool:
+    """A SAMPLE that echoes one of our safe COMMANDs and shows the valves disarmed."""
+    if frame.type != MsgType.SAMPLE:
+        return False
+    sample = Sample.unpack(frame.payload)
+    return sample.cmd_seq_echo in sent and not sample.status & Status.ARMED
+
+
+def _fileno(port) -> int | None:
+    """The port's file descriptor, if it has one (device paths; not loop://, socket://)."""
+    try:
+        return port.fileno()
+    except (AttributeError, OSError, ValueError, NotImplementedError, serial.SerialException):
+        return None
 
 
 def _ask_low_latency(port, wanted: bool) -> str:

@@ -11,6 +11,8 @@ or ``Process.terminate()`` (SIGTERM) and read ``report_path``.
 
 from __future__ import annotations
 
+import contextlib
+import gc
 import os
 import select
 import signal
@@ -97,7 +99,16 @@ def serve(config: Config, *, port_link: Path | None = None, faults: Sequence[Fau
         if on_ready is not None:
             on_ready(name)
         end = None if duration_s is None else time.monotonic() + duration_s
-        _run(board, master, end, stop, stopping)
+        # Keep the collector off what lives for the whole run (the sim, and in a forked
+        # child everything the parent had): a full collection over a big inherited heap
+        # stops the board for 50-250 ms, which the host rightly calls a stale sample.
+        gc.collect()
+        gc.freeze()
+        _ordinary_scheduling()
+        try:
+            _run(board, master, end, stop, stopping)
+        finally:
+            gc.unfreeze()
     finally:
         report = None
         if board is not None:
@@ -113,6 +124,15 @@ def serve(config: Config, *, port_link: Path | None = None, faults: Sequence[Fau
         master.close()
         os.close(slave_fd)
     return report
+
+
+def _ordinary_scheduling() -> None:
+    """The emulator is a simulation, not the real-time side: never SCHED_FIFO (a process
+    forked from a running host loop would inherit it, and two spinning real-time tasks on
+    few cores starve each other and the log writer, then get throttled by the kernel)."""
+    with contextlib.suppress(OSError, AttributeError):
+        if os.sched_getscheduler(0) != os.SCHED_OTHER:
+            os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
 
 
 def _run(board: BoardEmulator, master: PtyMaster, end: float | None, stop: _Event | None,

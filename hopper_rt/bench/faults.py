@@ -22,16 +22,14 @@ per-fault table (default ``bench-faults.json`` in the working directory). A run 
 host faults before its fault acted (the VM stalled the loop: a stale sample, a link
 timeout) is counted apart and the fault injected again at another time.
 
-Link limits of the campaign (not the rig's defaults, ``configs/serial.toml``): this
-shared 2-core VM deschedules a process for 20-60 ms a few times a minute, which a 20 ms
-link timeout rightly calls a fault; the campaign measures the detection path, not the VM,
-so it runs with a 50 ms link timeout and a 100 ms board watchdog (the board still outlasts
-the host, as on the rig).
+Link limits: ``configs/profiles/emulator.toml``, the profile for the emulator on an
+ordinary machine (its comment says why: a scheduler pause stops host and emulated board
+together, and on this 2-core VM pauses of 5-30 ms come every few seconds under load). The
+fault parameters scale with those limits, so each fault is well past the limit it tests.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import multiprocessing
 import os
 import re
@@ -48,8 +46,6 @@ from hopper_rt.bench import BenchResult
 RUNS = int(os.environ.get("HOPPER_BENCH_FAULTS", "224"))
 SEED = int(os.environ.get("HOPPER_BENCH_FAULTS_SEED", "1"))
 OUT = Path(os.environ.get("HOPPER_BENCH_FAULTS_OUT", "bench-faults.json"))
-LINK_TIMEOUT_S = 0.05
-WATCHDOG_S = 0.1
 WINDOW_S = (0.8, 2.0)  # board time of the injection: the leg is hopping by then
 AFTER_S = 0.6  # the run goes on this long after the injection (an undetected fault)
 MAX_ATTEMPTS = 4  # runs of one fault whose host faulted before the injection, at most
@@ -65,7 +61,7 @@ KINDS = {
                 r"burst of bad frames"),
     "isolated": (lambda r, t, c: f"{r.choice(['drop', 'corrupt', 'drop:rx'])}@{t}x1",
                  TOLERATED),
-    "delay": (lambda r, t, c: f"delay@{t}+{r.uniform(1.2, 3.0) * LINK_TIMEOUT_S:.4f}",
+    "delay": (lambda r, t, c: f"delay@{t}+{r.uniform(1.2, 3.0) * c.serial.link_timeout_s:.4f}",
               r"link lost"),
     "lag": (lambda r, t, c: f"delay:lag@{t}+{r.uniform(1.5, 4.0) * c.serial.stale_age_s:.4f}",
             r"stale sample"),
@@ -77,13 +73,12 @@ KINDS = {
 }
 
 
-def _campaign_config():
+def emulator_config():
+    """The defaults with ``configs/profiles/emulator.toml`` on top."""
     from hopper_rt.config import load_config
+    from hopper_rt.config.loader import default_config_dir
 
-    cfg = load_config()
-    link = dataclasses.replace(cfg.serial, link_timeout_s=LINK_TIMEOUT_S,
-                               watchdog_timeout_s=WATCHDOG_S)
-    return dataclasses.replace(cfg, serial=link)
+    return load_config(default_config_dir() / "profiles" / "emulator.toml")
 
 
 def _serve_child(cfg, spec, link: Path, report: Path, stop) -> None:
@@ -233,7 +228,7 @@ def _summary(rows: list[dict]) -> tuple[dict[str, float], list[str]]:
 
 def bench_faults(repeat: int) -> BenchResult:
     """The campaign (``repeat`` is ignored: every fault is its own run)."""
-    cfg = _campaign_config()
+    cfg = emulator_config()
     rows, spurious = [], []
     rng = np.random.default_rng(SEED + 1)
     with tempfile.TemporaryDirectory(prefix="hopper-faults-") as tmp:

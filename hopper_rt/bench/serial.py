@@ -2,27 +2,33 @@
 
 The same seed and demands (``run.seed``, ``run.demand``), both in real time: first
 ``run --driver sim``, then ``run --driver serial`` against a free-running board emulator
-(forked, on a pseudo-terminal) with the rig's default link limits
-(``configs/serial.toml``). Reports both RMS period errors and their ratio, the link's
-counters and the COMMAND round trip p50/p99 (sent -> first SAMPLE echoing it: the
-board applies a COMMAND at its next tick, so up to one period of the round trip is the
-board's sampling, not the link).
+(forked, on a pseudo-terminal) with the link limits of ``configs/profiles/emulator.toml``
+(the rig's own would fault on this VM's scheduler pauses: see that file). Reports both
+RMS period errors and their ratio, the link's counters and the COMMAND round trip
+p50/p99 (sent -> first SAMPLE echoing it: the board applies a COMMAND at its next tick,
+so up to one period of the round trip is the board's sampling, not the link).
 
-``HOPPER_BENCH_SERIAL_HOPS`` sets the hops (default 60).
+``HOPPER_BENCH_SERIAL_HOPS`` sets the hops (default 60); ``--repeat`` the pairs of runs
+(each pair about 70 s). A serial run cut short by a fault (on this VM: a scheduler pause
+that stops host and emulated board together, seen as a stale sample) is counted, named
+in the notes, and run again.
 """
 
 from __future__ import annotations
 
+import math
 import multiprocessing
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
 
 from hopper_rt.bench import BenchResult
-from hopper_rt.bench.faults import wait_for_link
+from hopper_rt.bench.faults import emulator_config, wait_for_link
 
 HOPS = int(os.environ.get("HOPPER_BENCH_SERIAL_HOPS", "60"))
+ATTEMPTS = 4  # serial runs of one pair, at most, until one is not cut short by a fault
 
 
 def _serve_child(cfg, link: Path, report: Path, stop) -> None:
@@ -49,31 +55,67 @@ def _serial_run(cfg, folder: Path):
         board.join(10.0)
 
 
+def _median_error_ms(summary) -> float:
+    errors = [abs(h.error_s) for h in summary.loop.hop_records[6:]
+              if math.isfinite(h.error_s)]
+    return statistics.median(errors) * 1e3 if errors else math.nan
+
+
 def bench_serial(repeat: int) -> BenchResult:
-    """One pair of runs (``repeat`` is ignored: each is a minute of real time)."""
-    from hopper_rt.config import load_config
+    """``repeat`` pairs of runs (sim, then serial); every pair is reported, and the
+    medians over the pairs: one scheduler pause of the VM can wreck one hop of a run, so
+    a single pair says little."""
     from hopper_rt.run import RunOptions, execute
 
-    cfg = load_config()
+    cfg = emulator_config()
+    figures: dict[str, float] = {"hops": HOPS, "pairs": repeat}
+    notes, ratios, pairs, faults = [], [], [], []
     with tempfile.TemporaryDirectory(prefix="hopper-serial-") as tmp:
-        folder = Path(tmp)
-        sim = execute(cfg, RunOptions(driver="sim", hops=HOPS, log_path=folder / "sim.mcap",
-                                      print_hops=False))
-        serial = _serial_run(cfg, folder)
-    link = serial.link
-    figures = {
-        "hops": HOPS,
-        "sim_rms_period_error_ms": sim.tracking.rms_error_s * 1e3,
-        "serial_rms_period_error_ms": serial.tracking.rms_error_s * 1e3,
-        "serial_over_sim_ratio": serial.tracking.rms_error_s / sim.tracking.rms_error_s,
-        "sim_overruns": sim.overruns, "serial_overruns": serial.overruns,
-        "samples": link["samples"], "bad_frames": link["dropped"], "crc_errors": link["bad_crc"],
-        "lost_frames": link["lost"], "seq_gaps": link["seq_gaps"], "stale": link["stale"],
-        "cmd_stale": link["cmd_stale"], "link_resets": link["link_resets"],
-        "rtt_p50_us": link["rtt_p50_us"], "rtt_p99_us": link["rtt_p99_us"],
-        "rtt_max_us": link["rtt_max_us"],
-    }
-    notes = [f"sim: {sim.hops} hops, fault {sim.fault!r}",
-             f"serial: {serial.hops} hops, fault {serial.fault!r}",
-             f"low latency: {link['low_latency']}"]
+        for k in range(repeat):
+            folder = Path(tmp) / str(k)
+            folder.mkdir()
+            sim = execute(cfg, RunOptions(driver="sim", hops=HOPS,
+                                          log_path=folder / "sim.mcap", print_hops=False))
+            for attempt in range(ATTEMPTS):
+                serial = _serial_run(cfg, folder)
+                if serial.fault is None:
+                    break
+                # A scheduler pause of the VM stopped host and emulated board together
+                # (a stale sample): the fault path worked; say so and run it again.
+                faults.append(f"pair {k}, attempt {attempt}: {serial.fault} after "
+                              f"{serial.hops} hops")
+            pairs.append((sim, serial))
+            ratios.append(serial.tracking.rms_error_s / sim.tracking.rms_error_s)
+            link = serial.link
+            notes.append(
+                f"pair {k}: RMS period error sim {sim.tracking.rms_error_s * 1e3:.1f} ms, "
+                f"serial {serial.tracking.rms_error_s * 1e3:.1f} ms (median |error| "
+                f"{_median_error_ms(sim):.1f} / {_median_error_ms(serial):.1f} ms, max "
+                f"{sim.tracking.max_error_s * 1e3:.0f} / "
+                f"{serial.tracking.max_error_s * 1e3:.0f} ms); faults {sim.fault!r} / "
+                f"{serial.fault!r}; link {link['samples']} samples, {link['dropped']} bad "
+                f"frames ({link['bad_crc']} CRC), {link['lost']} lost in {link['seq_gaps']} "
+                f"gaps, {link['stale']} superseded, round trip p50 "
+                f"{link['rtt_p50_us']:.0f} us, p99 {link['rtt_p99_us']:.0f} us, max "
+                f"{link['rtt_max_us']:.0f} us")
+    sims, serials = [p[0] for p in pairs], [p[1] for p in pairs]
+    figures["sim_rms_period_error_ms_median"] = _med(s.tracking.rms_error_s * 1e3 for s in sims)
+    figures["serial_rms_period_error_ms_median"] = _med(
+        s.tracking.rms_error_s * 1e3 for s in serials)
+    figures["serial_over_sim_rms_ratio_median"] = statistics.median(ratios)
+    figures["sim_median_abs_error_ms"] = _med(_median_error_ms(s) for s in sims)
+    figures["serial_median_abs_error_ms"] = _med(_median_error_ms(s) for s in serials)
+    for key in ("samples", "dropped", "bad_crc", "lost", "seq_gaps", "stale", "cmd_stale",
+                "link_resets"):
+        figures[f"link_{key}_total"] = sum(s.link[key] for s in serials)
+    figures["rtt_p50_us_median"] = _med(s.link["rtt_p50_us"] for s in serials)
+    figures["rtt_p99_us_median"] = _med(s.link["rtt_p99_us"] for s in serials)
+    figures["rtt_max_us_max"] = max(s.link["rtt_max_us"] for s in serials)
+    figures["serial_runs_faulted"] = len(faults)
+    notes += [f"faulted (run again): {f}" for f in faults]
+    notes.append(f"low latency: {serials[0].link['low_latency']}")
     return BenchResult("serial", figures, notes)
+
+
+def _med(values) -> float:
+    return statistics.median(list(values))

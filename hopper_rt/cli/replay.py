@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import multiprocessing
 import os
 import sys
 from concurrent.futures import ProcessPoolExecutor
@@ -103,7 +104,10 @@ def replay(logs, config_path, calibration_path, output, as_json, on_sim, jobs) -
     args = [(str(p), config, calibration, keep) for p in logs]
     if len(logs) > 1 or jobs is not None:
         workers = jobs or min(len(logs), os.cpu_count() or 1)
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        # Spawned, not forked: a fork inherits a BLAS thread pool without its threads, and
+        # the child's first scipy solve then spins for ever (seen after a serial run).
+        spawn = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
             results = list(pool.map(_replay_one, *zip(*args, strict=True)))
     else:
         results = [_replay_one(*args[0])]
