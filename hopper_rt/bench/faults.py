@@ -22,10 +22,10 @@ per-fault table (default ``bench-faults.json`` in the working directory). A run 
 host faults before its fault acted (the VM stalled the loop: a stale sample, a link
 timeout) is counted apart and the fault injected again at another time.
 
-Link limits: ``configs/profiles/emulator.toml``, the profile for the emulator on an
-ordinary machine (its comment says why: a scheduler pause stops host and emulated board
-together, and on this 2-core VM pauses of 5-30 ms come every few seconds under load). The
-fault parameters scale with those limits, so each fault is well past the limit it tests.
+Link limits: the rig's (``configs/serial.toml``) by default; with
+``HOPPER_BENCH_FAULTS_PROFILE=emulator``, those of ``configs/profiles/emulator.toml`` (for
+an emulator on a machine whose scheduler pauses reach the rig's limits). The fault
+parameters scale with the limits in force, so each fault is well past the limit it tests.
 """
 
 from __future__ import annotations
@@ -42,10 +42,13 @@ import numpy as np
 import orjson
 
 from hopper_rt.bench import BenchResult
+from hopper_rt.config import load_config
+from hopper_rt.errors import HopperError
 
 RUNS = int(os.environ.get("HOPPER_BENCH_FAULTS", "224"))
 SEED = int(os.environ.get("HOPPER_BENCH_FAULTS_SEED", "1"))
 OUT = Path(os.environ.get("HOPPER_BENCH_FAULTS_OUT", "bench-faults.json"))
+PROFILE = os.environ.get("HOPPER_BENCH_FAULTS_PROFILE", "rig")
 WINDOW_S = (0.8, 2.0)  # board time of the injection: the leg is hopping by then
 AFTER_S = 0.6  # the run goes on this long after the injection (an undetected fault)
 MAX_ATTEMPTS = 4  # runs of one fault whose host faulted before the injection, at most
@@ -228,7 +231,9 @@ def _summary(rows: list[dict]) -> tuple[dict[str, float], list[str]]:
 
 def bench_faults(repeat: int) -> BenchResult:
     """The campaign (``repeat`` is ignored: every fault is its own run)."""
-    cfg = emulator_config()
+    if PROFILE not in ("rig", "emulator"):
+        raise HopperError(f"HOPPER_BENCH_FAULTS_PROFILE={PROFILE!r}: rig or emulator")
+    cfg = emulator_config() if PROFILE == "emulator" else load_config()
     rows, spurious = [], []
     rng = np.random.default_rng(SEED + 1)
     with tempfile.TemporaryDirectory(prefix="hopper-faults-") as tmp:
@@ -249,6 +254,9 @@ def bench_faults(repeat: int) -> BenchResult:
                                  option=orjson.OPT_INDENT_2))
     figures, notes = _summary(rows)
     figures["faults_before_injection"] = len(spurious)
+    notes.append(f"link limits: {PROFILE} (link timeout {cfg.serial.link_timeout_s:g} s, "
+                 f"stale age {cfg.serial.stale_age_s:g} s, board watchdog "
+                 f"{cfg.serial.watchdog_timeout_s:g} s)")
     notes += [f"before injection (not counted): {r['fault']}" for r in spurious]
     notes.append(f"per-fault table: {OUT}")
     return BenchResult("faults", figures, notes)

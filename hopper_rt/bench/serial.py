@@ -2,16 +2,16 @@
 
 The same seed and demands (``run.seed``, ``run.demand``), both in real time: first
 ``run --driver sim``, then ``run --driver serial`` against a free-running board emulator
-(forked, on a pseudo-terminal) with the link limits of ``configs/profiles/emulator.toml``
-(the rig's own would fault on this VM's scheduler pauses: see that file). Reports both
+(forked, on a pseudo-terminal) with the rig's link limits (``configs/serial.toml``; with
+``HOPPER_BENCH_SERIAL_PROFILE=emulator``, ``configs/profiles/emulator.toml``). Reports both
 RMS period errors and their ratio, the link's counters and the COMMAND round trip
 p50/p99 (sent -> first SAMPLE echoing it: the board applies a COMMAND at its next tick,
 so up to one period of the round trip is the board's sampling, not the link).
 
 ``HOPPER_BENCH_SERIAL_HOPS`` sets the hops (default 60); ``--repeat`` the pairs of runs
-(each pair about 70 s). A serial run cut short by a fault (on this VM: a scheduler pause
-that stops host and emulated board together, seen as a stale sample) is counted, named
-in the notes, and run again.
+(each pair about 70 s). A serial run cut short by a fault (a scheduler pause that stops
+host and emulated board together, seen as a stale sample or a link timeout) is counted,
+named in the notes, and run again.
 """
 
 from __future__ import annotations
@@ -28,6 +28,7 @@ from hopper_rt.bench import BenchResult
 from hopper_rt.bench.faults import emulator_config, wait_for_link
 
 HOPS = int(os.environ.get("HOPPER_BENCH_SERIAL_HOPS", "60"))
+PROFILE = os.environ.get("HOPPER_BENCH_SERIAL_PROFILE", "rig")
 ATTEMPTS = 4  # serial runs of one pair, at most, until one is not cut short by a fault
 
 
@@ -65,9 +66,10 @@ def bench_serial(repeat: int) -> BenchResult:
     """``repeat`` pairs of runs (sim, then serial); every pair is reported, and the
     medians over the pairs: one scheduler pause of the VM can wreck one hop of a run, so
     a single pair says little."""
+    from hopper_rt.config import load_config
     from hopper_rt.run import RunOptions, execute
 
-    cfg = emulator_config()
+    cfg = emulator_config() if PROFILE == "emulator" else load_config()
     figures: dict[str, float] = {"hops": HOPS, "pairs": repeat}
     notes, ratios, pairs, faults = [], [], [], []
     with tempfile.TemporaryDirectory(prefix="hopper-serial-") as tmp:
@@ -113,7 +115,7 @@ def bench_serial(repeat: int) -> BenchResult:
     figures["rtt_max_us_max"] = max(s.link["rtt_max_us"] for s in serials)
     figures["serial_runs_faulted"] = len(faults)
     notes += [f"faulted (run again): {f}" for f in faults]
-    notes.append(f"low latency: {serials[0].link['low_latency']}")
+    notes.append(f"low latency: {serials[0].link['low_latency']}; link limits: {PROFILE}")
     return BenchResult("serial", figures, notes)
 
 
