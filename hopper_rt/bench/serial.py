@@ -71,7 +71,7 @@ def bench_serial(repeat: int) -> BenchResult:
 
     cfg = emulator_config() if PROFILE == "emulator" else load_config()
     figures: dict[str, float] = {"hops": HOPS, "pairs": repeat}
-    notes, ratios, pairs, faults = [], [], [], []
+    notes, pairs, faults = [], [], []
     with tempfile.TemporaryDirectory(prefix="hopper-serial-") as tmp:
         for k in range(repeat):
             folder = Path(tmp) / str(k)
@@ -87,7 +87,6 @@ def bench_serial(repeat: int) -> BenchResult:
                 faults.append(f"pair {k}, attempt {attempt}: {serial.fault} after "
                               f"{serial.hops} hops")
             pairs.append((sim, serial))
-            ratios.append(serial.tracking.rms_error_s / sim.tracking.rms_error_s)
             link = serial.link
             notes.append(
                 f"pair {k}: RMS period error sim {sim.tracking.rms_error_s * 1e3:.1f} ms, "
@@ -100,7 +99,11 @@ def bench_serial(repeat: int) -> BenchResult:
                 f"gaps, {link['stale']} superseded, round trip p50 "
                 f"{link['rtt_p50_us']:.0f} us, p99 {link['rtt_p99_us']:.0f} us, max "
                 f"{link['rtt_max_us']:.0f} us")
-    sims, serials = [p[0] for p in pairs], [p[1] for p in pairs]
+    # Medians over the pairs whose serial run went the distance.
+    done = [p for p in pairs if p[1].fault is None] or pairs
+    figures["pairs_completed"] = sum(p[1].fault is None for p in pairs)
+    ratios = [b.tracking.rms_error_s / a.tracking.rms_error_s for a, b in done]
+    sims, serials = [p[0] for p in done], [p[1] for p in done]
     figures["sim_rms_period_error_ms_median"] = _med(s.tracking.rms_error_s * 1e3 for s in sims)
     figures["serial_rms_period_error_ms_median"] = _med(
         s.tracking.rms_error_s * 1e3 for s in serials)
