@@ -107,7 +107,10 @@ def test_emulate_free_runs_and_writes_the_report(tmp_path):
     assert report["board_time_s"] > 0.2 and report["commands"]["received"] > 50
     assert report["commands"]["max_abs_hip_code"] == 1000
     (fault,) = report["faults"]
-    assert fault["frames_affected"] == 2 and fault["start_board_s"] == pytest.approx(0.05)
+    # From the first SAMPLE due at 50 ms on: later by the ticks the board missed (sent as
+    # one OVERRUN sample) if this process was descheduled right then.
+    assert fault["frames_affected"] == 2
+    assert 0.05 - 1e-9 <= fault["start_board_s"] <= 0.05 + 0.001 * (1 + report["missed_ticks"])
     assert got["lost"] >= 2
     assert not report["lockstep"]
 

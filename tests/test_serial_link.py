@@ -276,3 +276,17 @@ def test_close_gives_up_after_the_watchdog_timeout(board):
     waited = time.monotonic() - t0
     assert backend.disarm_confirmed is False
     assert 0.02 <= waited < 1.0  # the board's watchdog has acted by then
+
+
+def test_what_was_streamed_before_the_first_tick_is_not_this_runs_data(board):
+    """Between the handshake and the loop's first tick the board streams on; a full
+    buffer can cut frames. The first read keeps the newest SAMPLE, counts nothing bad."""
+    backend = _active()
+    for _ in range(3 * LINK.bad_frame_limit):
+        board._inject(_corrupt(Sample(0, 0, 0, 0, 0, 0, 0).encode(999)))
+        board.sample(echo=0)
+    raw = backend.read()
+    assert raw.board_time_us == board.board_us  # the newest
+    backend.write(ValveCommand.safe())
+    backend.read()
+    assert backend.link_stats["stale"] == 0

@@ -160,7 +160,7 @@ class SerialBackend(Backend):
                 lost = counters.lost
             self._pending.append((frame, now))
         bad = counters.dropped + counters.lost
-        if bad != self._bad_seen and self.state.value == "active":
+        if bad != self._bad_seen and not self._first_read:
             fault = self._monitor.bad_frames(bad - self._bad_seen, now)
             self._bad_seen = bad
             if fault is not None:
