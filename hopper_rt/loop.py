@@ -5,8 +5,9 @@ Real time (the default, as on hardware): absolute deadlines on a monotonic clock
 spins, because a sleep wakes up late by a scheduler quantum. ``gc.freeze()`` after
 start-up keeps the collector off the objects that live for the whole run; SCHED_FIFO,
 memory locking and CPU pinning are asked for, with a one-line warning for each the process
-is not allowed. Lockstep (``--fast``, sim only): no waiting, the sim's clock is the only
-clock; the loop runs as fast as the sim.
+is not allowed, and put back when the run ends (a process left SCHED_FIFO hands the
+policy to everything it forks or spawns later). Lockstep (``--fast``, sim only): no
+waiting, the sim's clock is the only clock; the loop runs as fast as the sim.
 
 Every tick: read, control, write, hand the records to the log writer (which never blocks),
 then account: lateness (start after deadline), compute time, overruns (the work of a tick
@@ -15,9 +16,11 @@ ran past the next deadline; counted, logged at most once a second, and
 next deadline is re-aligned to now, so a late loop does not try to catch up with a burst of
 back-to-back ticks.
 
-Any fault (a rejected sample, a non-finite command, an overrun burst, an exception,
-SIGINT, SIGTERM) writes the safe command in the same tick, is logged on ``/events`` and
-ends the run; :class:`LoopResult` says why.
+Any fault (a rejected sample, a driver error such as a lost or stale serial link, a
+non-finite command, an overrun burst, an exception, SIGINT, SIGTERM) writes the safe
+command in the same tick, logs it on ``/command`` and the fault on ``/events``, and ends
+the run; :class:`LoopResult` says why and in which tick. A backend with link statistics
+(``link_record()``, the serial one) gets them logged on ``/loop/link`` once a second.
 """
 
 from __future__ import annotations
