@@ -235,7 +235,7 @@ class ControlLoop:
             try:
                 raw = backend.read()
             except DriverError as err:  # link lost, stale, bad frames: the same tick
-                self._fault(result, str(err), None)
+                self._fault(result, str(err), self._rejected(backend))
                 return
             out = controller.step(raw)
             if out.fault is not None:  # keep the sample that was rejected, then stop
@@ -311,6 +311,19 @@ class ControlLoop:
             self.sink.log("/command", t_ns, CommandRecord(
                 0.0, 0.0, False, self.controller.v_c, nan, nan, True))
             self.sink.log("/events", t_ns, EventRecord(t_ns * 1e-9, kind, reason))
+
+    def _rejected(self, backend: Backend) -> int | None:
+        """A sample the backend took and then rejected (a stale one) is kept in the log;
+        its time stamps the fault. None: there was none (link lost)."""
+        try:
+            raw = backend.latest()
+        except DriverError:
+            return None
+        t_ns = raw.board_time_us * 1000
+        if t_ns <= self._last_t_ns:
+            return None
+        self.sink.log("/sensors/raw", t_ns, raw)
+        return t_ns
 
     def _log_link(self) -> None:
         if self._link_record is None:

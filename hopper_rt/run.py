@@ -17,6 +17,7 @@ from pathlib import Path
 
 from drivers import open_backend
 from drivers.base import Backend
+from drivers.errors import DriverError
 from hopper_rt import __version__
 from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
@@ -186,7 +187,8 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                        flush_interval_s=cfg.log.flush_interval_s, print_hops=opts.print_hops)
     writer.start()
     try:
-        with backend:
+        backend.__enter__()  # configure and activate (it closes itself if that fails)
+        try:
             board = getattr(backend, "board", None)
             if board is not None:
                 writer.log("/events", 0, EventRecord(0.0, "info", (
@@ -200,6 +202,12 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                                after_tick=scenario, keep_timings=opts.keep_timings)
             result = loop.run(max_ticks=max_ticks, max_hops=max_hops, warn=opts.warn)
             sim_time = backend.latest().board_time_us * 1e-6 if result.ticks else 0.0
+        finally:
+            close_error = _close(backend)
+        if close_error is not None:  # e.g. a pulled cable: the board's watchdog acts
+            reason = f"closing the {backend.name} backend failed: {close_error}"
+            result.fault = result.fault or reason
+            writer.log("/events", round(sim_time * 1e9), EventRecord(sim_time, "fault", reason))
         link = link_summary(backend)
         confirmed = getattr(backend, "disarm_confirmed", None)
         if confirmed is not None:  # the board's word on the safe state, after close()
@@ -227,15 +235,23 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     )
 
 
+def _close(backend: Backend) -> Exception | None:
+    """Close the backend (it nulls and disarms first); what failed, or None."""
+    try:
+        backend.close()
+    except DriverError as err:
+        return err
+    return None
+
+
 def link_summary(backend: Backend) -> dict:
     """A serial backend's link counters and round-trip percentiles over the run ({} for
     backends without a link)."""
     stats = getattr(backend, "link_stats", None)
     if stats is None:
         return {}
-    from drivers.serial.health import percentiles
-
-    p50, p99, worst = percentiles(backend.rtt_us)
+    rtt = backend.rtt
+    p50, p99, worst = rtt.percentile(0.5), rtt.percentile(0.99), rtt.max_us
     return {**stats, "rtt_p50_us": _finite(p50), "rtt_p99_us": _finite(p99),
             "rtt_max_us": _finite(worst), "low_latency": backend.low_latency,
             "disarm_confirmed": backend.disarm_confirmed}

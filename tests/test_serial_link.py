@@ -126,7 +126,8 @@ def test_the_handshake_and_commands_bit_for_bit(board):
     assert bytes(board.host_bytes[before:]) == Command(0, 0, 0).encode(5)
     backend.read()  # the newest of the two SAMPLEs waiting: it echoes COMMAND 5
     assert backend.link_stats["stale"] == 1
-    assert len(backend.rtt_us) == 2 and all(0 < r < 1e6 for r in backend.rtt_us)
+    rtt = backend.rtt
+    assert len(rtt) == 2 and 0 < rtt.percentile(0.0) <= rtt.max_us < 1e6
     backend.close()
 
 
@@ -290,3 +291,44 @@ def test_what_was_streamed_before_the_first_tick_is_not_this_runs_data(board):
     backend.write(ValveCommand.safe())
     backend.read()
     assert backend.link_stats["stale"] == 0
+
+
+def test_a_corrupt_frame_counts_once_though_it_leaves_a_gap(board):
+    """A damaged SAMPLE with a real sequence number is dropped, and the next one shows a
+    gap of one: one bad frame, not two, so limit - 1 of them are still tolerated."""
+    backend = _active()
+    backend.read()
+    board.auto = False
+    for _ in range(LINK.bad_frame_limit - 1):
+        backend.write(ValveCommand.safe())
+        seq = board.seq
+        board._inject(_corrupt(Sample(board.board_us, 0, 0, 0, 0, 0, 1).encode(seq)))
+        board.seq += 1
+        board.sample(echo=board.last_command_seq())
+        backend.read()
+    stats = backend.link_stats
+    assert stats["dropped"] == stats["lost"] == LINK.bad_frame_limit - 1
+
+
+def test_superseded_samples_keep_the_sequence_count(board):
+    backend = _active()
+    first = backend.read()
+    board.auto = False
+    backend.write(ValveCommand.safe())
+    for _ in range(4):
+        board.sample(echo=board.last_command_seq())
+    raw = backend.read()
+    assert raw.seq == first.seq + 4 and backend.link_stats["stale"] == 3
+
+
+def test_the_rtt_histogram_percentiles():
+    from drivers.serial.health import RttHistogram
+
+    hist = RttHistogram()
+    for us in range(1, 1001):  # 1..1000 µs
+        hist.add(float(us))
+    assert hist.percentile(0.5) == pytest.approx(500, abs=10)
+    assert hist.percentile(0.99) == pytest.approx(990, abs=10)
+    assert hist.max_us == 1000.0 and len(hist) == 1000
+    hist.add(5e6)  # beyond the last bin: counted, and the maximum
+    assert hist.max_us == 5e6 and hist.percentile(1.0) == 5e6

@@ -28,7 +28,7 @@ most the board's watchdog timeout: after a link fault the first one may be lost)
 :attr:`SerialBackend.disarm_confirmed`.
 
 Link counters: :attr:`SerialBackend.link_stats`; the ``/loop/link`` record:
-:meth:`SerialBackend.link_record`; round trips: :attr:`SerialBackend.rtt_us`.
+:meth:`SerialBackend.link_record`; round trips: :attr:`SerialBackend.rtt`.
 """
 
 from __future__ import annotations
@@ -129,9 +129,10 @@ class SerialBackend(Backend):
         return stats
 
     @property
-    def rtt_us(self):
-        """Every COMMAND round trip of the session (sent -> first SAMPLE echoing it), µs."""
-        return self._monitor.rtt_us
+    def rtt(self):
+        """The session's COMMAND round trips (sent -> first SAMPLE echoing it):
+        :class:`~drivers.serial.health.RttHistogram`."""
+        return self._monitor.rtt_hist
 
     def link_record(self) -> LinkRecord | None:
         """The ``/loop/link`` record: counters, and latencies since the last call."""
@@ -159,7 +160,7 @@ class SerialBackend(Backend):
                 self._stats["seq_gaps"] += 1
                 lost = counters.lost
             self._pending.append((frame, now))
-        bad = counters.dropped + counters.lost
+        bad = _bad_frames(counters)
         if bad != self._bad_seen and not self._first_read:
             fault = self._monitor.bad_frames(bad - self._bad_seen, now)
             self._bad_seen = bad
@@ -205,7 +206,10 @@ class SerialBackend(Backend):
     # lifecycle --------------------------------------------------------------------------
     def _configure(self) -> None:
         link = self.link
-        self._port = serial.serial_for_url(link.port, baudrate=link.baudrate, timeout=0)
+        # A board that stops reading must not block a write for ever: the tick's write
+        # fails after the link timeout, as a link fault.
+        self._port = serial.serial_for_url(link.port, baudrate=link.baudrate, timeout=0,
+                                           write_timeout=link.link_timeout_s)
         self.low_latency = _ask_low_latency(self._port, link.low_latency)
         self._fd = _fileno(self._port)
         self._port.reset_input_buffer()
@@ -224,7 +228,6 @@ class SerialBackend(Backend):
                               f"not the configured {self.sample_period_us} us")
         self._send(FaultReset())
         self.board = ack
-        self._last_sample_seq = None
 
     def _handshake(self) -> HelloAck:
         link = self.link
@@ -256,11 +259,18 @@ class SerialBackend(Backend):
         newest (the host was setting up, not late), and the bad frames; a board that
         waits for a COMMAND (lockstep) gets a null, disarmed one."""
         self._poll()
+        for frame, _ in self._pending:
+            if frame.type == MsgType.HELLO_ACK:
+                raise LinkFault("serial link: the board restarted its session before the "
+                                "first tick (HELLO_ACK unasked)")
+            if frame.type == MsgType.ERROR:
+                self._note_error(frame)
         self._pending = [p for p in self._pending if p[0].type == MsgType.SAMPLE][-1:]
+        self._decoder.rebase()  # frames a full buffer threw away are not a gap
         if not self._pending:  # a lockstep board sends its first SAMPLE for a COMMAND
             self._write(ValveCommand.safe())
         counters = self._decoder.counters
-        self._bad_seen = counters.dropped + counters.lost
+        self._bad_seen = _bad_frames(counters)
         self._resets_seen = counters.seq_resets
         self._first_read = False
 
@@ -276,7 +286,7 @@ class SerialBackend(Backend):
         # Newer SAMPLEs already waiting supersede this one.
         newer = [p for p in self._pending if p[0].type == MsgType.SAMPLE]
         if newer:
-            for f, _ in [*newer[:-1], (frame, arrival)]:
+            for f, _ in [(frame, arrival), *newer[:-1]]:
                 self._account(f)
             self._stats["stale"] += len(newer)
             frame, arrival = newer[-1]
@@ -343,6 +353,13 @@ class SerialBackend(Backend):
                 port.flush()
             finally:
                 port.close()
+
+
+def _bad_frames(counters) -> int:
+    """Frames lost or damaged so far, each once: a damaged frame with a valid sequence
+    number is both dropped and, when the next one arrives, a gap of one; garbage with no
+    sequence number is only dropped."""
+    return max(counters.dropped, counters.lost)
 
 
 def _disarmed_echo(frame: Frame, sent: set[int]) -> bool:

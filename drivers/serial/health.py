@@ -20,7 +20,6 @@ and the counters that :meth:`LinkMonitor.record` puts on ``/loop/link``.
 
 from __future__ import annotations
 
-from array import array
 from collections import deque
 from dataclasses import dataclass
 
@@ -95,9 +94,11 @@ class LinkMonitor:
 
     def __init__(self, cfg: SerialConfig) -> None:
         self.cfg = cfg
-        self._bad: deque[float] = deque()  # times of recent bad frames, s
+        self._bad: deque[tuple[float, int]] = deque()  # (time s, bad frames) in the window
+        self._bad_in_window = 0
         self._blocks: deque[float] = deque(maxlen=_BLOCKS)
         self._block_min = float("inf")
+        self._blocks_min = float("inf")  # of the completed blocks
         self._block_n = 0
         self._wraps = 0
         self._last_board_us: int | None = None
@@ -105,8 +106,8 @@ class LinkMonitor:
         self._last_cmd_seq: int | None = None
         self._unechoed = 0
         self._last_echo: int | None = None
-        self.rtt_us = array("d")  # every round trip of the session, µs
-        self._window_start = 0
+        self.rtt_hist = RttHistogram()  # every round trip of the session
+        self._rtt_window: list[float] = []  # those since the last record(), µs
         self._age_max_s = 0.0
         self.age_s = 0.0  # of the last sample
 
@@ -116,11 +117,12 @@ class LinkMonitor:
         if n <= 0:
             return None
         bad, window = self._bad, self.cfg.bad_frame_window_s
-        bad.extend([now_s] * n)
-        while bad and bad[0] < now_s - window:
-            bad.popleft()
-        if len(bad) >= self.cfg.bad_frame_limit:
-            return (f"serial link: burst of bad frames: {len(bad)} within "
+        bad.append((now_s, n))
+        self._bad_in_window += n
+        while bad[0][0] < now_s - window:
+            self._bad_in_window -= bad.popleft()[1]
+        if self._bad_in_window >= self.cfg.bad_frame_limit:
+            return (f"serial link: burst of bad frames: {self._bad_in_window} within "
                     f"{window * 1e3:g} ms (limit {self.cfg.bad_frame_limit})")
         return None
 
@@ -169,10 +171,11 @@ class LinkMonitor:
         self._block_n += 1
         if self._block_n >= _BLOCK:
             self._blocks.append(self._block_min)
+            self._blocks_min = min(self._blocks)
             self._block_min, self._block_n = float("inf"), 0
 
     def _offset(self) -> float:
-        return min(self._block_min, *self._blocks) if self._blocks else self._block_min
+        return min(self._block_min, self._blocks_min)
 
     def _echo(self, echo: int, arrival_s: float) -> None:
         if echo == self._last_echo:
@@ -181,15 +184,16 @@ class LinkMonitor:
         sent = self._sent.pop(echo, None)
         if sent is None:
             return  # not one of our COMMANDs of this session (0 before the first)
-        self.rtt_us.append((arrival_s - sent) * 1e6)
+        rtt = (arrival_s - sent) * 1e6
+        self.rtt_hist.add(rtt)
+        self._rtt_window.append(rtt)
         last = self._last_cmd_seq
         self._unechoed = 0 if last is None else (last - echo) & 0xFFFF
 
     # output -----------------------------------------------------------------------------
     def record(self, t_s: float, counters: dict[str, int]) -> LinkRecord:
         """The ``/loop/link`` record of the window since the last call."""
-        window = self.rtt_us[self._window_start:]
-        self._window_start = len(self.rtt_us)
+        window, self._rtt_window = self._rtt_window, []
         p50, p99, worst = percentiles(window)
         age, self._age_max_s = self._age_max_s, 0.0
         return LinkRecord(
@@ -206,3 +210,37 @@ def percentiles(values) -> tuple[float, float, float]:
     ordered = sorted(values)
     n = len(ordered)
     return (ordered[(n - 1) // 2], ordered[min(n - 1, round(0.99 * (n - 1)))], ordered[-1])
+
+
+class RttHistogram:
+    """Round trips of a whole session in 10 µs bins up to 100 ms (and one bin beyond):
+    constant memory however long the run, percentiles to 10 µs."""
+
+    BIN_US = 10.0
+    BINS = 10_000
+
+    def __init__(self) -> None:
+        self.counts = [0] * (self.BINS + 1)
+        self.n = 0
+        self.max_us = float("nan")
+
+    def __len__(self) -> int:
+        return self.n
+
+    def add(self, rtt_us: float) -> None:
+        self.counts[min(int(rtt_us / self.BIN_US), self.BINS)] += 1
+        self.n += 1
+        if not rtt_us <= self.max_us:  # also the first (NaN)
+            self.max_us = rtt_us
+
+    def percentile(self, q: float) -> float:
+        """The ``q`` quantile (0..1), µs: the middle of its bin (NaN when empty)."""
+        if not self.n:
+            return float("nan")
+        rank, seen = q * (self.n - 1), 0
+        for i, c in enumerate(self.counts):
+            seen += c
+            if seen > rank:  # the overflow bin stands for the largest one seen
+                return self.max_us if i == self.BINS else min((i + 0.5) * self.BIN_US,
+                                                               self.max_us)
+        return self.max_us

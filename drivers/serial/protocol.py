@@ -296,6 +296,11 @@ class FrameDecoder:
         self._skip = False
         self._expected = None
 
+    def rebase(self) -> None:
+        """Forget the sequence baseline only: the next frame starts a new count (frames a
+        full buffer threw away before it are not a gap)."""
+        self._expected = None
+
     def feed(self, data: bytes) -> list[Frame]:
         """Add received bytes; return the frames completed by them, in order.
 

@@ -16,7 +16,7 @@ fault the campaign records:
 - every command in the log within the DAC range and none driving a joint past its soft
   stroke limit, and the true joint angles (the emulator's sim) inside the strokes.
 
-Environment: ``HOPPER_BENCH_FAULTS`` runs (default 224: 28 of each of 8 kinds),
+Environment: ``HOPPER_BENCH_FAULTS`` runs (default 224: about 25 of each of the 9 kinds),
 ``HOPPER_BENCH_FAULTS_SEED`` (default 1), ``HOPPER_BENCH_FAULTS_OUT`` a JSON file for the
 per-fault table (default ``bench-faults.json`` in the working directory). A run whose
 host faults before its fault acted (the VM stalled the loop: a stale sample, a link

@@ -97,8 +97,8 @@ def bench_serial(repeat: int) -> BenchResult:
                 f"{serial.fault!r}; link {link['samples']} samples, {link['dropped']} bad "
                 f"frames ({link['bad_crc']} CRC), {link['lost']} lost in {link['seq_gaps']} "
                 f"gaps, {link['stale']} superseded, round trip p50 "
-                f"{link['rtt_p50_us']:.0f} us, p99 {link['rtt_p99_us']:.0f} us, max "
-                f"{link['rtt_max_us']:.0f} us")
+                f"{_us(link['rtt_p50_us'])}, p99 {_us(link['rtt_p99_us'])}, max "
+                f"{_us(link['rtt_max_us'])}")
     # Medians over the pairs whose serial run went the distance.
     done = [p for p in pairs if p[1].fault is None] or pairs
     figures["pairs_completed"] = sum(p[1].fault is None for p in pairs)
@@ -115,7 +115,8 @@ def bench_serial(repeat: int) -> BenchResult:
         figures[f"link_{key}_total"] = sum(s.link[key] for s in serials)
     figures["rtt_p50_us_median"] = _med(s.link["rtt_p50_us"] for s in serials)
     figures["rtt_p99_us_median"] = _med(s.link["rtt_p99_us"] for s in serials)
-    figures["rtt_max_us_max"] = max(s.link["rtt_max_us"] for s in serials)
+    figures["rtt_max_us_max"] = max((s.link["rtt_max_us"] or math.nan for s in serials),
+                                    default=math.nan)
     figures["serial_runs_faulted"] = len(faults)
     notes += [f"faulted (run again): {f}" for f in faults]
     notes.append(f"low latency: {serials[0].link['low_latency']}; link limits: {PROFILE}")
@@ -123,4 +124,10 @@ def bench_serial(repeat: int) -> BenchResult:
 
 
 def _med(values) -> float:
-    return statistics.median(list(values))
+    """Median of the values that exist (None or NaN: a run without round trips)."""
+    kept = [v for v in values if v is not None and v == v]
+    return statistics.median(kept) if kept else math.nan
+
+
+def _us(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.0f} us"
