@@ -53,7 +53,7 @@ def test_port_link_never_overwrites_a_file(tmp_path):
 
 def _drive(link, seconds: float, out: dict) -> None:
     """A host: wait for the link, HELLO, then answer every SAMPLE with a COMMAND, for
-    ``seconds`` from the first SAMPLE (the board's clock starts at the HELLO)."""
+    ``seconds`` from the first SAMPLE (the board's clock starts at the first COMMAND)."""
     deadline = time.monotonic() + 5.0
     while not link.exists():
         if time.monotonic() > deadline:
@@ -70,6 +70,7 @@ def _drive(link, seconds: float, out: dict) -> None:
 
     try:
         send(Hello())
+        send(Command(0, 0, 0))  # the first COMMAND starts the board's stream
         end = time.monotonic() + 5.0
         samples = []
         while time.monotonic() < end:

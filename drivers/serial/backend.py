@@ -8,9 +8,9 @@ arguments override any of its fields (tests, ``--port``).
 sends HELLO and checks the board's HELLO_ACK (protocol version), sends CONFIGURE (watchdog
 timeout, sample period) and checks the HELLO_ACK that answers it, then FAULT_RESET (a
 watchdog trip latched by an earlier session is not this run's fault). ``activate()``
-sends nothing: the board's watchdog starts with the first COMMAND, the loop's first
-``write()``; the first ``read()`` discards what the board streamed before it but the
-newest SAMPLE.
+sends nothing: the board's stream and watchdog start with the first COMMAND, which the
+first ``read()`` sends (null, disarmed) when nothing is waiting; a board that streamed
+anyway has all but its newest SAMPLE discarded.
 
 Per tick, ``read()`` takes what is waiting on the port (one buffered read, split into
 frames) and waits, at most ``link_timeout_s``, for the next SAMPLE; several waiting SAMPLEs

@@ -9,9 +9,10 @@ Two clocks:
 - ``lockstep=True`` (default): board time is sim time and advances only with the host's
   COMMANDs: each valid COMMAND is applied, the sim advances one tick with it and one
   SAMPLE is sent. Nothing is sent before the first COMMAND.
-- ``lockstep=False`` (free running): :meth:`BoardEmulator.step` advances one tick per
-  sample period of wall-clock time with the command last applied, whatever the host
-  does; :meth:`BoardEmulator.tick` advances one tick by hand (deterministic tests).
+- ``lockstep=False`` (free running): from the session's first COMMAND on,
+  :meth:`BoardEmulator.step` advances one tick per sample period of wall-clock time with
+  the command last applied, whatever the host does; :meth:`BoardEmulator.tick` advances
+  one tick by hand (deterministic tests).
 
 The board watchdog runs in board time: no valid COMMAND for ``watchdog_timeout_us`` after
 the first one of the session -> valves nulled and disarmed, ``WATCHDOG_TRIPPED`` latched
@@ -338,7 +339,7 @@ class BoardEmulator:
                         f"board speaks v{self.protocol_version}, not v{msg.protocol_version}")
             return
         self.session = True
-        self._next_tick = time.monotonic() + self.sample_period_us * 1e-6
+        self._next_tick = None  # the stream starts with the session's first COMMAND
 
     def _on_configure(self, msg: Configure) -> None:
         if self.command.armed:
@@ -354,6 +355,8 @@ class BoardEmulator:
         self._hello_ack()
 
     def _on_command(self, seq: int, msg: Command) -> None:
+        if self._next_tick is None:  # the first of the session: start streaming
+            self._next_tick = time.monotonic() + self.sample_period_us * 1e-6
         self.cmd_seq_echo = seq
         self.last_cmd_time_us = self.board_time_us
         self._cmd_since_sample = True
