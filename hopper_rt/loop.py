@@ -242,7 +242,12 @@ class ControlLoop:
                 sink.log("/sensors/raw", raw.board_time_us * 1000, raw)
                 self._fault(result, out.fault, raw.board_time_us * 1000)
                 return
-            backend.write(out.command)
+            try:
+                backend.write(out.command)
+            except DriverError as err:  # a board that takes nothing: a fault of this tick
+                self._last_t_ns = raw.board_time_us * 1000
+                self._fault(result, str(err), self._last_t_ns)
+                return
             t_ns = raw.board_time_us * 1000
             self._last_t_ns = t_ns
             sink.log("/sensors/raw", t_ns, raw)

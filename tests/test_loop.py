@@ -156,7 +156,7 @@ def _read_error(monkeypatch):
 def _write_error(monkeypatch):
     # Tick N's write fails; its command never reaches the valves, the safe one does.
     return (MockBackend(CFG, fail_on={"write": N + 1}), {},
-            "exception: DriverError: mock: OSError: mock: injected failure of write #10", N)
+            "mock: OSError: mock: injected failure of write #10", N)
 
 
 def _non_finite(monkeypatch):

@@ -143,7 +143,11 @@ class SerialBackend(Backend):
     # transport --------------------------------------------------------------------------
     def _send(self, msg) -> int:
         seq = self._seq
-        self._port.write(msg.encode(seq))
+        try:
+            self._port.write(msg.encode(seq))
+        except serial.SerialTimeoutException:
+            raise LinkFault(f"serial: the board on {self.url} has taken nothing for "
+                            f"{self.link.link_timeout_s * 1e3:g} ms (write timeout)") from None
         self._seq = (seq + 1) & 0xFFFF
         return seq
 

@@ -92,6 +92,15 @@ def _serve_child(cfg, spec, link: Path, report: Path, stop) -> None:
           report_path=report, stop=stop)
 
 
+def emulator_context():
+    """Where emulator processes come from: a fork server (a small, fresh process with the
+    emulator's modules loaded), not a fork of this one, whose big heap the child would
+    copy page by page (copy-on-write) while it streams its first SAMPLEs."""
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["drivers.serial.serve", "drivers.sim.backend"])
+    return ctx
+
+
 def wait_for_link(path: Path, timeout_s: float = 10.0) -> None:
     """Wait until the emulator has made its port link."""
     deadline = time.monotonic() + timeout_s
@@ -105,7 +114,7 @@ def run_one(cfg, kind: str, spec: str, t_s: float, folder: Path) -> dict:
     """One injected fault (see the module docstring); returns its row."""
     from hopper_rt.run import RunOptions, execute
 
-    ctx = multiprocessing.get_context("fork")
+    ctx = emulator_context()
     link, report_path, log = folder / "board", folder / "report.json", folder / "run.mcap"
     stop = ctx.Event()
     board = ctx.Process(target=_serve_child, args=(cfg, spec, link, report_path, stop))

@@ -17,7 +17,6 @@ named in the notes, and run again.
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
 import statistics
 import tempfile
@@ -25,7 +24,7 @@ import time
 from pathlib import Path
 
 from hopper_rt.bench import BenchResult
-from hopper_rt.bench.faults import emulator_config, wait_for_link
+from hopper_rt.bench.faults import emulator_config, emulator_context, wait_for_link
 
 HOPS = int(os.environ.get("HOPPER_BENCH_SERIAL_HOPS", "60"))
 PROFILE = os.environ.get("HOPPER_BENCH_SERIAL_PROFILE", "rig")
@@ -41,7 +40,7 @@ def _serve_child(cfg, link: Path, report: Path, stop) -> None:
 def _serial_run(cfg, folder: Path):
     from hopper_rt.run import RunOptions, execute
 
-    ctx = multiprocessing.get_context("fork")
+    ctx = emulator_context()
     link, report = folder / "board", folder / "report.json"
     stop = ctx.Event()
     board = ctx.Process(target=_serve_child, args=(cfg, link, report, stop))
