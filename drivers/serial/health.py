@@ -109,7 +109,6 @@ class LinkMonitor:
         self.rtt_hist = RttHistogram()  # every round trip of the session
         self._rtt_window: list[float] = []  # those since the last record(), µs
         self._age_max_s = 0.0
-        self.age_s = 0.0  # of the last sample
 
     # inputs -----------------------------------------------------------------------------
     def bad_frames(self, n: int, now_s: float) -> str | None:
@@ -141,7 +140,6 @@ class LinkMonitor:
         board_s = self._unwrap(board_time_us) * 1e-6
         self._offset_update(arrival_s - board_s)
         age = now_s - board_s - self._offset()
-        self.age_s = age
         if age > self._age_max_s:
             self._age_max_s = age
         self._echo(cmd_seq_echo, arrival_s)

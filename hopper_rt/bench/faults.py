@@ -30,12 +30,14 @@ parameters scale with the limits in force, so each fault is well past the limit 
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import re
 import statistics
 import tempfile
 import time
+from collections.abc import Iterator
 from pathlib import Path
 
 import numpy as np
@@ -78,31 +80,47 @@ KINDS = {
 
 def emulator_config():
     """The defaults with ``configs/profiles/emulator.toml`` on top."""
-    from hopper_rt.config import load_config
     from hopper_rt.config.loader import default_config_dir
 
     return load_config(default_config_dir() / "profiles" / "emulator.toml")
 
 
-def _serve_child(cfg, spec, link: Path, report: Path, stop) -> None:
-    from drivers.serial.faults import parse_fault
+def _serve_child(cfg, specs: tuple[str, ...], link: Path, report: Path, stop) -> None:
+    from drivers.serial.faults import parse_faults
     from drivers.serial.serve import serve
 
-    serve(cfg, port_link=link, faults=[parse_fault(spec)], lockstep=False,
+    serve(cfg, port_link=link, faults=parse_faults(specs), lockstep=False,
           report_path=report, stop=stop)
 
 
-def emulator_context():
-    """Where emulator processes come from: a fork server (a small, fresh process with the
-    emulator's modules loaded), not a fork of this one, whose big heap the child would
-    copy page by page (copy-on-write) while it streams its first SAMPLEs."""
+@contextlib.contextmanager
+def emulator_process(cfg, folder: Path, faults: tuple[str, ...] = ()) -> Iterator[Path]:
+    """A free-running board emulator in its own process (with ``faults`` injected) for
+    the ``with`` block; yields the port link. Its report is ``folder / "report.json"``
+    afterwards.
+
+    The process comes from a fork server (a small, fresh process with the emulator's
+    modules loaded), not a fork of this one, whose big heap the child would copy page by
+    page (copy-on-write) while it streams its first SAMPLEs. At the end the board's
+    watchdog gets its time to act on a host it no longer hears, then the board stops.
+    """
     ctx = multiprocessing.get_context("forkserver")
     ctx.set_forkserver_preload(["drivers.serial.serve", "drivers.sim.backend"])
-    return ctx
+    link = folder / "board"
+    stop = ctx.Event()
+    board = ctx.Process(target=_serve_child,
+                        args=(cfg, tuple(faults), link, folder / "report.json", stop))
+    board.start()
+    try:
+        _wait_for_link(link)
+        yield link
+    finally:
+        time.sleep(cfg.serial.watchdog_timeout_s + 0.02)
+        stop.set()
+        board.join(10.0)
 
 
-def wait_for_link(path: Path, timeout_s: float = 10.0) -> None:
-    """Wait until the emulator has made its port link."""
+def _wait_for_link(path: Path, timeout_s: float = 10.0) -> None:
     deadline = time.monotonic() + timeout_s
     while not path.is_symlink():
         if time.monotonic() > deadline:
@@ -114,22 +132,12 @@ def run_one(cfg, kind: str, spec: str, t_s: float, folder: Path) -> dict:
     """One injected fault (see the module docstring); returns its row."""
     from hopper_rt.run import RunOptions, execute
 
-    ctx = emulator_context()
-    link, report_path, log = folder / "board", folder / "report.json", folder / "run.mcap"
-    stop = ctx.Event()
-    board = ctx.Process(target=_serve_child, args=(cfg, spec, link, report_path, stop))
-    board.start()
-    try:
-        wait_for_link(link)
+    log = folder / "run.mcap"
+    with emulator_process(cfg, folder, (spec,)) as link:
         summary = execute(cfg, RunOptions(
             driver="serial", duration_s=t_s + AFTER_S, demand="0.472", log_path=log,
             print_hops=False, driver_options={"port": str(link)}))
-    finally:
-        # The board's watchdog gets its time to act on a host it no longer hears.
-        time.sleep(cfg.serial.watchdog_timeout_s + 0.02)
-        stop.set()
-        board.join(10.0)
-    report = orjson.loads(report_path.read_bytes())
+    report = orjson.loads((folder / "report.json").read_bytes())
     return _row(cfg, kind, spec, summary, report, log)
 
 

@@ -20,39 +20,22 @@ import math
 import os
 import statistics
 import tempfile
-import time
 from pathlib import Path
 
 from hopper_rt.bench import BenchResult
-from hopper_rt.bench.faults import emulator_config, emulator_context, wait_for_link
+from hopper_rt.bench.faults import emulator_config, emulator_process
 
 HOPS = int(os.environ.get("HOPPER_BENCH_SERIAL_HOPS", "60"))
 PROFILE = os.environ.get("HOPPER_BENCH_SERIAL_PROFILE", "rig")
 ATTEMPTS = 4  # serial runs of one pair, at most, until one is not cut short by a fault
 
 
-def _serve_child(cfg, link: Path, report: Path, stop) -> None:
-    from drivers.serial.serve import serve
-
-    serve(cfg, port_link=link, lockstep=False, report_path=report, stop=stop)
-
-
 def _serial_run(cfg, folder: Path):
     from hopper_rt.run import RunOptions, execute
 
-    ctx = emulator_context()
-    link, report = folder / "board", folder / "report.json"
-    stop = ctx.Event()
-    board = ctx.Process(target=_serve_child, args=(cfg, link, report, stop))
-    board.start()
-    try:
-        wait_for_link(link)
+    with emulator_process(cfg, folder) as link:
         return execute(cfg, RunOptions(driver="serial", hops=HOPS, log_path=folder / "s.mcap",
                                        print_hops=False, driver_options={"port": str(link)}))
-    finally:
-        time.sleep(0.05)
-        stop.set()
-        board.join(10.0)
 
 
 def _median_error_ms(summary) -> float:
