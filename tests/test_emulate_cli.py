@@ -143,7 +143,11 @@ def test_serve_in_a_forked_process(tmp_path, how):
     assert proc.exitcode == 0
     report = orjson.loads(path.read_bytes())
     assert not link.is_symlink()
-    assert 40 <= len(got["samples"]) <= 49  # silent from 50 ms of board time on
+    # Silent from 50 ms of board time on; before that one SAMPLE a tick, but for ticks the
+    # board missed when this loaded machine descheduled it (sent as one OVERRUN sample).
+    sent = got["samples"]
+    assert len(sent) <= 49 and len(sent) + report["missed_ticks"] >= 40
+    assert all(s.board_time_us < 50_000 for s in sent)
     # It acts on the first frame due from 50 ms on: later by the ticks the board missed
     # (sent as one OVERRUN sample) if this process was descheduled right then.
     fault = report["faults"][0]
