@@ -25,10 +25,18 @@ from hopper_rt.config.schema import Config
 from hopper_rt.control.hop import HopController, HopGains
 from hopper_rt.control.leg import LegController
 from hopper_rt.control.lookup import SteadyStateLookup
+from hopper_rt.control.model_law import ModelLaw, ModelLawParams
 from hopper_rt.control.phase import LIFTOFF, TOUCHDOWN, PhaseDetector
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.estimator import StateEstimator
-from hopper_rt.records import STANCE, CommandRecord, EventRecord, HopRecord, StateRecord
+from hopper_rt.records import (
+    STANCE,
+    CommandRecord,
+    EventRecord,
+    HopRecord,
+    ModelRecord,
+    StateRecord,
+)
 from hopper_rt.safety import FreezeWatch, Safety
 
 _NO_EVENTS: tuple[EventRecord, ...] = ()
@@ -47,9 +55,11 @@ class TickOutput:
     hop : HopRecord or None
         Set at a touchdown.
     events : tuple of EventRecord
-        Phase changes, clipped demands.
+        Phase changes, clipped demands, the hop law's warnings.
     fault : str or None
         Why the tick ended in the safe state.
+    model : ModelRecord or None
+        The model law's models, at a touchdown that updated them.
     """
 
     command: ValveCommand
@@ -58,6 +68,7 @@ class TickOutput:
     hop: HopRecord | None
     events: tuple[EventRecord, ...]
     fault: str | None
+    model: ModelRecord | None = None
 
 
 def make_lookup(cfg: Config) -> SteadyStateLookup:
@@ -66,20 +77,33 @@ def make_lookup(cfg: Config) -> SteadyStateLookup:
     return SteadyStateLookup(lk.coefficients, lk.period_min_s, lk.period_max_s)
 
 
-def make_hop_controller(cfg: Config) -> HopController:
-    h, lk = cfg.controller.hop, cfg.controller.lookup
-    gains = HopGains(
-        kp_v_per_s=h.kp_v_per_s, ki_v_per_s=h.ki_v_per_s, i_limit_v=h.i_limit_v,
-        v_c_min_v=h.v_c_min_v, v_c_max_v=h.v_c_max_v, kp_step=h.kp_step,
-        kp_min_v_per_s=h.kp_min_v_per_s, kp_max_v_per_s=h.kp_max_v_per_s,
-        adapt_kp=h.adapt_kp, integrate_on_steps=h.integrate_on_steps,
-    )
+#: A hop law: ``on_touchdown(t_s, next_demand_s, belt_speed_m_s, touchdown_speed_m_s,
+#: following_demand_s) -> HopRecord``, with ``name``, ``lookup``, ``hops``, and after each
+#: touchdown ``model_record`` (or None) and ``events`` to log.
+HopLaw = HopController | ModelLaw
+
+
+def make_hop_controller(cfg: Config) -> HopLaw:
+    """The hop law ``controller.hop.law`` names, built from the config."""
+    h, lk, m = cfg.controller.hop, cfg.controller.lookup, cfg.controller.model
 
     def offset(speed_m_s: float) -> float:
         if speed_m_s == 0.0:
             return 0.0
         return lk.speed_offset_v + lk.speed_offset_v_per_m_s * abs(speed_m_s)
 
+    if h.law == "model":
+        # [controller.model] and ModelLawParams share their field names.
+        params = ModelLawParams(**{f.name: getattr(m, f.name)
+                                   for f in dataclasses.fields(ModelLawParams)})
+        return ModelLaw(make_lookup(cfg), params, h.v_c_min_v, h.v_c_max_v,
+                        cfg.rig.scaling.accel.g_m_s2, speed_offset=offset)
+    gains = HopGains(
+        kp_v_per_s=h.kp_v_per_s, ki_v_per_s=h.ki_v_per_s, i_limit_v=h.i_limit_v,
+        v_c_min_v=h.v_c_min_v, v_c_max_v=h.v_c_max_v, kp_step=h.kp_step,
+        kp_min_v_per_s=h.kp_min_v_per_s, kp_max_v_per_s=h.kp_max_v_per_s,
+        adapt_kp=h.adapt_kp, integrate_on_steps=h.integrate_on_steps,
+    )
     return HopController(make_lookup(cfg), gains, speed_offset=offset)
 
 
@@ -141,9 +165,9 @@ class HopperController:
         fault = self.safety.check_state(state.foot_height_m)
         if fault is not None:
             return self._safe(fault, state)
-        hop, events = None, _NO_EVENTS
+        hop, events, model = None, _NO_EVENTS, None
         if event == TOUCHDOWN:
-            hop, events = self._touchdown(s.t_s)
+            hop, events, model = self._touchdown(s.t_s, -state.hip_speed_m_s)
         elif event == LIFTOFF:
             self.leg.shaper_reset(s.theta1_rad)
             events = (EventRecord(s.t_s, "phase", f"lift-off, hop {self.hops - 1}"),)
@@ -165,7 +189,7 @@ class HopperController:
         self._applied = (hip_v, knee_v)
         record = CommandRecord(hip_v, knee_v, True, self.v_c, joint.hip_ref_rad,
                                joint.knee_ref_rad, clamped)
-        return TickOutput(command, state, record, hop, events, None)
+        return TickOutput(command, state, record, hop, events, None, model)
 
     def _time_to_touchdown(self, state: StateRecord) -> float:
         """Ballistic prediction: when the foot, held at the home pose, meets the ground
@@ -176,9 +200,13 @@ class HopperController:
             return 0.0
         return (v + math.sqrt(v * v + 2.0 * self._g * h)) / self._g
 
-    def _touchdown(self, t_s: float) -> tuple[HopRecord, tuple[EventRecord, ...]]:
+    def _touchdown(self, t_s: float, speed_m_s: float
+                   ) -> tuple[HopRecord, tuple[EventRecord, ...], ModelRecord | None]:
+        """Decide the stance starting now; ``speed_m_s`` is the downward hip speed."""
         demand, clipped = self._clip(self.demand.period_s(self.hops))
-        hop = self.hop_controller.on_touchdown(t_s, demand, self.belt_speed_m_s)
+        following = self._clip(self.demand.period_s(self.hops + 1))[0]
+        law = self.hop_controller
+        hop = law.on_touchdown(t_s, demand, self.belt_speed_m_s, speed_m_s, following)
         if clipped:
             hop = dataclasses.replace(hop, demand_clipped=True)
         self.v_c = hop.v_c
@@ -188,8 +216,9 @@ class HopperController:
             events.append(EventRecord(
                 t_s, "warning", f"hop {self.hops}: demand {asked:.3f} s clipped to "
                 f"{demand:.3f} s (envelope {self.envelope[0]:.3f}-{self.envelope[1]:.3f} s)"))
+        events.extend(law.events)
         self.hops += 1
-        return hop, tuple(events)
+        return hop, tuple(events), law.model_record
 
     def _safe(self, fault: str, state: StateRecord | None) -> TickOutput:
         self._applied = (0.0, 0.0)

@@ -260,6 +260,8 @@ class ControlLoop:
                 result.hops += 1
                 result.hop_records.append(out.hop)
                 sink.log("/hop", t_ns, out.hop)
+                if out.model is not None:
+                    sink.log("/controller/model", t_ns, out.model)
             if after is not None:
                 after(out, t_ns)
             if result.ticks == 0:  # wall time of the first tick, to line the log up with

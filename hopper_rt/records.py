@@ -127,9 +127,22 @@ class HopRecord:
     kp_v_per_s, ki_v_per_s : float
         Gains used.
     saturated : bool
-        ``v_c`` hit its limit.
+        ``v_c`` hit its limit (the model law: or the demand was out of its reach).
     demand_clipped : bool
         The demand was limited to the performance envelope.
+    touchdown_speed_m_s : float
+        Estimated downward hip speed at this touchdown (the model law's hop state).
+    predicted_period_s : float
+        The period the law expects of the hop starting now (NaN: the paper law has no
+        model).
+    law : str
+        The hop law that decided: ``paper`` or ``model``.
+    reachable : bool
+        The law judged ``next_demand_s`` reachable within the ``V_c`` limits from this
+        touchdown speed (the paper law, which has no model: its sum did not saturate).
+    prepared : bool
+        The model law's preview chose ``v_c`` to set up the next hop's demand (``p_v`` is
+        its change to the one-hop solution ``ff_v``).
     """
 
     hop: int
@@ -147,6 +160,57 @@ class HopRecord:
     ki_v_per_s: float
     saturated: bool
     demand_clipped: bool
+    touchdown_speed_m_s: float = float("nan")
+    predicted_period_s: float = float("nan")
+    law: str = "paper"
+    reachable: bool = True
+    prepared: bool = False
+
+
+@dataclass(frozen=True, slots=True)
+class ModelRecord:
+    """The model law's models after a hop updated them (``/controller/model``).
+
+    Both are quadratics in the stance command ``V`` (volts, without the treadmill offset)
+    and the downward touchdown speed ``s`` (m/s), with coefficients in physical units for
+    the terms ``1, V, s, V², V s, s²`` (``c0`` .. ``c5``).
+
+    Attributes
+    ----------
+    hop : int
+        The touchdown at which the update was made (it closed hop ``hop - 1``).
+    t_s : float
+        Its time on the board's clock.
+    residual_s : float
+        Measured minus predicted period of the hop just closed, before the update.
+    weight : float
+        The weight the update gave that hop (below 1: Huber down-weighted a wild hop).
+    refused : bool
+        The updated period model did not rise with ``V`` and ``s``: both models were
+        put back to the prior (the coefficients below are the prior's).
+    period_c0, period_c1, period_c2, period_c3, period_c4, period_c5 : float
+        Period model: s, s/V, s/(m/s), s/V², s/(V m/s), s/(m/s)².
+    speed_c0, speed_c1, speed_c2, speed_c3, speed_c4, speed_c5 : float
+        Next touchdown speed model: m/s, m/s/V, 1, m/s/V², 1/V, s/m.
+    """
+
+    hop: int
+    t_s: float
+    residual_s: float
+    weight: float
+    refused: bool
+    period_c0: float
+    period_c1: float
+    period_c2: float
+    period_c3: float
+    period_c4: float
+    period_c5: float
+    speed_c0: float
+    speed_c1: float
+    speed_c2: float
+    speed_c3: float
+    speed_c4: float
+    speed_c5: float
 
 
 @dataclass(frozen=True, slots=True)

@@ -30,6 +30,10 @@ from hopper_rt.records import FLIGHT, EventRecord
 
 #: Longest a hop may take before a --hops run gives up waiting for it, s.
 MAX_HOP_S = 2.0
+#: The summary scores hops from this one on (the first hops start the leg hopping).
+SCORED_FROM_HOP = 5
+#: A demand step is met within a hop when that hop's period is this close, s.
+STEP_TOLERANCE_S = 0.010
 
 
 @dataclass(frozen=True)
@@ -72,18 +76,26 @@ class RunSummary:
     timing_us: dict[str, float]
     loop: LoopResult = field(repr=False)
     link: dict = field(default_factory=dict)
+    law: str = "paper"
 
     def as_dict(self) -> dict:
         t = self.tracking
         return {
-            "driver": self.driver, "clock": self.clock, "log": self.log_path,
+            "driver": self.driver, "clock": self.clock, "law": self.law, "log": self.log_path,
             "ticks": self.ticks, "hops": self.hops, "sim_time_s": self.sim_time_s,
             "rms_period_error_s": _finite(t.rms_error_s),
             "max_period_error_s": _finite(t.max_error_s),
             "rms_period_error_unsaturated_s": _finite(t.rms_error_unsaturated_s),
             "max_period_error_unsaturated_s": _finite(t.max_error_unsaturated_s),
             "scored_hops": t.hops, "saturated_hops": t.saturated_hops,
+            "rms_period_error_unconstrained_s": _finite(t.rms_error_unconstrained_s),
+            "prepared_hops": t.prepared_hops,
             "demand_steps": t.steps, "steps_within_one_hop": t.steps_within_one_hop,
+            "steps_within_two_hops": t.steps_within_two_hops,
+            "steps_infeasible_in_one_hop": t.steps_infeasible,
+            "steps_feasible_within_one_hop": t.steps_feasible_within_one_hop,
+            "steps_prepared": t.steps_prepared, "steps_prepared_met": t.steps_prepared_met,
+            "step_tolerance_s": STEP_TOLERANCE_S, "scored_from_hop": SCORED_FROM_HOP,
             "overruns": self.overruns, "fault": self.fault, "exit_code": self.exit_code,
             "dropped_records": self.dropped_records, "warnings": self.warnings,
             "timing_us": self.timing_us, **({"link": self.link} if self.link else {}),
@@ -229,9 +241,11 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     return RunSummary(
         driver=opts.driver, clock="lockstep" if opts.fast else "realtime",
         log_path=str(path), ticks=result.ticks, hops=max(result.hops - 1, 0),
-        sim_time_s=sim_time, tracking=tracking(result.hop_records), overruns=result.overruns,
+        sim_time_s=sim_time, overruns=result.overruns,
+        tracking=tracking(result.hop_records, SCORED_FROM_HOP, STEP_TOLERANCE_S),
         fault=result.fault, exit_code=exit_code, dropped_records=stats.dropped,
         warnings=result.warnings, timing_us=timing, loop=result, link=link,
+        law=cfg.controller.hop.law,
     )
 
 

@@ -61,7 +61,8 @@ def _merge(base: dict, over: dict) -> None:
 def config_from_toml(text: str, override: Path | str | None = None, *,
                      where: str = "log") -> Config:
     """A :class:`Config` from a full config's TOML text, with ``override`` (a TOML file of
-    any subset of keys) merged on top.
+    any subset of keys) merged on top. A config without ``controller.hop.law`` (a log
+    from before the model law) ran the paper law, and gets it.
 
     Raises
     ------
@@ -75,6 +76,11 @@ def config_from_toml(text: str, override: Path | str | None = None, *,
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as err:
         raise LogError(f"{where}: its config metadata is not valid TOML: {one_line(err)}") from err
+    hop = data.get("controller", {}).get("hop")
+    if isinstance(hop, dict):
+        # Logs made before the hop law was configurable ran the paper law; today's
+        # default (the model law) would not replay them.
+        hop.setdefault("law", "paper")
     if override is not None:
         load_config(override)  # the override's own problems, named by its file
         _merge(data, read_toml(Path(override)))

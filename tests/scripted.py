@@ -16,3 +16,9 @@ def without_freeze_checks(cfg: Config) -> Config:
 
 
 SCRIPTED_CONFIG = without_freeze_checks(load_config())
+
+
+def with_law(cfg: Config, law: str) -> Config:
+    """``cfg`` with the hop law ``law`` (``paper`` or ``model``)."""
+    hop = dataclasses.replace(cfg.controller.hop, law=law)
+    return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, hop=hop))

@@ -20,6 +20,7 @@ from hopper_rt.calibration.file import (
     check_rig,
     find_calibration,
     read_calibration,
+    read_model_prior,
     rig_config_hash,
     write_calibration,
 )
@@ -364,8 +365,14 @@ def test_a_short_closed_loop_calibration_on_the_sim(cfg, tmp_path):
     seen = []
     result = run_calibration(cfg, settings, progress=lambda *a: seen.append(a[:3]))
     assert seen[:3] == [("steady", 1, 3), ("steady", 2, 3), ("steady", 3, 3)]
-    assert [k for k, *_ in seen[3:]] == ["speed", "speed"]
+    assert [k for k, *_ in seen[3:]] == ["transient", "speed", "speed"]
     assert all(p.settled and p.fault is None for p in result.steady)
+    # The transient stage: 60 dithered hops determine the model law's prior; the sim's
+    # periods scatter about 2-3 ms about it, on the fitted hops and on held-out ones.
+    t = result.transient.fit
+    assert result.transient.fault is None and t.samples == 60 and t.rising
+    assert t.rms_period_residual_s < 0.004 and t.holdout_period_residual_s < 0.005
+    assert t.holdout_speed_residual_m_s < 0.05
     periods = [p.period_s for p in result.steady]
     assert periods == sorted(periods) and 0.37 < periods[0] < periods[-1] < 0.6
     fit = result.fit
@@ -379,8 +386,13 @@ def test_a_short_closed_loop_calibration_on_the_sim(cfg, tmp_path):
     sweep = foot_sweep_s(cfg)
     assert result.foot_sweep_s == sweep
     assert any("foot sweep" in w for w in result.warnings) == (not sweep)
-    path = write_calibration(tmp_path / "cal.toml", *calibration_document(result, cfg))
+    path = write_calibration(tmp_path / "cal.toml", *calibration_document(result, cfg),
+                             model=result.model_values())
     lookup, meta = read_calibration(path)
+    assert meta["transient"]["hops"] == 60
+    assert read_model_prior(path)["prior_period_coefficients"] == list(t.period_coefficients)
+    model = apply_calibration(cfg, path).controller.model
+    assert model.prior_speed_coefficients == t.speed_coefficients
     assert lookup["period_min_s"] == periods[0] and lookup["period_max_s"] == periods[-1]
     assert meta["driver"] == "sim" and len(meta["steady"]) == 3
     assert meta["foot_sweep_s"] == (sweep or 0.0)

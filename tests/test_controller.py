@@ -8,7 +8,7 @@ import itertools
 import math
 
 import pytest
-from scripted import SCRIPTED_CONFIG
+from scripted import SCRIPTED_CONFIG, with_law
 
 from drivers.base import RawSample, ValveCommand
 from drivers.scaling import Scaling
@@ -17,7 +17,9 @@ from hopper_rt.controller import HopperController
 from hopper_rt.demand import DemandSchedule, parse_demand
 from hopper_rt.records import FLIGHT, STANCE
 
-CFG = SCRIPTED_CONFIG  # scripted, noise-free samples: no frozen-sensor checks
+# Scripted, noise-free samples: no frozen-sensor checks. The paper law, whose terms these
+# tests check (the model law has tests of its own, test_model_law.py).
+CFG = with_law(SCRIPTED_CONFIG, "paper")
 SCALING = Scaling(CFG.rig.scaling)
 HOME = (CFG.rig.home.hip_rad, CFG.rig.home.knee_rad)
 G = CFG.rig.scaling.accel.g_m_s2

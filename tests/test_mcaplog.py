@@ -41,7 +41,14 @@ from hopper_rt.mcaplog import ring as ring_module
 from hopper_rt.mcaplog.loopstats import LoopStats, percentile
 from hopper_rt.mcaplog.ring import Ring, slot_size_for
 from hopper_rt.mcaplog.topics import STR_BYTES, decode_str, encode_str, unit_of
-from hopper_rt.records import CommandRecord, EventRecord, HopRecord, StateRecord, TimingRecord
+from hopper_rt.records import (
+    CommandRecord,
+    EventRecord,
+    HopRecord,
+    ModelRecord,
+    StateRecord,
+    TimingRecord,
+)
 
 try:
     import jsonschema
@@ -294,7 +301,12 @@ def _make_records(rng: random.Random):
             hop = i // 100
             recs.append(("/hop", HopRecord(hop, i * 1e-3, 0.5, 0.5,
                                            math.nan if hop == 0 else f(), 0.5, f(), f(), f(),
-                                           f(), f(), 12.0, 3.0, hop % 4 == 1, False)))
+                                           f(), f(), 12.0, 3.0, hop % 4 == 1, False,
+                                           f(), f(), rng.choice(["paper", "model"]),
+                                           hop % 3 == 0, hop % 5 == 0)))
+            recs.append(("/controller/model", ModelRecord(hop, i * 1e-3, f(), f(),
+                                                          hop % 7 == 0,
+                                                          *(f() for _ in range(12)))))
         if i % 250 == 0:
             kind = "fault" if i % 500 == 0 else "info"
             text = f"event {i}: " + "Zürich ∆ 日本 " * (i // 250 * 4)  # up to ~300 bytes

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 from click.testing import CliRunner
 from mcap.reader import make_reader
+from scripted import with_law
 
 from hopper_rt.cli.replay import replay as replay_cmd
 from hopper_rt.config import load_config
@@ -20,8 +21,8 @@ from replay import open_run_log, replay
 KP_OVERRIDE = "[controller.hop]\nkp_v_per_s = 300.0\nkp_max_v_per_s = 400.0\nadapt_kp = false\n"
 
 
-def _record(path: Path, **kw) -> Path:
-    execute(load_config(), RunOptions(driver="sim", fast=True, hops=kw.pop("hops", 20),
+def _record(path: Path, cfg=None, **kw) -> Path:
+    execute(cfg or load_config(), RunOptions(driver="sim", fast=True, hops=kw.pop("hops", 20),
                                       log_path=path, print_hops=False, **kw))
     return path
 
@@ -33,6 +34,7 @@ def logs(tmp_path_factory) -> dict[str, Path]:
         "plain": _record(d / "plain.mcap", demand="0.472"),
         "random": _record(d / "random.mcap", demand="random:0.38:0.57", seed=3,
                           events=(parse_event("8:belt=0.3"),)),
+        "paper": _record(d / "paper.mcap", with_law(load_config(), "paper"), demand="0.472"),
     }
 
 
@@ -40,7 +42,7 @@ def _cli(*args):
     return CliRunner().invoke(replay_cmd, [str(a) for a in args])
 
 
-@pytest.mark.parametrize("name", ["plain", "random"])
+@pytest.mark.parametrize("name", ["plain", "random", "paper"])
 def test_replay_is_identical_tick_for_tick(logs, name):
     r = replay(logs[name])
     log = open_run_log(logs[name])
@@ -74,7 +76,7 @@ def test_belt_event_is_applied_as_in_the_run(logs):
 def test_kp_override_moves_v_c_in_the_sign_of_the_period_error(logs, tmp_path):
     override = tmp_path / "kp.toml"
     override.write_text(KP_OVERRIDE)
-    r = replay(logs["plain"], override)
+    r = replay(logs["paper"], override)
     assert r.changed and r.valve_ticks > 0
     checked = 0
     for h in r.hops:
@@ -173,7 +175,7 @@ def test_sim_what_if_reruns_the_same_demands_and_compares(logs, tmp_path):
     run exactly (same seed, demands, lockstep), and an override changes the outcome."""
     import json
 
-    log = logs[next(iter(logs))]
+    log = logs["paper"]
     same = _cli(str(log), "--sim", "--json")
     assert same.exit_code == 0, same.output
     report = json.loads(same.output)

@@ -55,12 +55,16 @@ except ImportError:  # not in every venv: the hand-written check below runs eith
 
 CFG = SCRIPTED_CONFIG  # scripted, noise-free samples: no frozen-sensor checks
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-TOPICS = {"/sensors/raw", "/state", "/command", "/hop", "/loop", "/events", "/sim/truth"}
+TOPICS = {"/sensors/raw", "/state", "/command", "/hop", "/loop", "/events", "/sim/truth",
+          "/controller/model"}
 SUMMARY_KEYS = {
     "driver", "clock", "log", "ticks", "hops", "sim_time_s", "rms_period_error_s",
     "max_period_error_s", "rms_period_error_unsaturated_s", "max_period_error_unsaturated_s",
     "scored_hops", "saturated_hops", "demand_steps", "steps_within_one_hop", "overruns",
-    "fault", "exit_code", "dropped_records", "warnings", "timing_us",
+    "fault", "exit_code", "dropped_records", "warnings", "timing_us", "law",
+    "rms_period_error_unconstrained_s", "prepared_hops", "steps_within_two_hops",
+    "steps_infeasible_in_one_hop", "steps_feasible_within_one_hop", "steps_prepared",
+    "steps_prepared_met", "step_tolerance_s", "scored_from_hop",
 }
 
 
@@ -124,7 +128,7 @@ def test_run_exits_0_with_a_hop_table_and_a_summary_line(cli_run):
     assert proc.stderr == ""
     lines = proc.stdout.splitlines()
     assert lines[0] == ("hopper-rt run: driver sim, lockstep, demand random:0.38:0.57, "
-                        "lookup: Eq. 20")
+                        "model law, lookup: Eq. 20")
     assert lines[1].split() == ["hop", "period", "s", "demand", "s", "error", "ms", "V_c", "V",
                                 "saturated"]
     rows = [line.split() for line in lines[2:-1]]
@@ -135,11 +139,12 @@ def test_run_exits_0_with_a_hop_table_and_a_summary_line(cli_run):
         assert float(row[4]) == pytest.approx(h.v_c, abs=5e-4)
         assert row[5] == ("yes" if h.saturated else "no")
     summary = lines[-1]
-    pattern = (r"30 hops in [\d.]+ s \(lockstep\): RMS period error [\d.]+ ms \(unsaturated "
-               r"[\d.]+ ms, max [\d.]+ ms\), \d+ saturated hops, \d+/\d+ demand steps met "
-               r"within one hop, 0 overruns; log: (.+)")
+    pattern = (r"30 hops in [\d.]+ s \(lockstep, model law\): RMS period error [\d.]+ ms "
+               r"\(unsaturated [\d.]+ ms, max [\d.]+ ms\), \d+ saturated hops, \d+/\d+ demand "
+               r"steps met within one hop( \(\d+ judged out of one hop's reach, \d+/\d+ of "
+               r"them met by the preview\))?, 0 overruns; log: (.+)")
     match = re.fullmatch(pattern, summary)
-    assert match and match.group(1) == str(log)
+    assert match and match.group(2) == str(log)
     t = tracking(hops)
     assert f"RMS period error {t.rms_error_s * 1e3:.1f} ms" in summary
 
@@ -259,8 +264,8 @@ def test_closed_loop_tracks_a_constant_period(tmp_path):
 
 
 def test_without_feedback_the_constant_period_is_missed(tmp_path):
-    hop = dataclasses.replace(CFG.controller.hop, kp_v_per_s=0.0, ki_v_per_s=0.0,
-                              adapt_kp=False, kp_min_v_per_s=0.0)
+    hop = dataclasses.replace(CFG.controller.hop, law="paper", kp_v_per_s=0.0,
+                              ki_v_per_s=0.0, adapt_kp=False, kp_min_v_per_s=0.0)
     cfg = dataclasses.replace(CFG, controller=dataclasses.replace(CFG.controller, hop=hop))
     s = _constant_run(tmp_path, "open", cfg)
     # Measured 46 ms: the feed-forward alone is off by tens of ms on the sim, so the
@@ -560,8 +565,8 @@ def test_log_info_and_recover_of_a_complete_log(cli_run, tmp_path):
 
 
 def test_run_with_a_calibration_file_uses_its_lookup_and_logs_it(tmp_path):
-    """A calibration file replaces Eq. 20 (the first hop's V_c is its f_ss of the first
-    demand) and lands in the log's metadata."""
+    """A calibration file replaces Eq. 20 (the paper law's first V_c is its f_ss of the
+    first demand) and lands in the log's metadata."""
     import tomli_w
     from mcap.reader import make_reader
 
@@ -572,8 +577,11 @@ def test_run_with_a_calibration_file_uses_its_lookup_and_logs_it(tmp_path):
             "ground": "hard", "rig_config_hash": "sha256:none", "software_version": "0"}
     cal.write_text(tomli_w.dumps({"calibration": meta, "controller": {"lookup": lookup}}))
     log = tmp_path / "cal.mcap"
+    paper = tmp_path / "paper.toml"
+    paper.write_text('[controller.hop]\nlaw = "paper"\n')
     result = CliRunner().invoke(cli, ["run", "--fast", "--hops", "5", "--demand", "0.472",
-                                      "--calibration", str(cal), "--log", str(log), "--json"])
+                                      "--calibration", str(cal), "--log", str(log), "--json",
+                                      "--config", str(paper)])
     assert result.exit_code == 0, result.output
     with open(log, "rb") as fh:
         reader = make_reader(fh)

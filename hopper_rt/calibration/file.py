@@ -46,6 +46,15 @@ Format (TOML, UTF-8), two top-level tables::
     hops = 25
     residual_v = -0.33                 # from the offset line
 
+    [calibration.transient]            # the transient stage (absent when skipped)
+    hops = 60                          # dithered hops fitted
+    rms_period_residual_ms = 2.3       # of the period quadratic, on those hops
+    holdout_period_residual_ms = 2.6   #   and on held-out hops (two-fold split)
+    rms_speed_residual_m_s = 0.02      # of the next-touchdown-speed quadratic
+    holdout_speed_residual_m_s = 0.025
+    rising = true                      # the period rises with V_c and speed (else not
+                                       #   written)
+
     [controller.lookup]                # exactly the config's table: the fitted numbers
     coefficients = [...]               # f_ss, highest power first (a cubic), V/s^k
     period_min_s = 0.394               # valid range: that of the points fitted
@@ -53,9 +62,14 @@ Format (TOML, UTF-8), two top-level tables::
     speed_offset_v_per_m_s = -1.05     # offset line: speed_offset_v + slope |v|
     speed_offset_v = -0.16
 
-Only ``[controller.lookup]`` configures anything; :func:`calibration_override` gives it as
-a config override (``{"controller": {"lookup": {...}}}``), :func:`apply_calibration`
-puts it into a resolved :class:`~hopper_rt.config.schema.Config`. The ``[calibration]``
+    [controller.model]                 # the model law's prior (absent without a transient
+    prior_period_coefficients = [...]  #   fit): terms 1, V, s, V^2, V s, s^2, physical
+    prior_speed_coefficients = [...]   #   units
+
+Only ``[controller.lookup]`` and ``[controller.model]`` configure anything (of the model
+table, only the two prior keys); :func:`calibration_override` gives them as a config
+override (``{"controller": {"lookup": {...}, "model": {...}}}``), :func:`apply_calibration`
+puts them into a resolved :class:`~hopper_rt.config.schema.Config`. The ``[calibration]``
 table is for people and for :func:`check_rig`: the hash is the SHA-256 of
 ``tomli_w.dumps({"rig": ..., "sim": ...})`` of the resolved config's two tables
 (:func:`rig_config_hash`), so a calibration made for another rig (or another sim) is
@@ -83,6 +97,7 @@ from hopper_rt.errors import ConfigError, ModelError
 FORMAT = 1
 LOOKUP_KEYS = ("coefficients", "period_min_s", "period_max_s", "speed_offset_v_per_m_s",
                "speed_offset_v")
+MODEL_KEYS = ("prior_period_coefficients", "prior_speed_coefficients")
 _REQUIRED_META = ("format", "date", "driver", "ground", "rig_config_hash",
                   "software_version")
 
@@ -132,6 +147,15 @@ def calibration_document(result, cfg: Config, *, date: _dt.datetime | None = Non
         meta["offset_max_residual_v"] = result.offset_fit.max_abs_residual
     if result.speed:
         meta["foot_sweep_s"] = result.foot_sweep_s or 0.0
+    transient = result.transient.fit if result.transient is not None else None
+    if transient is not None:
+        meta["transient"] = {
+            "hops": transient.samples,
+            "rms_period_residual_ms": _ms(transient.rms_period_residual_s),
+            "holdout_period_residual_ms": _ms(transient.holdout_period_residual_s),
+            "rms_speed_residual_m_s": transient.rms_speed_residual_m_s,
+            "holdout_speed_residual_m_s": transient.holdout_speed_residual_m_s,
+            "rising": transient.rising}
     meta["warnings"] = list(result.warnings)
     in_fit = {v: i for i, v in enumerate(fit.v_c_v)}
     steady = []
@@ -165,18 +189,23 @@ def _header(meta: dict) -> str:
             f"({meta.get('software_version', '?')}) on {meta.get('date', '?')}\n"
             f"# driver {meta.get('driver', '?')}, ground {meta.get('ground', '?')}. "
             "Load with `hopper-rt run --calibration FILE`; only [controller.lookup]\n"
-            "# configures anything, [calibration] says where it comes from.\n\n")
+            "# and [controller.model] configure anything, [calibration] says where it comes "
+            "from.\n\n")
 
 
-def write_calibration(path: Path | str, lookup: dict, metadata: dict) -> Path:
+def write_calibration(path: Path | str, lookup: dict, metadata: dict,
+                      model: dict | None = None) -> Path:
     """Write a calibration file (module docstring); returns its path.
 
-    ``lookup`` is checked first (:func:`check_lookup`), so a file that is written can be
-    read back.
+    ``lookup`` and ``model`` (the ``[controller.model]`` prior, or None) are checked first
+    (:func:`check_lookup`, :func:`check_model`), so a file that is written can be read
+    back.
     """
     check_lookup(lookup, str(path))
-    doc = {"calibration": metadata,
-           "controller": {"lookup": {k: lookup[k] for k in LOOKUP_KEYS}}}
+    controller = {"lookup": {k: lookup[k] for k in LOOKUP_KEYS}}
+    if model:
+        controller["model"] = check_model(model, str(path))
+    doc = {"calibration": metadata, "controller": controller}
     path = Path(path)
     if path.parent and not path.parent.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -227,11 +256,38 @@ def check_lookup(lookup: dict, where: str) -> dict:
     return out
 
 
+def check_model(model: dict, where: str) -> dict:
+    """Validate a calibration's ``[controller.model]`` table (the two prior lists of six
+    finite numbers); the values as lists of floats."""
+    if not isinstance(model, dict):
+        raise CalibrationFileError(f"{where}: [controller.model] must be a table")
+    for key in model:
+        if key not in MODEL_KEYS:
+            raise CalibrationFileError(f"{where}: controller.model.{key} in a calibration "
+                                       f"file; allowed: {', '.join(MODEL_KEYS)}")
+    out = {}
+    for key in MODEL_KEYS:
+        value = model.get(key)
+        if not (isinstance(value, list | tuple) and len(value) == 6
+                and all(_number(c) for c in value)):
+            raise CalibrationFileError(f"{where}: controller.model.{key} = {value!r}: must "
+                                       "be a list of 6 finite numbers")
+        out[key] = [float(c) for c in value]
+    return out
+
+
+def read_model_prior(path: Path | str) -> dict:
+    """The calibration file's ``[controller.model]`` prior ({} when it has none),
+    validated as :func:`read_calibration` validates the rest."""
+    return _read(path)[2]
+
+
 def read_calibration(path: Path | str) -> tuple[dict, dict]:
     """Read a calibration file: ``(lookup, metadata)``.
 
     ``lookup`` holds the five ``[controller.lookup]`` values (``coefficients`` a list of
-    floats), ``metadata`` the ``[calibration]`` table as written (points included).
+    floats), ``metadata`` the ``[calibration]`` table as written (points included); the
+    model law's prior is :func:`read_model_prior`'s.
 
     Raises
     ------
@@ -239,13 +295,19 @@ def read_calibration(path: Path | str) -> tuple[dict, dict]:
         Unreadable, not TOML, not a calibration file (a table missing, or another table
         present), or values out of range: one line naming the file and the key.
     """
+    lookup, meta, _ = _read(path)
+    return lookup, meta
+
+
+def _read(path: Path | str) -> tuple[dict, dict, dict]:
     path = Path(path)
     where = str(path)
     doc = read_toml(path, CalibrationFileError, "calibration file")
     extra = sorted(set(doc) - {"calibration", "controller"})
     if extra:
         raise CalibrationFileError(f"{where}: unknown table [{extra[0]}] in a calibration "
-                                   "file; allowed: [calibration], [controller.lookup]")
+                                   "file; allowed: [calibration], [controller.lookup], "
+                                   "[controller.model]")
     meta = doc.get("calibration")
     if not isinstance(meta, dict):
         raise CalibrationFileError(f"{where}: no [calibration] table: not a calibration file")
@@ -258,18 +320,21 @@ def read_calibration(path: Path | str) -> tuple[dict, dict]:
     controller = doc.get("controller")
     if not isinstance(controller, dict) or "lookup" not in controller:
         raise CalibrationFileError(f"{where}: no [controller.lookup] table")
-    if set(controller) != {"lookup"}:
-        other = sorted(set(controller) - {"lookup"})[0]
+    if not set(controller) <= {"lookup", "model"}:
+        other = sorted(set(controller) - {"lookup", "model"})[0]
         raise CalibrationFileError(f"{where}: [controller.{other}] in a calibration file; "
-                                   "only [controller.lookup] is allowed")
-    return check_lookup(controller["lookup"], where), meta
+                                   "only [controller.lookup] and [controller.model] are "
+                                   "allowed")
+    model = check_model(controller["model"], where) if "model" in controller else {}
+    return check_lookup(controller["lookup"], where), meta, model
 
 
 def calibration_override(path: Path | str) -> dict:
-    """The file's ``[controller.lookup]`` as a config override:
-    ``{"controller": {"lookup": {...}}}`` (validated as :func:`read_calibration` does)."""
-    lookup, _ = read_calibration(path)
-    return {"controller": {"lookup": lookup}}
+    """The file's ``[controller.lookup]`` (and ``[controller.model]`` prior, when it has
+    one) as a config override: ``{"controller": {"lookup": {...}, "model": {...}}}``
+    (validated as :func:`read_calibration` does)."""
+    lookup, _, model = _read(path)
+    return {"controller": {"lookup": lookup, **({"model": model} if model else {})}}
 
 
 def check_rig(cfg: Config, metadata: dict) -> str | None:
@@ -284,7 +349,8 @@ def check_rig(cfg: Config, metadata: dict) -> str | None:
 
 def apply_calibration(cfg: Config, path: Path | str,
                       warn: Callable[[str], None] | None = None) -> Config:
-    """``cfg`` with the calibration file's ``[controller.lookup]`` in force.
+    """``cfg`` with the calibration file's ``[controller.lookup]`` (and its
+    ``[controller.model]`` prior, when it has one) in force.
 
     Checks what the config loader would (finite numbers, the valid range, a usable
     polynomial); ``warn`` is told when the file's rig hash differs from ``cfg``'s.
@@ -294,7 +360,7 @@ def apply_calibration(cfg: Config, path: Path | str,
     CalibrationFileError
         As :func:`read_calibration`, or a lookup the controller cannot use.
     """
-    lookup, meta = read_calibration(path)
+    lookup, meta, model = _read(path)
     try:
         SteadyStateLookup(lookup["coefficients"], lookup["period_min_s"],
                           lookup["period_max_s"])
@@ -306,7 +372,10 @@ def apply_calibration(cfg: Config, path: Path | str,
             warn(f"{path}: {message}")
     new = dataclasses.replace(cfg.controller.lookup, **{
         **lookup, "coefficients": tuple(lookup["coefficients"])})
-    return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, lookup=new))
+    prior = dataclasses.replace(cfg.controller.model,
+                                **{k: tuple(v) for k, v in model.items()})
+    return dataclasses.replace(cfg, controller=dataclasses.replace(
+        cfg.controller, lookup=new, model=prior))
 
 
 def find_calibration(ground: str | None = None, config_dir: Path | None = None) -> Path | None:

@@ -38,6 +38,12 @@ configured differently per point (:func:`open_loop_config`, :func:`offset_search
    offsets are those of a dragged foot, not of running: the result then carries
    :data:`FOOT_SWEEP_CAVEAT` as a warning.
 
+3. **Transient stage** (beyond the paper; :mod:`hopper_rt.calibration.transient`): about
+   60 hops with the stance command dithered about the fitted lookup, each hop's period
+   and next touchdown speed recorded against its command and touchdown speed, and the
+   model law's two quadratics fitted to them: its prior (``[controller.model]``). One
+   session, after the steady points; ``transient = False`` (``--no-transient``) skips it.
+
 On the sim each point is an independent, seeded run, so points of one measurement may
 run in parallel worker processes (``jobs``); on a rig there is one leg and ``jobs`` must
 be 1 (the operator is asked, through ``prompt``, to set the treadmill before each speed).
@@ -81,9 +87,11 @@ from hopper_rt.calibration.fit import (
     lookup_warnings,
 )
 from hopper_rt.calibration.settle import SettleDetector, SettleParams, Settling, window_stats
+from hopper_rt.calibration.transient import TransientResult, measure_transient
 from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
-from hopper_rt.controller import HopperController
+from hopper_rt.control.lookup import SteadyStateLookup
+from hopper_rt.controller import HopperController, make_lookup
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.errors import HopperError
 from hopper_rt.loop import STOP_SIGNALS, ControlLoop, Sink
@@ -175,6 +183,13 @@ class CalibrationSettings:
         Extra backend keyword arguments.
     log_dir : Path or None
         Write one MCAP log per point there (None: no logs).
+    transient : bool
+        Run the transient stage (:mod:`hopper_rt.calibration.transient`): the model law's
+        prior, fitted to dithered hops.
+    transient_hops : int
+        Hops it measures (after ``transient_skip`` that start the leg hopping).
+    transient_dither_v : float
+        Half-width of its uniform dither about the lookup, V.
     """
 
     driver: str = "sim"
@@ -198,6 +213,10 @@ class CalibrationSettings:
     realtime: bool | None = None
     driver_options: dict = field(default_factory=dict)
     log_dir: Path | None = None
+    transient: bool = True
+    transient_hops: int = 60
+    transient_dither_v: float = 4.0
+    transient_skip: int = 4
 
     @property
     def lockstep(self) -> bool:
@@ -240,6 +259,11 @@ class CalibrationSettings:
             out.append("offset search gains: need K_I > 0 and K_P >= 0")
         if self.ground not in (None, "hard", "soft"):
             out.append(f"ground {self.ground!r}: must be hard or soft")
+        if self.transient and self.transient_hops < 12:
+            out.append(f"transient hops = {self.transient_hops}: the model needs at least 12")
+        if not (math.isfinite(self.transient_dither_v) and 0.0 <= self.transient_dither_v
+                <= 20.0):
+            out.append(f"transient dither {self.transient_dither_v!r} V: must be 0-20 V")
         return out
 
 
@@ -353,6 +377,8 @@ class CalibrationResult:
     foot_sweep_s : float or None
         The foot sweep the speed points ran with (None: no sweep in this build, or no
         speed measured).
+    transient : TransientResult or None
+        The transient stage (None: not run).
     warnings : list of str
     wall_s : float
     """
@@ -364,8 +390,17 @@ class CalibrationResult:
     offsets_v: list[float] = field(default_factory=list)
     offset_fit: LineFit | None = None
     foot_sweep_s: float | None = None
+    transient: TransientResult | None = None
     warnings: list[str] = field(default_factory=list)
     wall_s: float = 0.0
+
+    def model_values(self) -> dict:
+        """The ``[controller.model]`` prior this calibration gives ({} without one)."""
+        fit = self.transient.fit if self.transient is not None else None
+        if fit is None or not fit.rising:
+            return {}
+        return {"prior_period_coefficients": list(fit.period_coefficients),
+                "prior_speed_coefficients": list(fit.speed_coefficients)}
 
     def lookup_values(self) -> dict:
         """The ``[controller.lookup]`` table this calibration gives."""
@@ -393,11 +428,12 @@ def _with(cfg: Config, *, hop: dict, lookup: dict) -> Config:
 def open_loop_config(cfg: Config, v_c: float) -> Config:
     """``cfg`` with the hop controller made an open-loop source of ``V_c = v_c``.
 
-    Constant lookup ``[0, v_c]``, ``K_P = K_I = 0``, no adaptation, no speed offset,
+    The paper law (whatever ``controller.hop.law`` says) with a constant lookup
+    ``[0, v_c]``, ``K_P = K_I = 0``, no adaptation, no speed offset,
     ``V_c`` limits at the DAC range, so every hop's command is exactly ``v_c``.
     """
     return _with(cfg, hop={
-        "kp_v_per_s": 0.0, "ki_v_per_s": 0.0, "i_limit_v": 0.0, "adapt_kp": False,
+        "law": "paper", "kp_v_per_s": 0.0, "ki_v_per_s": 0.0, "i_limit_v": 0.0, "adapt_kp": False,
         "kp_min_v_per_s": 0.0, "kp_step": 0.0, "v_c_min_v": -10.0, "v_c_max_v": 10.0,
     }, lookup={"coefficients": (0.0, float(v_c)), "speed_offset_v": 0.0,
                "speed_offset_v_per_m_s": 0.0})
@@ -407,12 +443,13 @@ def offset_search_config(cfg: Config, feedforward_v: float, ki_v_per_s: float,
                          kp_v_per_s: float = 0.0, i_limit_v: float = 4.0) -> Config:
     """``cfg`` with the hop controller made the offset search loop.
 
-    Constant feed-forward ``[0, feedforward_v]``, the given ``K_P`` (fixed) and ``K_I``,
+    The paper law (whatever ``controller.hop.law`` says) with a constant feed-forward
+    ``[0, feedforward_v]``, the given ``K_P`` (fixed) and ``K_I``,
     the integral allowed ``±i_limit_v``, no speed offset; the configured ``V_c`` limits
     stay (the loop is closed, the rig's limits apply).
     """
     return _with(cfg, hop={
-        "kp_v_per_s": float(kp_v_per_s), "ki_v_per_s": float(ki_v_per_s),
+        "law": "paper", "kp_v_per_s": float(kp_v_per_s), "ki_v_per_s": float(ki_v_per_s),
         "i_limit_v": float(i_limit_v), "adapt_kp": False,
         "kp_min_v_per_s": min(float(kp_v_per_s), cfg.controller.hop.kp_min_v_per_s),
         "kp_max_v_per_s": max(float(kp_v_per_s), cfg.controller.hop.kp_max_v_per_s),
@@ -673,8 +710,9 @@ def _task(job: tuple) -> SteadyPoint | SpeedPoint:
         raise
 
 
-Progress = Callable[[str, int, int, "SteadyPoint | SpeedPoint"], None]
-"""``progress(kind, done, total, point)`` after each finished point (kind: steady/speed)."""
+Progress = Callable[[str, int, int, "SteadyPoint | SpeedPoint | TransientResult"], None]
+"""``progress(kind, done, total, point)`` after each finished point (kind: steady, speed,
+transient)."""
 
 
 def _run_jobs(kind: str, jobs: list[tuple], settings: CalibrationSettings,
@@ -734,6 +772,26 @@ def _feedforward(fit: LookupFit | None, steady: list[SteadyPoint], ref: float) -
                                "speed offset")
     t, v = zip(*pts, strict=True)
     return float(np.interp(ref, t, v))
+
+
+def _transient(cfg: Config, settings: CalibrationSettings, fit: LookupFit | None,
+               warnings: list[str], progress: Progress | None) -> TransientResult:
+    """The transient stage, centred on the fitted lookup (the config's without one)."""
+    lookup = make_lookup(cfg)
+    if fit is not None:
+        lookup = SteadyStateLookup(fit.coefficients, fit.period_min_s, fit.period_max_s)
+    out = measure_transient(cfg, settings, lookup)
+    if out.fault is not None:
+        warnings.append(f"transient stage: {out.fault} after {len(out.samples)} hops")
+    if out.problem is not None:
+        warnings.append(out.problem + "; the file keeps the model law's lookup prior")
+    elif not out.fit.rising:
+        warnings.append("transient stage: the fitted period does not rise with V_c and "
+                        "touchdown speed over the working box; not written (the model law "
+                        "keeps its lookup prior)")
+    if progress is not None:
+        progress("transient", 1, 1, out)
+    return out
 
 
 def run_calibration(cfg: Config, settings: CalibrationSettings,
@@ -812,6 +870,8 @@ def run_calibration(cfg: Config, settings: CalibrationSettings,
             warnings.append(f"the fitted lookup misses a measured period by "
                             f"{worst * 1e3:.1f} ms (> {PERIOD_RESIDUAL_LIMIT_S * 1e3:.0f} ms)")
     result = CalibrationResult(settings, steady, fit, warnings=warnings)
+    if settings.transient:
+        result.transient = _transient(cfg, settings, fit, warnings, progress)
 
     speeds = settings.speeds()
     if speeds:

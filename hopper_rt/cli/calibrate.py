@@ -1,4 +1,5 @@
-"""``hopper-rt calibrate``: measure and fit the steady-state lookup and the speed offset."""
+"""``hopper-rt calibrate``: measure and fit the steady-state lookup, the speed offset and
+the model law's prior."""
 
 from __future__ import annotations
 
@@ -75,8 +76,21 @@ def _state(p) -> str:
     return f"FAULT: {p.fault}" if p.fault else "NOT settled"
 
 
+def _transient_line(t) -> str:
+    fit = t.fit
+    if fit is None:
+        return f"{len(t.samples)} hops, no fit: {t.problem}"
+    return (f"{fit.samples} hops, period residual {fit.rms_period_residual_s * 1e3:.2f} ms "
+            f"rms (held out: {fit.holdout_period_residual_s * 1e3:.2f} ms), next touchdown "
+            f"speed {fit.rms_speed_residual_m_s:.3f} m/s (held out: "
+            f"{fit.holdout_speed_residual_m_s:.3f} m/s), rising: "
+            f"{'yes' if fit.rising else 'NO'}")
+
+
 def _progress(kind: str, done: int, total: int, p) -> None:
-    if kind == "steady":
+    if kind == "transient":
+        line = f"transient: {_transient_line(p)} ({p.wall_s:.1f} s)"
+    elif kind == "steady":
         line = (f"steady {done}/{total}: V_c {p.v_c_v:5.2f} V -> T {_fmt(p.period_s)} s "
                 f"± {_fmt(p.spread_s, 1e3, 1)} ms, {_state(p)} ({p.hops} hops, "
                 f"{p.wall_s:.1f} s)")
@@ -123,6 +137,15 @@ def _summary(result, out: Path, plot: Path | None) -> str:
             lines.append(f"line: offset(v) = {line.intercept:+.3f} V {line.slope:+.3f} V s/m "
                          f"x |v| (max residual {line.max_abs_residual:.3f} V, rms "
                          f"{line.rms_residual:.3f} V)")
+    if result.transient is not None:
+        lines.append(f"transient stage (the model law's prior): "
+                     f"{_transient_line(result.transient)}")
+        if result.transient.fit is not None:
+            f = result.transient.fit
+            for name, c in (("period (s)", f.period_coefficients),
+                            ("next touchdown speed (m/s)", f.speed_coefficients)):
+                lines.append(f"    {name}, terms 1, V, s, V², V s, s²: ["
+                             + ", ".join(f"{x:.6g}" for x in c) + "]")
     if result.warnings:
         lines.append("warnings:")
         lines.extend(f"  - {w}" for w in result.warnings)
@@ -168,22 +191,32 @@ def _summary(result, out: Path, plot: Path | None) -> str:
               help="Sim noise seed. Default: run.seed.")
 @click.option("--log-dir", type=click.Path(file_okay=False, path_type=Path), default=None,
               help="Also log every point to an MCAP file in this folder.")
+@click.option("--no-transient", "no_transient", is_flag=True,
+              help="Skip the transient stage (dithered hops that fit the model law's "
+                   "prior, [controller.model]).")
+@click.option("--transient-hops", type=click.IntRange(12, 10000), default=None,
+              help="Hops of the transient stage. Default: 60.")
 @config_option
 def calibrate(driver, points, demanded, speeds, reference_s, ground, output, plot_path,
-              jobs, max_hops, fit_all, seed, log_dir, config_path) -> None:
+              jobs, max_hops, fit_all, seed, log_dir, no_transient, transient_hops,
+              config_path) -> None:
     """Calibrate the feed-forward of the hop controller (Figs. 12 and 16).
 
     Steady-state lookup: holds each stance command V_c open loop until the hop period
     settles, then fits the cubic V_c = f_ss(T) over the measured periods. Speed offset:
     at each treadmill speed, finds the V_c that holds the reference period (integral
     action only) and fits the line offset(v). Writes a TOML whose [controller.lookup]
-    table `hopper-rt run --calibration FILE` uses. Progress goes to stderr, the summary to
-    stdout. Without the running foot sweep (controller.stance.sweep_s) the foot is dragged
-    at belt speed, and the offsets say so.
+    table `hopper-rt run --calibration FILE` uses. Transient stage: about 60 hops with
+    V_c dithered about the fitted lookup; the model law's prior (period and next
+    touchdown speed from V_c and touchdown speed) is fitted to them and written as
+    [controller.model]. Progress goes to stderr, the summary to stdout. Without the
+    running foot sweep (controller.stance.sweep_s) the foot is dragged at belt speed, and
+    the offsets say so.
     """
     try:
         _calibrate(driver, points, demanded, speeds, reference_s, ground, output, plot_path,
-                   jobs, max_hops, fit_all, seed, log_dir, config_path)
+                   jobs, max_hops, fit_all, seed, log_dir, config_path,
+                   transient=not no_transient, transient_hops=transient_hops)
     except KeyboardInterrupt:
         click.echo("hopper-rt: calibration interrupted; valves nulled and disarmed", err=True)
         sys.exit(130)
@@ -197,7 +230,8 @@ def calibrate(driver, points, demanded, speeds, reference_s, ground, output, plo
 
 
 def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, plot_path,
-               jobs, max_hops, fit_all, seed, log_dir, config_path) -> None:
+               jobs, max_hops, fit_all, seed, log_dir, config_path, *, transient=True,
+               transient_hops=None) -> None:
     from hopper_rt.calibration import procedure as proc
     from hopper_rt.calibration.file import calibration_document, write_calibration
     from hopper_rt.config import load_config
@@ -212,6 +246,7 @@ def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, pl
         reference_period_s=reference_s or defaults.reference_period_s,
         ground=ground, seed=seed, max_hops=max_hops or defaults.max_hops, fit_all=fit_all,
         jobs=jobs or proc.default_jobs(driver, len(points)), log_dir=log_dir,
+        transient=transient, transient_hops=transient_hops or defaults.transient_hops,
     )
     problems = settings.problems()
     if problems:
@@ -219,7 +254,9 @@ def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, pl
     clock = "lockstep" if settings.lockstep else "real time"
     click.echo(f"calibrate: driver {driver} ({clock}), ground "
                f"{ground or cfg.sim.ground.initial}, {len(points)} steady points, "
-               f"{len(settings.speeds())} speeds, {settings.jobs} worker(s)", err=True)
+               f"{len(settings.speeds())} speeds, "
+               f"{'a' if transient else 'no'} transient stage, {settings.jobs} worker(s)",
+               err=True)
 
     def prompt(message: str) -> None:
         click.confirm(f"calibrate: {message}; ready?", default=True, abort=True, err=True)
@@ -234,7 +271,7 @@ def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, pl
             click.echo(f"calibrate: warning: {w}", err=True)
         raise proc.CalibrationError("no lookup could be fitted: no file written")
     lookup, meta = calibration_document(result, cfg)
-    write_calibration(output, lookup, meta)
+    write_calibration(output, lookup, meta, model=result.model_values())
     if plot_path is not None:
         from hopper_rt.calibration.plot import plot_calibration
 

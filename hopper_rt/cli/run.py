@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -26,10 +27,13 @@ def _summary_line(s) -> str:
     def ms(x: float) -> str:
         return f"{x * 1e3:.1f} ms" if x == x else "n/a"
 
-    return (f"{s.hops} hops in {s.sim_time_s:.1f} s ({s.clock}): RMS period error "
-            f"{ms(t.rms_error_s)} (unsaturated {ms(t.rms_error_unsaturated_s)}, max "
-            f"{ms(t.max_error_s)}), {t.saturated_hops} saturated hops, "
-            f"{t.steps_within_one_hop}/{t.steps} demand steps met within one hop, "
+    steps = f"{t.steps_within_one_hop}/{t.steps} demand steps met within one hop"
+    if t.steps_prepared:
+        steps += (f" ({t.steps_infeasible} judged out of one hop's reach, "
+                  f"{t.steps_prepared_met}/{t.steps_prepared} of them met by the preview)")
+    return (f"{s.hops} hops in {s.sim_time_s:.1f} s ({s.clock}, {s.law} law): RMS period "
+            f"error {ms(t.rms_error_s)} (unsaturated {ms(t.rms_error_unsaturated_s)}, max "
+            f"{ms(t.max_error_s)}), {t.saturated_hops} saturated hops, {steps}, "
             f"{s.overruns} overruns; log: {s.log_path}")
 
 
@@ -80,15 +84,25 @@ def _link_line(link: dict) -> str:
               help="Calibration file (hopper-rt calibrate) for the lookup and speed offset. "
                    "Default: configs/calibration-GROUND.toml or configs/calibration.toml "
                    "if present, else the config's (Eq. 20).")
+@click.option("--law", type=click.Choice(["model", "paper"]), default=None,
+              help="Hop law: model (the default, controller.hop.law) identifies the rig "
+                   "online and meets demands within a hop; paper is Fig. 11's feed-forward "
+                   "+ PI.")
 @config_option
 def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events, seed, log_path,
-        as_json, calibration_path, config_path) -> None:
+        as_json, calibration_path, law, config_path) -> None:
     """Run the two-state hopping controller at 1 kHz against a backend.
 
     With no option: about 20 s of random demands (0.38-0.57 s) on the simulated rig in
     real time. Prints a table row per hop, then a summary; the log opens in Foxglove and
     replays with `hopper-rt replay`. Exit status: 0 done, 1 fault (valves nulled and
     disarmed), 130 Ctrl-C, 143 SIGTERM (both a controlled stop).
+
+    The default hop law is `model`: it predicts each hop's period from V_c and the
+    touchdown speed, learns that model as it hops, and solves it for the demand (looking
+    one hop ahead to prepare steps one hop cannot reach). On the sim it misses random
+    demands by about 2-4 ms RMS where the paper's law (`--law paper`) misses by about 10
+    ms (BENCHMARKS.md, `hopper-rt bench tracking`).
     """
     from hopper_rt.calibration.file import apply_calibration, find_calibration, read_calibration
     from hopper_rt.run import RunOptions, execute
@@ -97,6 +111,9 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
         click.echo(f"hopper-rt: warning: {text}", err=True)
 
     cfg = load_config(config_path)
+    if law is not None:
+        hop = dataclasses.replace(cfg.controller.hop, law=law)
+        cfg = dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, hop=hop))
     calibration = calibration_path or find_calibration(ground or cfg.sim.ground.initial)
     calibration_meta = {}
     if calibration is not None:
@@ -117,7 +134,7 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
     if not as_json:
         lookup = f"calibration {calibration}" if calibration else "lookup: Eq. 20"
         click.echo(f"hopper-rt run: driver {driver}, {'lockstep' if fast else 'real time'}, "
-                   f"demand {demand or cfg.run.demand}, {lookup}")
+                   f"demand {demand or cfg.run.demand}, {cfg.controller.hop.law} law, {lookup}")
     summary = execute(cfg, opts)
     if as_json:
         click.echo(json.dumps(summary.as_dict(), indent=1))

@@ -395,7 +395,10 @@ class StanceConfig:
 
 @dataclass(frozen=True)
 class HopConfig:
-    """The per-hop controller (Fig. 11, Eq. 21)."""
+    """The per-hop controller: which law, and the paper law's gains (Fig. 11, Eq. 21)."""
+
+    law: str = choice("hop law: 'paper' (Fig. 11) or 'model' (docs/controller.md)",
+                      "paper", "model")
 
     kp_v_per_s: float = number("initial K_P", unit="V/s", ge=0)
     ki_v_per_s: float = number("K_I", unit="V/s", ge=0)
@@ -414,6 +417,52 @@ class HopConfig:
             yield "v_c_max_v", f"must be above v_c_min_v = {self.v_c_min_v:g}"
         if not self.kp_min_v_per_s <= self.kp_max_v_per_s:
             yield "kp_max_v_per_s", f"must be at least kp_min_v_per_s = {self.kp_min_v_per_s:g}"
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """The model hop law (``hopper_rt/control/model_law.py``, docs/controller.md)."""
+
+    preview: int = integer("look one hop ahead: 1 prepares steps one hop cannot meet, 0 "
+                           "solves each hop alone", ge=0, le=1)
+    preview_max_miss_s: float = number("the most a prepared hop may be planned to miss its "
+                                       "own demand", unit="s", gt=0, le=1)
+    memory_hops: float = number("hops over which what a hop taught fades back to the prior",
+                                gt=1, le=1000)
+    period_noise_s: float = number("a hop's period about the model, standard deviation",
+                                   unit="s", gt=0, le=0.1)
+    speed_noise_m_s: float = number("a touchdown speed about the speed model, standard "
+                                    "deviation", unit="m/s", gt=0, le=1)
+    prior_period_sd_s: float = number("how far each prior period coefficient may be off",
+                                      unit="s", gt=0, le=1)
+    prior_speed_sd_m_s: float = number("how far each prior speed coefficient may be off",
+                                       unit="m/s", gt=0, le=5)
+    huber_k: float = number("a hop missing the model by more standard deviations than this "
+                            "is down-weighted", gt=0, le=100)
+    speed_min_m_s: float = number("lowest downward touchdown speed the model works over",
+                                  unit="m/s", ge=0, le=10)
+    speed_max_m_s: float = number("highest downward touchdown speed the model works over",
+                                  unit="m/s", gt=0, le=10)
+    contact_time_s: float = number("lookup prior: ground contact time of a hop", unit="s",
+                                   gt=0, le=1)
+    speed_carryover: float = number("lookup prior: share of a touchdown speed surplus the "
+                                    "leg returns at lift-off", ge=0, le=1)
+    prior_period_coefficients: tuple[float, ...] = numbers(
+        "calibrated prior of the period, terms 1, V, s, V^2, V s, s^2 (empty: from the "
+        "lookup)", unit="s/V^i/(m/s)^j", min_items=0)
+    prior_speed_coefficients: tuple[float, ...] = numbers(
+        "calibrated prior of the next touchdown speed, same terms (empty: from the lookup)",
+        unit="m/s/V^i/(m/s)^j", min_items=0)
+
+    def problems(self) -> Iterator[tuple[str, str]]:
+        if not self.speed_min_m_s < self.speed_max_m_s:
+            yield "speed_max_m_s", f"must be above speed_min_m_s = {self.speed_min_m_s:g}"
+        for name in ("prior_period_coefficients", "prior_speed_coefficients"):
+            if len(getattr(self, name)) not in (0, 6):
+                yield name, "must hold 6 numbers (1, V, s, V^2, V s, s^2) or none"
+        if bool(self.prior_period_coefficients) != bool(self.prior_speed_coefficients):
+            yield "prior_speed_coefficients", ("give both prior_period_coefficients and "
+                                               "prior_speed_coefficients, or neither")
 
 
 @dataclass(frozen=True)
@@ -440,6 +489,7 @@ class ControllerConfig:
     flight: FlightConfig
     stance: StanceConfig
     hop: HopConfig
+    model: ModelConfig
     lookup: LookupConfig
 
 

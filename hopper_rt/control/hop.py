@@ -170,6 +170,11 @@ class HopController:
     and the sign-corrected Eq. 21.
     """
 
+    name = "paper"
+    #: The paper law has no model to log and no events of its own.
+    model_record = None
+    events = ()
+
     __slots__ = (
         "_demand",
         "_demand_before",
@@ -231,7 +236,8 @@ class HopController:
         return self._hop
 
     def on_touchdown(
-        self, t_s: float, next_demand_s: float, belt_speed_m_s: float = 0.0
+        self, t_s: float, next_demand_s: float, belt_speed_m_s: float = 0.0,
+        touchdown_speed_m_s: float = math.nan, following_demand_s: float = math.nan,
     ) -> HopDecision:
         """Close the hop that just ended and decide the command for the coming stance.
 
@@ -243,6 +249,10 @@ class HopController:
             Demanded period ``T_d`` of the hop this stance launches, s; finite, ``> 0``.
         belt_speed_m_s : float, optional
             Treadmill speed for the speed offset, m/s.
+        touchdown_speed_m_s : float, optional
+            Downward hip speed at this touchdown, m/s: recorded, not used.
+        following_demand_s : float, optional
+            The demand of the hop after this one: not used (the paper law has no preview).
 
         Returns
         -------
@@ -315,6 +325,8 @@ class HopController:
             ki_v_per_s=g.ki_v_per_s,
             saturated=saturated,
             demand_clipped=False,
+            touchdown_speed_m_s=touchdown_speed_m_s,
+            reachable=not saturated,
         )
         self._hop += 1
         self._t_prev = t_s

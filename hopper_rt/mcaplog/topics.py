@@ -37,7 +37,14 @@ import orjson
 
 from drivers.base import RawSample
 from hopper_rt.mcaplog.errors import LogError
-from hopper_rt.records import CommandRecord, EventRecord, HopRecord, StateRecord, TimingRecord
+from hopper_rt.records import (
+    CommandRecord,
+    EventRecord,
+    HopRecord,
+    ModelRecord,
+    StateRecord,
+    TimingRecord,
+)
 
 STR_BYTES = 240  #: bytes of a ``str`` field in the binary layout (UTF-8, NUL-padded)
 JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
@@ -307,11 +314,12 @@ LOOP = Topic("/loop", LoopStatsRecord, rate="1 Hz")
 LOOP_TICK = Topic("/loop/tick", TimingRecord, internal=True)
 HOP = Topic("/hop", HopRecord, rate="hop")
 EVENTS = Topic("/events", EventRecord, rate="event")
+MODEL = Topic("/controller/model", ModelRecord, rate="hop")
 SIM_TRUTH = Topic("/sim/truth", "drivers.sim.backend:SimTruth", optional=True)
 LINK = Topic("/loop/link", "drivers.serial.health:LinkRecord", rate="1 Hz", optional=True)
 
 TOPICS: tuple[Topic, ...] = (SENSORS_RAW, STATE, COMMAND, LOOP, LOOP_TICK, HOP, EVENTS,
-                             SIM_TRUTH, LINK)
+                             MODEL, SIM_TRUTH, LINK)
 """Every topic of the project; ``/loop/tick`` is internal, ``/sim/truth`` sim only,
 ``/loop/link`` serial only."""
 

@@ -1,0 +1,338 @@
+"""The ``model`` hop law: a per-hop model of the rig, identified online, solved for ``V_c``.
+
+Beyond the paper. The paper's law (:mod:`hopper_rt.control.hop`) corrects the lookup by the
+last period's error; but the state that decides the coming period is the speed at which
+the hip touched down, not the last period (which the leg's extension at lift-off and the
+touchdown detector's latency pollute). This law, once per touchdown ``n``:
+
+1. closes hop ``n - 1``: its measured period ``T`` and the touchdown speed ``s_n`` it ended
+   with update two quadratic models of the rig (:mod:`hopper_rt.control.quadratic`),
+
+   .. math::
+
+       T_{n-1} ≈ \\mathcal{T}(V_{n-1}, s_{n-1}), \\qquad s_n ≈ \\mathcal{S}(V_{n-1}, s_{n-1}),
+
+   by recursive least squares whose forgetting is anchored to the prior, down-weighting
+   wild hops (Huber); a period model that does not rise with ``V_c`` and with ``s`` over the working
+   box is refused: both models go back to the prior, with an event;
+2. solves ``\\mathcal{T}(V, s_n) = T_d`` for ``V`` on the rising branch, within the ``V_c``
+   limits: a demand it cannot reach commands the limit and is flagged;
+3. with ``preview = 1``, when the model says the *next* demand cannot be met from the
+   touchdown speed this hop will end with (:math:`\\mathcal{S}`), chooses this hop's and
+   the next hop's commands together to minimise the two hops' summed squared error under
+   the limits, spending this hop on preparing the speed;
+4. adds the treadmill offset ``offset(v)`` and clamps.
+
+``V`` in the models is the command without the treadmill offset. Speeds ``s`` are the
+estimated *downward* hip speed at the touchdown tick, m/s (positive).
+
+The prior
+    Read from a calibration (``prior_period_coefficients``, ``prior_speed_coefficients``,
+    fitted by ``hopper-rt calibrate``'s transient stage) or, without one, built from the
+    steady-state lookup with two stated physical assumptions (:func:`prior_from_lookup`):
+    the flight is ballistic and symmetric, so a hop of period ``T`` touches down and lifts
+    off at ``g (T - t_c) / 2`` with ``t_c`` the ground contact time (``contact_time_s``);
+    and of a touchdown speed above the steady one for a ``V_c``, the share
+    ``speed_carryover`` comes back at lift-off.
+
+Every operation is plain Python floats in a fixed order, so decisions replay bit for bit.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+
+from hopper_rt.control import quadratic as q
+from hopper_rt.control.lookup import SteadyStateLookup
+from hopper_rt.errors import ModelError
+from hopper_rt.records import EventRecord, HopRecord, ModelRecord
+
+LAW = "model"
+_PREVIEW_GRID = 40  #: coarse grid of this hop's command when preparing the next
+
+
+@dataclass(frozen=True, slots=True)
+class ModelLawParams:
+    """The knobs of :class:`ModelLaw` (``[controller.model]``; docs/controller.md).
+
+    Attributes
+    ----------
+    preview : int
+        0: solve each hop alone; 1: look one hop ahead (prepare infeasible steps).
+    preview_max_miss_s : float
+        The most a prepared hop may be planned to miss its own demand, s.
+    memory_hops : float
+        Hops over which an observation's information fades back to the prior, ``> 1``.
+    period_noise_s : float
+        Standard deviation of a hop's period about the model, s.
+    speed_noise_m_s : float
+        Standard deviation of a touchdown speed about the speed model, m/s.
+    prior_period_sd_s, prior_speed_sd_m_s : float
+        How far each (scaled) prior coefficient may be off, s and m/s.
+    huber_k : float
+        Innovations beyond this many standard deviations are down-weighted.
+    speed_min_m_s, speed_max_m_s : float
+        Touchdown speeds the model works over (its scaling and the monotonicity check).
+    contact_time_s, speed_carryover : float
+        The lookup prior's assumptions (module docstring).
+    prior_period_coefficients, prior_speed_coefficients : tuple of float
+        A calibrated prior in physical units, terms ``1, V, s, V², V s, s²``; empty:
+        build the prior from the lookup.
+    """
+
+    preview: int
+    preview_max_miss_s: float
+    memory_hops: float
+    period_noise_s: float
+    speed_noise_m_s: float
+    prior_period_sd_s: float
+    prior_speed_sd_m_s: float
+    huber_k: float
+    speed_min_m_s: float
+    speed_max_m_s: float
+    contact_time_s: float
+    speed_carryover: float
+    prior_period_coefficients: tuple[float, ...] = ()
+    prior_speed_coefficients: tuple[float, ...] = ()
+
+
+def prior_from_lookup(lookup: SteadyStateLookup, v_min: float, v_max: float,
+                      params: ModelLawParams, g_m_s2: float) -> tuple[tuple[float, ...], ...]:
+    """Physical-unit prior coefficients ``(period, speed)`` built from the lookup.
+
+    The steady period of a command ``V`` is the lookup's inverse ``T_ss(V)``, extended
+    beyond the lookup's commands by the straight line through its two ends (the lookup
+    says nothing there); its steady touchdown speed is ``s_ss = g (T_ss - t_c) / 2``. Off
+    the steady state, a touchdown speed ``s`` lifts off at ``s_lo = s_ss + c (s - s_ss)``
+    (``c = speed_carryover``), so
+
+    .. math:: T(V, s) = T_{ss}(V) + \\frac{2 c}{g} (s - s_{ss}), \\qquad S(V, s) = s_{lo},
+
+    sampled on an 11 × 11 grid of the working box and fitted by the quadratic (which
+    misses the lookup's own steady states by up to about 12 ms on Eq. 20: the inverse of
+    a cubic with a straight extension is not a quadratic).
+    """
+    t_lo, t_hi = lookup.valid_range_s
+    v_lo, v_hi = lookup(t_lo), lookup(t_hi)
+    if not v_hi > v_lo:
+        raise ModelError("model law prior: the lookup must rise over its range")
+    secant = (t_hi - t_lo) / (v_hi - v_lo)
+
+    def steady_period(v: float) -> float:  # the lookup's inverse, by bisection
+        if v <= v_lo:
+            return t_lo + (v - v_lo) * secant
+        if v >= v_hi:
+            return t_hi + (v - v_hi) * secant
+        a, b = t_lo, t_hi
+        for _ in range(60):
+            mid = 0.5 * (a + b)
+            a, b = (mid, b) if lookup(mid) < v else (a, mid)
+        return 0.5 * (a + b)
+
+    c, tc = params.speed_carryover, params.contact_time_s
+    v0, vs, s0, ss = scaling(v_min, v_max, params)
+    points, periods, speeds = [], [], []
+    for i in range(11):
+        for j in range(11):
+            u, z = -1.0 + 0.2 * i, -1.0 + 0.2 * j
+            v, s = v0 + vs * u, s0 + ss * z
+            t_ss = steady_period(v)
+            s_ss = 0.5 * g_m_s2 * (t_ss - tc)
+            s_lo = s_ss + c * (s - s_ss)
+            points.append((u, z))
+            periods.append(tc + 2.0 * s_lo / g_m_s2)
+            speeds.append(s_lo)
+    return (q.to_physical(q.fit(points, periods), v0, vs, s0, ss),
+            q.to_physical(q.fit(points, speeds), v0, vs, s0, ss))
+
+
+def scaling(v_min: float, v_max: float, params: ModelLawParams) -> tuple[float, ...]:
+    """``(V_0, V_s, s_0, s_s)``: the middle and half-width of the command and speed ranges."""
+    return (0.5 * (v_min + v_max), 0.5 * (v_max - v_min),
+            0.5 * (params.speed_min_m_s + params.speed_max_m_s),
+            0.5 * (params.speed_max_m_s - params.speed_min_m_s))
+
+
+class ModelLaw:
+    """The ``model`` hop law (module docstring).
+
+    Parameters
+    ----------
+    lookup : SteadyStateLookup
+        The steady-state lookup (for the prior when none is calibrated, and the envelope).
+    params : ModelLawParams
+        The knobs.
+    v_c_min_v, v_c_max_v : float
+        Limits of the stance command, V.
+    g_m_s2 : float
+        Gravity, m/s² (the lookup prior's ballistic flight).
+    speed_offset : callable, optional
+        ``offset(belt_speed_m_s) -> volts`` added to ``V_c`` (Fig. 16); ``None`` means 0.
+    """
+
+    name = LAW
+
+    def __init__(self, lookup: SteadyStateLookup, params: ModelLawParams, v_c_min_v: float,
+                 v_c_max_v: float, g_m_s2: float,
+                 speed_offset: Callable[[float], float] | None = None) -> None:
+        if not v_c_min_v < v_c_max_v:
+            raise ModelError(f"model law: v_c_min_v = {v_c_min_v!r} must be below "
+                             f"v_c_max_v = {v_c_max_v!r}")
+        self.lookup, self.params = lookup, params
+        self._v_min, self._v_max, self._offset = v_c_min_v, v_c_max_v, speed_offset
+        self._scale = scaling(v_c_min_v, v_c_max_v, params)
+        if params.prior_period_coefficients:
+            phys = (params.prior_period_coefficients, params.prior_speed_coefficients)
+            self.prior_source = "calibration"
+        else:
+            phys = prior_from_lookup(lookup, v_c_min_v, v_c_max_v, params, g_m_s2)
+            self.prior_source = "lookup"
+        period_prior, speed_prior = (q.to_scaled(c, *self._scale) for c in phys)
+        if not q.rising_over_box(period_prior):
+            raise ModelError("model law: the prior's period does not rise with V_c and "
+                             "touchdown speed over the working box")
+        lam = 1.0 - 1.0 / params.memory_hops
+        self.period_model = q.AnchoredEstimator(
+            period_prior, params.prior_period_sd_s, params.period_noise_s, lam,
+            params.huber_k)
+        self.speed_model = q.AnchoredEstimator(
+            speed_prior, params.prior_speed_sd_m_s, params.speed_noise_m_s, lam,
+            params.huber_k)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget every hop; the models go back to the prior."""
+        self.hops = 0
+        self._t_prev = math.nan
+        self._demand = math.nan
+        self._last = None  # (u, z) of the hop in progress
+        self.period_model.reset()
+        self.speed_model.reset()
+        self.model_record: ModelRecord | None = None
+        self.events: tuple[EventRecord, ...] = ()
+
+    def scaled(self, v_c: float, speed_m_s: float) -> tuple[float, float]:
+        """``(u, z)`` of a command (without offset) and a touchdown speed."""
+        v0, vs, s0, ss = self._scale
+        return (v_c - v0) / vs, (speed_m_s - s0) / ss
+
+    def predict_period_s(self, v_c: float, speed_m_s: float) -> float:
+        """The model's period for a command (without offset) at a touchdown speed, s."""
+        return self.period_model.predict(*self.scaled(v_c, speed_m_s))
+
+    def reachable(self, demand_s: float, speed_m_s: float) -> bool:
+        """Whether the model can meet ``demand_s`` in one hop from ``speed_m_s``."""
+        return q.solve_u(self.period_model.theta, self.scaled(0.0, speed_m_s)[1],
+                         demand_s)[1]
+
+    def on_touchdown(self, t_s: float, next_demand_s: float, belt_speed_m_s: float = 0.0,
+                     touchdown_speed_m_s: float = math.nan,
+                     following_demand_s: float = math.nan) -> HopRecord:
+        """Close the hop that just ended, update the models, decide the coming stance.
+
+        Parameters
+        ----------
+        t_s : float
+            Touchdown time, s.
+        next_demand_s : float
+            Demanded period of the hop starting now, s.
+        belt_speed_m_s : float
+            Treadmill speed, m/s.
+        touchdown_speed_m_s : float
+            Estimated downward hip speed at this touchdown, m/s; finite.
+        following_demand_s : float
+            Demand of the hop after this one (NaN: unknown; no preview).
+        """
+        if not (math.isfinite(next_demand_s) and next_demand_s > 0.0):
+            raise ModelError(f"next_demand_s = {next_demand_s!r}: must be finite and > 0")
+        if not math.isfinite(t_s) or t_s <= self._t_prev:
+            raise ModelError(f"touchdown t_s = {t_s!r}: must be finite and after the "
+                             f"previous touchdown {self._t_prev!r}")
+        if not math.isfinite(touchdown_speed_m_s):
+            raise ModelError(f"touchdown_speed_m_s = {touchdown_speed_m_s!r}: must be finite")
+        period = t_s - self._t_prev
+        z = self.scaled(0.0, touchdown_speed_m_s)[1]
+        self.events, self.model_record = (), None
+        if self._last is not None:
+            self._learn(t_s, period, touchdown_speed_m_s)
+
+        theta = self.period_model.theta
+        u, reachable = q.solve_u(theta, z, next_demand_s)
+        u_plain, prepared = u, False
+        if self.params.preview and math.isfinite(following_demand_s):
+            u, prepared = self._prepare(u, z, next_demand_s, following_demand_s)
+        v0, vs = self._scale[0], self._scale[1]
+        offset = 0.0 if self._offset is None else float(self._offset(belt_speed_m_s))
+        ff, p = v0 + vs * u_plain, vs * (u - u_plain)
+        v = ff + p + offset
+        v_c = min(max(v, self._v_min), self._v_max)
+        saturated = (not reachable and not prepared) or v_c != v
+        self._last = ((v_c - offset - v0) / vs, z)
+        demand = self._demand
+        record = HopRecord(
+            hop=self.hops, touchdown_s=t_s, period_s=period, demand_s=demand,
+            error_s=demand - period, next_demand_s=next_demand_s, v_c=v_c, ff_v=ff, p_v=p,
+            i_v=0.0, offset_v=offset, kp_v_per_s=0.0, ki_v_per_s=0.0, saturated=saturated,
+            demand_clipped=False, touchdown_speed_m_s=touchdown_speed_m_s,
+            predicted_period_s=q.evaluate(theta, *self._last), law=LAW,
+            reachable=reachable, prepared=prepared)
+        self.hops += 1
+        self._t_prev = t_s
+        self._demand = next_demand_s
+        return record
+
+    def _learn(self, t_s: float, period: float, speed_m_s: float) -> None:
+        """Update both models with the hop that just ended; refuse a model that no longer
+        rises with ``V_c`` and speed."""
+        u_prev, z_prev = self._last
+        residual = period - self.period_model.predict(u_prev, z_prev)
+        weight = self.period_model.update(u_prev, z_prev, period)
+        self.speed_model.update(u_prev, z_prev, speed_m_s)
+        refused = not q.rising_over_box(self.period_model.theta)
+        if refused:
+            self.period_model.reset()
+            self.speed_model.reset()
+            self.events = (EventRecord(t_s, "warning", (
+                f"hop {self.hops}: model law: the identified period model no longer rises "
+                "with V_c and touchdown speed over the working box; back to the prior")),)
+        self.model_record = ModelRecord(
+            self.hops, t_s, residual, weight, refused,
+            *q.to_physical(self.period_model.theta, *self._scale),
+            *q.to_physical(self.speed_model.theta, *self._scale))
+
+    def _prepare(self, u: float, z: float, demand: float,
+                 following: float) -> tuple[float, bool]:
+        """This hop's ``u`` and whether it was chosen for the next hop.
+
+        The plain solve ``u`` stands when the model says the next demand can be met from
+        the touchdown speed it leads to. Otherwise this hop's ``u₁`` is chosen, with the
+        next hop's ``u₂`` solved from the speed ``u₁`` leads to, to minimise
+        ``e₁² + e₂²`` (both hops' predicted errors) under the limits, among the ``u₁``
+        whose own hop misses by at most ``preview_max_miss_s``: a coarse grid over
+        ``[-1, 1]``, then a finer one around its best point.
+        """
+        tp, sp = self.period_model.theta, self.speed_model.theta
+        if q.solve_u(tp, self.scaled(0.0, q.evaluate(sp, u, z))[1], following)[1]:
+            return u, False
+        max_miss = self.params.preview_max_miss_s
+
+        def cost(u1: float) -> float:
+            e1 = q.evaluate(tp, u1, z) - demand
+            if abs(e1) > max_miss:
+                return math.inf
+            z2 = self.scaled(0.0, q.evaluate(sp, u1, z))[1]
+            e2 = q.evaluate(tp, q.solve_u(tp, z2, following)[0], z2) - following
+            return e1 * e1 + e2 * e2
+
+        best_u, best = u, cost(u)
+        step = 2.0 / _PREVIEW_GRID
+        grid = [-1.0 + step * k for k in range(_PREVIEW_GRID + 1)]
+        centre = min(grid, key=cost)
+        fine = [min(max(centre + 0.05 * step * k, -1.0), 1.0) for k in range(-20, 21)]
+        for u1 in (*grid, *fine):
+            c = cost(u1)
+            if c < best:
+                best_u, best = u1, c
+        return best_u, best_u != u

@@ -1,0 +1,303 @@
+"""The model hop law: its quadratic arithmetic, the anchored estimator, the law on a
+synthetic plant (identification, solving, refusal, the preview), and on the sim."""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import random
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+from scripted import with_law
+
+from hopper_rt.config import load_config
+from hopper_rt.control import quadratic as q
+from hopper_rt.control.model_law import ModelLaw, ModelLawParams, prior_from_lookup
+from hopper_rt.controller import make_hop_controller, make_lookup
+from hopper_rt.errors import ModelError
+
+CFG = load_config()
+G = 9.81
+# A plant in physical units (terms 1, V, s, V², V s, s²): near what the sim's transient
+# stage fits, concave in V as the sim is.
+PERIOD = (0.175, 0.0275, 0.100, -0.00117, 0.00015, 0.0091)
+SPEED = (-0.046, 0.241, 0.582, -0.0102, -0.0243, 0.051)
+finite = st.floats(-5.0, 5.0, allow_nan=False)
+
+
+def phys(c, v, s):
+    return c[0] + c[1] * v + c[2] * s + c[3] * v * v + c[4] * v * s + c[5] * s * s
+
+
+def params(**kw) -> ModelLawParams:
+    m = CFG.controller.model
+    base = {f.name: getattr(m, f.name) for f in dataclasses.fields(ModelLawParams)}
+    return ModelLawParams(**(base | kw))
+
+
+def law(**kw) -> ModelLaw:
+    return ModelLaw(make_lookup(CFG), params(**kw), -1.5, 10.0, G)
+
+
+# --- the quadratic ----------------------------------------------------------------------
+
+
+@given(st.lists(finite, min_size=6, max_size=6), finite, finite)
+def test_scaled_and_physical_coefficients_give_the_same_values(coeffs, u, z):
+    scale = (4.25, 5.75, 1.5, 1.2)
+    theta = q.to_scaled(coeffs, *scale)
+    v, s = scale[0] + scale[1] * u, scale[2] + scale[3] * z
+    assert q.evaluate(theta, u, z) == pytest.approx(phys(coeffs, v, s), rel=1e-9, abs=1e-9)
+    back = q.to_physical(theta, *scale)
+    assert back == pytest.approx(coeffs, rel=1e-9, abs=1e-9)
+
+
+def test_solve_u_takes_the_rising_branch_and_flags_what_it_cannot_reach():
+    theta = q.to_scaled(PERIOD, 4.25, 5.75, 1.5, 1.2)
+    z = 0.2
+    lo, hi = q.evaluate(theta, -1.0, z), q.evaluate(theta, 1.0, z)
+    for target in (lo + 1e-6, 0.5 * (lo + hi), hi - 1e-6):
+        u, ok = q.solve_u(theta, z, target)
+        assert ok and -1.0 <= u <= 1.0 and q.slope_u(theta, u, z) > 0.0
+        assert q.evaluate(theta, u, z) == pytest.approx(target, abs=1e-12)
+    assert q.solve_u(theta, z, hi + 0.01) == (1.0, False)
+    assert q.solve_u(theta, z, lo - 0.01) == (-1.0, False)
+    # A curve that peaks at u = 0.5: beyond the peak, the peak, flagged unreachable.
+    peaked = (0.4, 0.1, 0.0, -0.1, 0.0, 0.0)
+    assert q.solve_u(peaked, 0.0, 0.6) == (0.5, False)
+
+
+def test_a_model_that_falls_anywhere_on_the_box_is_not_rising():
+    theta = q.to_scaled(PERIOD, 4.25, 5.75, 1.5, 1.2)
+    assert q.rising_over_box(theta)
+    bent = list(theta)
+    bent[3] = -0.6 * theta[1]  # dT/du = θ1 + 2 θ3 u < 0 near u = 1
+    assert not q.rising_over_box(bent)
+
+
+def test_the_estimator_learns_a_plant_and_forgets_only_towards_its_prior():
+    truth = (0.45, 0.06, 0.05, -0.01, 0.002, 0.003)
+    prior = (0.47, 0.04, 0.07, 0.0, 0.0, 0.0)
+    est = q.AnchoredEstimator(prior, 0.02, 0.001, 0.9, 3.0)
+    rng = random.Random(2)
+    for _ in range(200):
+        u, z = rng.uniform(-1, 1), rng.uniform(-1, 1)
+        est.update(u, z, q.evaluate(truth, u, z))
+    assert est.theta == pytest.approx(truth, abs=1e-4)  # noise-free: the truth
+    # Then hops at one point only: the prediction there stays right, and the directions
+    # no longer excited relax back to the prior instead of winding up.
+    for _ in range(300):
+        est.update(0.0, 0.0, q.evaluate(truth, 0.0, 0.0))
+    assert est.predict(0.0, 0.0) == pytest.approx(q.evaluate(truth, 0.0, 0.0), abs=1e-5)
+    assert est.theta[1:] == pytest.approx(prior[1:], abs=1e-4)
+
+
+def test_one_wild_hop_is_down_weighted():
+    est = q.AnchoredEstimator((0.45, 0.05, 0.05, 0.0, 0.0, 0.0), 0.02, 0.0025, 0.9, 3.0)
+    for _ in range(50):
+        est.update(0.1, 0.1, 0.46)
+    before = est.predict(0.1, 0.1)
+    weight = est.update(0.1, 0.1, 0.46 + 0.3)  # a 300 ms miss: a mis-detected touchdown
+    assert weight < 0.05
+    assert abs(est.predict(0.1, 0.1) - before) < 0.01  # moved by less than 10 ms
+
+
+# --- the law on a synthetic plant ---------------------------------------------------------
+
+
+def fly(model_law: ModelLaw, demands, plant_period=PERIOD, plant_speed=SPEED, s0=1.8,
+        following=True):
+    """Hop ``model_law`` on a noise-free plant; the records."""
+    t, s, out = 0.0, s0, []
+    for k, d in enumerate(demands):
+        nxt = demands[k + 1] if following and k + 1 < len(demands) else math.nan
+        rec = model_law.on_touchdown(t, d, 0.0, s, nxt)
+        out.append(rec)
+        t += phys(plant_period, rec.v_c, s)
+        s = phys(plant_speed, rec.v_c, s)
+    return out
+
+
+def demands(seed: int, n: int = 60) -> list[float]:
+    rng = random.Random(seed)
+    return [rng.uniform(0.40, 0.55) for _ in range(n // 3) for _ in range(3)]
+
+
+def test_the_law_identifies_the_plant_and_meets_reachable_demands_in_one_hop():
+    # A prior from the lookup (Eq. 20): tens of ms off this plant.
+    m = law(prior_period_coefficients=(), prior_speed_coefficients=(), preview=0)
+    assert m.prior_source == "lookup"
+    recs = fly(m, demands(1))
+    errors = [abs(b.error_s) for a, b in itertools.pairwise(recs)
+              if b.hop >= 30 and a.reachable]
+    assert len(errors) > 20 and max(errors) < 0.002  # identified: within 2 ms
+    for r in recs:
+        assert r.law == "model" and r.i_v == 0.0
+        assert r.v_c == r.ff_v + r.p_v + r.offset_v or r.saturated
+
+
+def test_the_same_touchdowns_give_the_same_decisions_bit_for_bit():
+    a, b = fly(law(), demands(3)), fly(law(), demands(3))
+    assert [dataclasses.astuple(r)[2:] for r in a[1:]] == [
+        dataclasses.astuple(r)[2:] for r in b[1:]]  # every float the same (hop 0 has NaN)
+
+
+def test_a_model_that_stops_rising_is_refused_back_to_the_prior_with_an_event():
+    m = law(huber_k=100.0, memory_hops=1000.0, prior_period_sd_s=0.5)
+    prior = m.period_model.theta
+    t, refused = 0.0, None
+    for k in range(200):
+        rec = m.on_touchdown(t, 0.45, 0.0, 1.8)
+        if m.model_record is not None and m.model_record.refused:
+            refused = (k, m.events)
+            break
+        t += 0.8 - 0.05 * rec.v_c  # a plant whose period falls as V_c rises
+    assert refused is not None, "the falling model was never refused"
+    k, events = refused
+    assert m.period_model.theta == prior
+    assert events and events[0].kind == "warning" and "back to the prior" in events[0].text
+
+
+def test_the_preview_prepares_a_step_one_hop_cannot_reach():
+    seq = [0.40] * 8 + [0.56] * 4  # a step up from short hops: out of one hop's reach
+    plain = fly(law(preview=0), seq)
+    ahead = fly(law(preview=1, preview_max_miss_s=0.05), seq)
+    assert not plain[8].reachable and plain[8].saturated  # at the limit, and missing
+    assert ahead[7].prepared and ahead[7].p_v > 0.0  # the hop before spends on speed
+    assert ahead[8].touchdown_speed_m_s > plain[8].touchdown_speed_m_s
+    step_plain, step_ahead = abs(plain[9].error_s), abs(ahead[9].error_s)
+    both_plain = plain[8].error_s ** 2 + plain[9].error_s ** 2
+    both_ahead = ahead[8].error_s ** 2 + ahead[9].error_s ** 2
+    assert step_ahead < step_plain and both_ahead < both_plain
+    assert abs(ahead[8].error_s) <= 0.05 + 1e-9  # the prepared hop's miss, as allowed
+
+
+def test_bad_inputs_are_one_line_errors():
+    m = law()
+    with pytest.raises(ModelError, match="touchdown_speed_m_s"):
+        m.on_touchdown(0.0, 0.45, 0.0, math.nan)
+    m.on_touchdown(0.0, 0.45, 0.0, 1.8)
+    with pytest.raises(ModelError, match="after the previous touchdown"):
+        m.on_touchdown(0.0, 0.45, 0.0, 1.8)
+    falling = (0.8, -0.05, 0.1, 0.0, 0.0, 0.0)
+    with pytest.raises(ModelError, match="does not rise"):
+        law(prior_period_coefficients=falling, prior_speed_coefficients=SPEED)
+
+
+def test_the_lookup_prior_states_its_assumptions():
+    """The lookup prior: at a steady state of the lookup it gives about the lookup's period
+    (within the quadratic's 12 ms of fit error), and dT/ds there is 2 c / g."""
+    p = params()
+    period, _ = prior_from_lookup(make_lookup(CFG), -1.5, 10.0, p, G)
+    lk = make_lookup(CFG)
+    t = 0.47
+    v, s = lk(t), 0.5 * G * (t - p.contact_time_s)
+    assert phys(period, v, s) == pytest.approx(t, abs=0.013)  # measured: 11.5 ms
+    ds = 1e-3
+    slope = (phys(period, v, s + ds) - phys(period, v, s - ds)) / (2 * ds)
+    assert slope == pytest.approx(2 * p.speed_carryover / G, rel=0.1)
+
+
+# --- the config --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(("body", "message"), [
+    ("speed_min_m_s = 3.0", "speed_max_m_s = 2.7: must be above speed_min_m_s = 3"),
+    ("prior_period_coefficients = [1.0, 2.0]", "must hold 6 numbers"),
+    ("preview = 2", "preview = 2"),
+    ("memory_hops = 0.5", "memory_hops = 0.5"),
+])
+def test_model_knobs_are_validated_on_load(tmp_path, body, message):
+    from hopper_rt.errors import ConfigError
+
+    f = tmp_path / "bad.toml"
+    f.write_text(f"[controller.model]\n{body}\n")
+    with pytest.raises(ConfigError, match=message):
+        load_config(f)
+
+
+def test_the_law_is_chosen_by_config():
+    assert make_hop_controller(with_law(CFG, "paper")).name == "paper"
+    assert make_hop_controller(with_law(CFG, "model")).name == "model"
+    assert CFG.controller.hop.law == "model"  # the default (README, run --help)
+
+
+# --- scoring ------------------------------------------------------------------------------
+
+
+def hop(n, demand, error, *, reachable=True, prepared=False, saturated=False):
+    """A hop record: decided at touchdown ``n`` for ``demand``; closes hop ``n - 1`` with
+    ``error``."""
+    from hopper_rt.records import HopRecord
+
+    return HopRecord(n, 0.5 * n, 0.5, 0.5, error, demand, 4.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0,
+                     saturated, False, reachable=reachable, prepared=prepared)
+
+
+def test_steps_are_scored_by_what_the_law_judged_and_prepared():
+    from hopper_rt.metrics import tracking
+
+    d = [0.45] * 3 + [0.55] * 3 + [0.40] * 3 + [0.50] * 3
+    recs = [hop(0, d[0], math.nan)]
+    # Hop 2 prepares the step at hop 3 (met: 4 ms); the step at hop 6 is out of reach
+    # (missed by 30 ms, then met); the step at hop 9 is feasible and missed twice.
+    hop_errors = [0.0, 0.001, 0.012, 0.004, 0.001, 0.0, 0.030, 0.002, 0.001, 0.015, 0.011]
+    for n in range(1, 12):  # record n closes hop n - 1
+        recs.append(hop(n, d[n], hop_errors[n - 1], prepared=n == 2, reachable=n != 6,
+                        saturated=n == 6))
+    t = tracking(recs, skip=1, step_tolerance_s=0.010)
+    assert (t.steps, t.steps_within_one_hop, t.steps_within_two_hops) == (3, 1, 2)
+    assert (t.steps_infeasible, t.steps_feasible_within_one_hop) == (2, 0)
+    assert (t.steps_prepared, t.steps_prepared_met) == (1, 1)
+    assert (t.saturated_hops, t.prepared_hops) == (1, 1)
+    free = [e for k, e in enumerate(hop_errors) if k >= 1 and k not in (2, 6)]
+    assert t.rms_error_unconstrained_s == pytest.approx(
+        math.sqrt(sum(e * e for e in free) / len(free)))
+
+
+# --- on the sim ---------------------------------------------------------------------------
+
+
+def test_on_the_sim_the_model_law_tracks_random_demands_and_logs_its_model(tmp_path):
+    from hopper_rt.mcaplog import read_messages
+    from hopper_rt.run import RunOptions, execute
+
+    log = tmp_path / "model.mcap"
+    s = execute(CFG, RunOptions(driver="sim", fast=True, hops=60, seed=1,
+                                demand="random:0.38:0.57", log_path=log, print_hops=False))
+    t = s.tracking
+    assert s.exit_code == 0 and s.law == "model"
+    # Measured 1.9 ms (hops neither saturated nor prepared) and 3.0 ms (non-saturated);
+    # the paper law on the same run: 12.3 ms.
+    assert t.rms_error_unconstrained_s < 0.004 and t.rms_error_unsaturated_s < 0.006
+    assert t.steps_prepared > 0 and t.steps_feasible_within_one_hop == t.steps - t.steps_infeasible
+    hops = [m for _, _, m in read_messages(log, ["/hop"])]
+    models = [m for _, _, m in read_messages(log, ["/controller/model"])]
+    assert {h["law"] for h in hops} == {"model"}
+    assert [m["hop"] for m in models] == [h["hop"] for h in hops[1:]]  # one per closed hop
+    assert not any(m["refused"] for m in models)
+    # The prediction logged at each touchdown against the period that hop then had.
+    misses = [abs(b["period_s"] - a["predicted_period_s"])
+              for a, b in itertools.pairwise(hops) if a["hop"] >= 5]
+    assert sorted(misses)[len(misses) // 2] < 0.003  # median
+
+
+def test_replay_with_the_other_law_says_what_it_would_have_commanded(tmp_path):
+    from hopper_rt.run import RunOptions, execute
+    from replay import replay
+
+    log = tmp_path / "m.mcap"
+    execute(CFG, RunOptions(driver="sim", fast=True, hops=15, seed=2, demand="steps:0.45,0.5",
+                            log_path=log, print_hops=False))
+    same = replay(log)
+    assert same.identical  # the model law replays bit for bit
+    paper = tmp_path / "paper.toml"
+    paper.write_text('[controller.hop]\nlaw = "paper"\n')
+    other = replay(log, paper)
+    assert other.changed and other.valve_ticks > 0
+    changed = [h for h in other.hops if h.changed]
+    assert changed and all(h.replayed["kp_v_per_s"] == CFG.controller.hop.kp_v_per_s
+                           for h in changed[:1])
