@@ -270,8 +270,8 @@ def test_on_the_sim_the_model_law_tracks_random_demands_and_logs_its_model(tmp_p
                                 demand="random:0.38:0.57", log_path=log, print_hops=False))
     t = s.tracking
     assert s.exit_code == 0 and s.law == "model"
-    # Measured 1.9 ms (hops neither saturated nor prepared) and 3.0 ms (non-saturated);
-    # the paper law on the same run: 12.3 ms.
+    # Measured 2.2 ms (hops neither saturated nor prepared) and 4.0 ms (non-saturated);
+    # the paper law on the same run: 10.0 ms.
     assert t.rms_error_unconstrained_s < 0.004 and t.rms_error_unsaturated_s < 0.006
     assert t.steps_prepared > 0 and t.steps_feasible_within_one_hop == t.steps - t.steps_infeasible
     hops = [m for _, _, m in read_messages(log, ["/hop"])]

@@ -213,19 +213,9 @@ class ModelLaw:
         self.model_record: ModelRecord | None = None
         self.events: tuple[EventRecord, ...] = ()
 
-    def scaled(self, v_c: float, speed_m_s: float) -> tuple[float, float]:
-        """``(u, z)`` of a command (without offset) and a touchdown speed."""
-        v0, vs, s0, ss = self._scale
-        return (v_c - v0) / vs, (speed_m_s - s0) / ss
-
-    def predict_period_s(self, v_c: float, speed_m_s: float) -> float:
-        """The model's period for a command (without offset) at a touchdown speed, s."""
-        return self.period_model.predict(*self.scaled(v_c, speed_m_s))
-
-    def reachable(self, demand_s: float, speed_m_s: float) -> bool:
-        """Whether the model can meet ``demand_s`` in one hop from ``speed_m_s``."""
-        return q.solve_u(self.period_model.theta, self.scaled(0.0, speed_m_s)[1],
-                         demand_s)[1]
+    def _z(self, speed_m_s: float) -> float:
+        """The scaled coordinate ``z`` of a downward touchdown speed."""
+        return (speed_m_s - self._scale[2]) / self._scale[3]
 
     def on_touchdown(self, t_s: float, next_demand_s: float, belt_speed_m_s: float = 0.0,
                      touchdown_speed_m_s: float = math.nan,
@@ -253,7 +243,7 @@ class ModelLaw:
         if not math.isfinite(touchdown_speed_m_s):
             raise ModelError(f"touchdown_speed_m_s = {touchdown_speed_m_s!r}: must be finite")
         period = t_s - self._t_prev
-        z = self.scaled(0.0, touchdown_speed_m_s)[1]
+        z = self._z(touchdown_speed_m_s)
         self.events, self.model_record = (), None
         if self._last is not None:
             self._learn(t_s, period, touchdown_speed_m_s)
@@ -314,7 +304,7 @@ class ModelLaw:
         ``[-1, 1]``, then a finer one around its best point.
         """
         tp, sp = self.period_model.theta, self.speed_model.theta
-        if q.solve_u(tp, self.scaled(0.0, q.evaluate(sp, u, z))[1], following)[1]:
+        if q.solve_u(tp, self._z(q.evaluate(sp, u, z)), following)[1]:
             return u, False
         max_miss = self.params.preview_max_miss_s
 
@@ -322,7 +312,7 @@ class ModelLaw:
             e1 = q.evaluate(tp, u1, z) - demand
             if abs(e1) > max_miss:
                 return math.inf
-            z2 = self.scaled(0.0, q.evaluate(sp, u1, z))[1]
+            z2 = self._z(q.evaluate(sp, u1, z))
             e2 = q.evaluate(tp, q.solve_u(tp, z2, following)[0], z2) - following
             return e1 * e1 + e2 * e2
 
