@@ -23,6 +23,7 @@ from drivers.base import RawSample, ValveCommand
 from drivers.scaling import Scaling
 from hopper_rt.config.schema import Config
 from hopper_rt.control.hop import HopController, HopGains
+from hopper_rt.control.law import HopLaw
 from hopper_rt.control.leg import LegController
 from hopper_rt.control.lookup import SteadyStateLookup
 from hopper_rt.control.model_law import ModelLaw, ModelLawParams
@@ -75,12 +76,6 @@ def make_lookup(cfg: Config) -> SteadyStateLookup:
     """The feed-forward of ``controller.lookup`` (Eq. 20 or a calibration's fit)."""
     lk = cfg.controller.lookup
     return SteadyStateLookup(lk.coefficients, lk.period_min_s, lk.period_max_s)
-
-
-#: A hop law: ``on_touchdown(t_s, next_demand_s, belt_speed_m_s, touchdown_speed_m_s,
-#: following_demand_s) -> HopRecord``, with ``name``, ``lookup``, ``hops``, and after each
-#: touchdown ``model_record`` (or None) and ``events`` to log.
-HopLaw = HopController | ModelLaw
 
 
 def make_hop_controller(cfg: Config) -> HopLaw:

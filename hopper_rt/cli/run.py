@@ -133,8 +133,12 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
     )
     if not as_json:
         lookup = f"calibration {calibration}" if calibration else "lookup: Eq. 20"
+        law_text = f"{cfg.controller.hop.law} law"
+        if cfg.controller.hop.law == "model" and not calibration:
+            fitted = bool(cfg.controller.model.prior_period_coefficients)
+            law_text += f" (prior: {'the config' if fitted else 'from the lookup'})"
         click.echo(f"hopper-rt run: driver {driver}, {'lockstep' if fast else 'real time'}, "
-                   f"demand {demand or cfg.run.demand}, {cfg.controller.hop.law} law, {lookup}")
+                   f"demand {demand or cfg.run.demand}, {law_text}, {lookup}")
     summary = execute(cfg, opts)
     if as_json:
         click.echo(json.dumps(summary.as_dict(), indent=1))
