@@ -205,7 +205,9 @@ def test_the_lookup_prior_states_its_assumptions():
 
 
 @pytest.mark.parametrize(("body", "message"), [
-    ("speed_min_m_s = 3.0", "speed_max_m_s = 2.7: must be above speed_min_m_s = 3"),
+    ("speed_min_m_s = 3.0", "speed_max_m_s = 2.7: must be at least 0.1 m/s above "
+                            "speed_min_m_s = 3"),
+    ("prior_period_coefficients = [0.8, 'a', 0, 0, 0, 0]", "must be a list of numbers"),
     ("prior_period_coefficients = [1.0, 2.0]", "must hold 6 numbers"),
     ("preview = 2", "preview = 2"),
     ("memory_hops = 0.5", "memory_hops = 0.5"),

@@ -49,7 +49,8 @@ class Check:
             return "one of " + ", ".join(repr(c) for c in self.choices)
         noun = {"float": "a number", "int": "a whole number"}.get(self.kind)
         if noun is None:
-            noun = f"a list of at least {self.min_items} numbers, each"
+            noun = (f"a list of at least {self.min_items} numbers, each" if self.min_items
+                    else "a list of numbers")
         bounds = [
             f"{op} {value:g}"
             for op, value in ((">", self.gt), (">=", self.ge), ("<", self.lt), ("<=", self.le))

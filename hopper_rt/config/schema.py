@@ -455,8 +455,9 @@ class ModelConfig:
         unit="m/s/V^i/(m/s)^j", min_items=0)
 
     def problems(self) -> Iterator[tuple[str, str]]:
-        if not self.speed_min_m_s < self.speed_max_m_s:
-            yield "speed_max_m_s", f"must be above speed_min_m_s = {self.speed_min_m_s:g}"
+        if not self.speed_max_m_s - self.speed_min_m_s >= 0.1:
+            yield "speed_max_m_s", (f"must be at least 0.1 m/s above speed_min_m_s = "
+                                    f"{self.speed_min_m_s:g}")
         for name in ("prior_period_coefficients", "prior_speed_coefficients"):
             if len(getattr(self, name)) not in (0, 6):
                 yield name, "must hold 6 numbers (1, V, s, V^2, V s, s^2) or none"

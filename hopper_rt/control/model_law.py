@@ -191,8 +191,12 @@ class ModelLaw:
             self.prior_source = "lookup"
         period_prior, speed_prior = (q.to_scaled(c, *self._scale) for c in phys)
         if not q.rising_over_box(period_prior):
-            raise ModelError("model law: the prior's period does not rise with V_c and "
-                             "touchdown speed over the working box")
+            what = ("controller.model.prior_period_coefficients" if params.prior_period_coefficients
+                    else "the model law's prior, built from controller.lookup")
+            raise ModelError(
+                f"{what}: the period does not rise with V_c and touchdown speed over "
+                f"V_c {v_c_min_v:g}..{v_c_max_v:g} V, speed {params.speed_min_m_s:g}.."
+                f"{params.speed_max_m_s:g} m/s; the model law needs a prior that does")
         lam = 1.0 - 1.0 / params.memory_hops
         self.period_model = q.AnchoredEstimator(
             period_prior, params.prior_period_sd_s, params.period_noise_s, lam,
@@ -278,15 +282,20 @@ class ModelLaw:
         rises with ``V_c`` and speed."""
         u_prev, z_prev = self._last
         residual = period - self.period_model.predict(u_prev, z_prev)
-        weight = self.period_model.update(u_prev, z_prev, period)
-        self.speed_model.update(u_prev, z_prev, speed_m_s)
-        refused = not q.rising_over_box(self.period_model.theta)
+        try:
+            weight = self.period_model.update(u_prev, z_prev, period)
+            self.speed_model.update(u_prev, z_prev, speed_m_s)
+            why = None if q.rising_over_box(self.period_model.theta) else (
+                "the identified period model no longer rises with V_c and touchdown speed "
+                "over the working box")
+        except ValueError:  # a hop so far off the box that the information is singular
+            weight, why = 0.0, "the hop left the models' information singular"
+        refused = why is not None
         if refused:
             self.period_model.reset()
             self.speed_model.reset()
             self.events = (EventRecord(t_s, "warning", (
-                f"hop {self.hops}: model law: the identified period model no longer rises "
-                "with V_c and touchdown speed over the working box; back to the prior")),)
+                f"hop {self.hops}: model law: {why}; back to the prior")),)
         self.model_record = ModelRecord(
             self.hops, t_s, residual, weight, refused,
             *q.to_physical(self.period_model.theta, *self._scale),
