@@ -122,6 +122,7 @@ class HopperController:
         self.safety = Safety(cfg.safety, cfg.rig.scaling.dac.range_v)
         self.freeze_watch = FreezeWatch(cfg.safety)
         self._applied = (0.0, 0.0)  # valve volts in effect since the last sample
+        self._last_t_s = -math.inf  # the last sample's board time
         self.estimator = StateEstimator(cfg.rig, cfg.estimator, dt,
                                         cfg.rig.scaling.accel.g_m_s2)
         p = cfg.controller.phase
@@ -150,6 +151,10 @@ class HopperController:
     def step(self, raw: RawSample) -> TickOutput:
         """One tick (see the module docstring)."""
         s = self.scaling.scale(raw)
+        if s.t_s < self._last_t_s:  # every time-based rule below assumes time goes on
+            return self._safe(f"sensor clock went backwards: {s.t_s:.6f} s after "
+                              f"{self._last_t_s:.6f} s", None)
+        self._last_t_s = s.t_s
         fault = (self.safety.check_sample(s)
                  or self.freeze_watch.check(raw, *self._applied))
         if fault is not None:

@@ -276,3 +276,13 @@ def test_a_changed_stream_changes_the_commands(recorded):
     nudged[1000] = dataclasses.replace(nudged[1000], hip_counts=nudged[1000].hip_counts + 1)
     b = _trace(feed(HopperController(CFG, demand), nudged))
     assert a[:1000] == b[:1000] and a != b
+
+
+def test_a_sensor_clock_that_goes_backwards_is_a_fault():
+    """Every time-based rule (flight lockout, stance timeout, frozen sensors, the hop
+    periods) assumes time goes on: a sample from before the last one ends the run safe."""
+    controller = HopperController(CFG, constant(0.45))
+    outs = feed(controller, [raw(k, 0.0) for k in range(10)] + [raw(5, 0.0)])
+    assert all(o.fault is None for o in outs[:10])
+    assert outs[10].fault.startswith("sensor clock went backwards: 0.005000 s after 0.009000")
+    assert outs[10].command == SAFE

@@ -85,9 +85,9 @@ class LoopBoard:
 
     def sample(self, *, echo: int, status: int = Status.ARMED, dt_us: int = 1000,
                seq: int | None = None) -> bytes:
-        self.board_us += dt_us
-        return self.send(Sample(self.board_us, echo, 1000, -2000, 32768, 2048, status),
-                         seq=seq)
+        self.board_us += dt_us  # the board's u32 clock wraps
+        return self.send(Sample(self.board_us & 0xFFFFFFFF, echo, 1000, -2000, 32768, 2048,
+                                status), seq=seq)
 
     def last_command_seq(self) -> int:
         return [f for f in self.frames if f.type == MsgType.COMMAND][-1].seq
@@ -99,6 +99,10 @@ def board(monkeypatch):
 
 
 def _active(**overrides) -> SerialBackend:
+    """An active backend on ``loop://``. The stale-sample rule compares wall-clock ages
+    with 4 ms, which a busy machine's scheduler can exceed between any two lines of a
+    test: it is off unless a test asks for it (the one that tests it does)."""
+    overrides.setdefault("stale_age_s", 0.0)
     backend = SerialBackend(CONFIG, port="loop://", **overrides)
     backend.configure()
     backend.activate()
@@ -187,7 +191,7 @@ def test_a_sequence_gap_counts_its_lost_frames(board):
 
 
 def test_a_stale_sample_is_a_fault(board):
-    backend = _active()
+    backend = _active(stale_age_s=LINK.stale_age_s)
     for _ in range(20):  # the best latency: immediate
         backend.read()
         backend.write(ValveCommand.safe())
@@ -332,3 +336,30 @@ def test_the_rtt_histogram_percentiles():
     assert hist.max_us == 1000.0 and len(hist) == 1000
     hist.add(5e6)  # beyond the last bin: counted, and the maximum
     assert hist.max_us == 5e6 and hist.percentile(1.0) == 5e6
+
+
+def test_the_board_clock_is_extended_past_its_32_bit_wrap(board):
+    """71.6 min into a run the board's u32 microseconds wrap: the samples' time goes on
+    (64 bits), so the phase timing and the freeze checks keep working."""
+    board.board_us = (1 << 32) - 3000
+    backend = _active()
+    times = [backend.read().board_time_us]
+    for _ in range(6):
+        backend.write(ValveCommand(0.0, 0.0, armed=True))
+        times.append(backend.read().board_time_us)
+    assert times == [(1 << 32) - 2000 + 1000 * k for k in range(7)]  # past 2**32
+    assert times[-1] > 1 << 32
+    backend.close()
+
+
+def test_a_board_clock_that_goes_backwards_is_a_fault(board):
+    board.board_us = 100_000
+    backend = _active()
+    backend.read()
+    board.auto = False
+    backend.write(ValveCommand(0.0, 0.0, armed=True))
+    board.board_us -= 5000  # 4 ms before the last sample: not a wrap
+    board.sample(echo=board.last_command_seq())
+    with pytest.raises(LinkFault, match="clock went backwards"):
+        backend.read()
+    backend.close()

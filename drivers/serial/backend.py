@@ -43,7 +43,7 @@ import serial
 from drivers.base import Backend, RawSample, ValveCommand
 from drivers.errors import DriverError
 from drivers.scaling import Scaling
-from drivers.serial.health import LinkMonitor, LinkRecord
+from drivers.serial.health import BoardClock, LinkMonitor, LinkRecord
 from drivers.serial.protocol import (
     BOARD_TO_HOST,
     PROTOCOL_VERSION,
@@ -104,6 +104,7 @@ class SerialBackend(Backend):
         self._fd: int | None = None
         self._decoder = FrameDecoder(BOARD_TO_HOST)
         self._monitor = LinkMonitor(link)
+        self._clock = BoardClock()  # the board's u32 microseconds, extended to 64 bits
         self._pending: list[tuple[Frame, float]] = []  # frames and their arrival, s
         self._seq = 0
         self._last_sample_seq: int | None = None
@@ -303,9 +304,14 @@ class SerialBackend(Backend):
         if sample.status & Status.CMD_STALE:
             self._stats["cmd_stale"] += 1
         self._stats["samples"] += 1
-        fault = self._monitor.sample(sample.board_time_us, sample.cmd_seq_echo, sample.status,
+        board_us = self._clock.extend(sample.board_time_us)
+        if board_us is None:
+            raise LinkFault(f"serial link: the board's clock went backwards (to "
+                            f"{sample.board_time_us} us): it restarted or its counter is "
+                            "corrupt")
+        fault = self._monitor.sample(board_us, sample.cmd_seq_echo, sample.status,
                                      arrival, time.monotonic())
-        raw = sample.to_raw(seq)
+        raw = sample.to_raw(seq, board_us)
         if fault is not None:
             self._latest = raw  # the log's last word is this sample's time
             raise LinkFault(fault)

@@ -33,6 +33,31 @@ _BLOCKS = 8  # ... and blocks kept: the offset is the best of the last ~2 s at 1
 _WRAP_US = 1 << 32
 
 
+class BoardClock:
+    """The board's 32-bit microsecond clock (it wraps every 71.6 min) extended to 64 bits.
+
+    A time stamp below the last by more than half the range is the wrap; below it by less
+    is the clock going backwards, which no healthy board does (a reset, a corrupted
+    counter): :meth:`extend` then returns None, for the caller to fault on.
+    """
+
+    __slots__ = ("_last", "_wraps")
+
+    def __init__(self) -> None:
+        self._last: int | None = None
+        self._wraps = 0
+
+    def extend(self, board_time_us: int) -> int | None:
+        """The 64-bit time of a 32-bit stamp, or None if the clock went backwards."""
+        last = self._last
+        if last is not None and board_time_us < last:
+            if last - board_time_us <= _WRAP_US >> 1:
+                return None
+            self._wraps += 1
+        self._last = board_time_us
+        return board_time_us + self._wraps * _WRAP_US
+
+
 @dataclass(frozen=True, slots=True)
 class LinkRecord:
     """Serial link counters and latencies (``/loop/link``, about once a second).
@@ -100,8 +125,6 @@ class LinkMonitor:
         self._block_min = float("inf")
         self._blocks_min = float("inf")  # of the completed blocks
         self._block_n = 0
-        self._wraps = 0
-        self._last_board_us: int | None = None
         self._sent: dict[int, float] = {}  # COMMAND seq -> send time, s
         self._last_cmd_seq: int | None = None
         self._unechoed = 0
@@ -136,8 +159,10 @@ class LinkMonitor:
 
     def sample(self, board_time_us: int, cmd_seq_echo: int, status: int, arrival_s: float,
                now_s: float) -> str | None:
-        """The SAMPLE the controller gets now: its age, its echo, its status."""
-        board_s = self._unwrap(board_time_us) * 1e-6
+        """The SAMPLE the controller gets now: its age, its echo, its status.
+        ``board_time_us`` is the board's clock extended past its 32-bit wrap
+        (:class:`BoardClock`)."""
+        board_s = board_time_us * 1e-6
         self._offset_update(arrival_s - board_s)
         age = now_s - board_s - self._offset()
         if age > self._age_max_s:
@@ -156,12 +181,6 @@ class LinkMonitor:
         return None
 
     # helpers ----------------------------------------------------------------------------
-    def _unwrap(self, board_time_us: int) -> int:
-        last = self._last_board_us
-        if last is not None and board_time_us < last - (_WRAP_US >> 1):
-            self._wraps += 1
-        self._last_board_us = board_time_us
-        return board_time_us + self._wraps * _WRAP_US
 
     def _offset_update(self, offset_s: float) -> None:
         if offset_s < self._block_min:

@@ -467,10 +467,11 @@ class Sample(_Message):
             self.status,
         )
 
-    def to_raw(self, seq: int) -> RawSample:
-        """The :class:`RawSample` of this SAMPLE; ``seq`` is the frame's sequence number."""
+    def to_raw(self, seq: int, board_time_us: int | None = None) -> RawSample:
+        """The :class:`RawSample` of this SAMPLE; ``seq`` is the frame's sequence number,
+        ``board_time_us`` the board time extended past its 32-bit wrap (default: as sent)."""
         return RawSample(
-            self.board_time_us,
+            self.board_time_us if board_time_us is None else board_time_us,
             seq,
             self.hip_counts,
             self.knee_counts,
