@@ -113,3 +113,11 @@ def test_bench_rejects_unknown_name(runner):
 
     known = ", ".join(f"'{name}'" for name in sorted(REGISTRY))
     assert f"Invalid value for 'NAME': 'nope' is not one of {known}." in result.output
+
+
+@pytest.mark.parametrize("speed", ["nan", "inf", "50", "-3.5"])
+def test_a_belt_speed_that_is_not_finite_or_beyond_the_rig_is_refused(runner, speed):
+    """It feeds the hip's stance feed-forward at 3 V per m/s: bounded as --at HOP:belt= is."""
+    result = runner.invoke(cli, ["run", "--fast", "--hops", "2", "--treadmill-speed", speed])
+    assert result.exit_code == 2
+    assert "the belt speed must be a finite number within +/-3 m/s" in result.output

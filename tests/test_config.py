@@ -107,3 +107,33 @@ def test_config_is_frozen():
     cfg = load_config()
     with pytest.raises(AttributeError):
         cfg.paper.seed = 3  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(("key", "value", "allowed"), [
+    # Values that switched a safety check off, or hung the run, now refused on load.
+    ("safety.hip_soft_max_rad", 1e308, "<= 3.2"),
+    ("safety.sensor_margin_rad", 1e308, "<= 1"),
+    ("safety.beam_max_rad", 1e308, "<= 0.3"),
+    ("safety.accel_limit_m_s2", 1e308, "<= 157"),
+    ("safety.foot_depth_limit_m", 1e308, "<= 0.5"),
+    ("safety.foot_height_limit_m", 1e308, "<= 1.5"),
+    ("safety.analog_freeze_s", 1e308, "<= 1"),
+    ("serial.bad_frame_limit", 2**62, "<= 1000"),
+    ("serial.cmd_loss_limit", 2**62, "<= 1000"),
+    ("loop.overrun_burst", 2**62, "<= 10000"),
+    ("loop.rate_hz", 1e-308, ">= 100"),
+    ("sim.physics_dt_s", 1e-308, ">= 1e-05"),
+    ("sim.physics_dt_s", 0.002, "<= 0.001"),
+    ("sim.belt_speed_m_s", 50.0, "<= 3"),
+    ("estimator.accel_noise_m_s2", 1e308, "<= 100"),
+    ("controller.flight.zvd_freq_hz", 1e-308, ">= 0.5"),
+    ("run.duration_s", 1e308, "<= 86400"),
+])
+def test_limits_that_would_switch_safety_off_are_refused(tmp_path, key, value, allowed):
+    table, name = key.rsplit(".", 1)
+    f = tmp_path / "over.toml"
+    f.write_text(f"[{table}]\n{name} = {value!r}\n")
+    with pytest.raises(ConfigError) as err:
+        load_config(f)
+    message = str(err.value)
+    assert message.startswith(f"{f}: {key} = ") and allowed in message

@@ -397,7 +397,7 @@ def test_sigkill_loses_under_half_a_second_and_the_log_recovers(tmp_path):
     # can end a real-time run as a fault before the kill (measured: up to 12 overruns in
     # a second, 83 ms late at worst, against the default limit of 20).
     override = tmp_path / "burst.toml"
-    override.write_text("[loop]\noverrun_burst = 100000\n")
+    override.write_text("[loop]\noverrun_burst = 1000\n")  # every tick of a second
     proc = subprocess.Popen([hopper_rt_exe(), "run", "--driver", "sim", "--duration", "20",
                              "--log", str(cut), "--config", str(override)], cwd=tmp_path,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,

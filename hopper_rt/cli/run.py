@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -20,6 +21,17 @@ def _events(ctx, param, values):
         return tuple(parse_event(v) for v in values)
     except Exception as err:
         raise click.BadParameter(str(err)) from None
+
+
+#: Belt speeds the rig's treadmill and the hip's feed-forward are made for (as --at belt=).
+MAX_BELT_M_S = 3.0
+
+
+def _belt(ctx, param, value):
+    if value is not None and not (math.isfinite(value) and abs(value) <= MAX_BELT_M_S):
+        raise click.BadParameter(f"{value!r} m/s: the belt speed must be a finite number "
+                                 f"within +/-{MAX_BELT_M_S:g} m/s")
+    return value
 
 
 def _summary_line(s) -> str:
@@ -69,6 +81,7 @@ def _link_line(link: dict) -> str:
 @click.option("--ground", type=click.Choice(["hard", "soft"]), default=None,
               help="Ground at the start (sim).")
 @click.option("--treadmill-speed", "treadmill", type=float, default=None, metavar="M_S",
+              callback=_belt,
               help="Belt speed, m/s (sim: the belt moves; rig: the speed offset's input).")
 @click.option("--at", "events", multiple=True, callback=_events, metavar="HOP:KEY=VALUE",
               help="Scenario event for hop HOP (sim), applied in the flight before it: "

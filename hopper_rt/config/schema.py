@@ -320,10 +320,12 @@ class SimNoiseConfig:
 class SimConfig:
     """The simulated rig: physics, hydraulics, ground, belt and sensor noise."""
 
-    physics_dt_s: float = number("MuJoCo time step", unit="s", gt=0, le=0.01)
+    physics_dt_s: float = number("MuJoCo time step (the model is unstable from 2 ms on)",
+                                  unit="s", ge=1e-5, le=0.001)
     seed: int = integer("seed of the sensor noise", ge=0)
     drop_height_m: float = number("foot clearance at the start", unit="m", ge=0)
-    belt_speed_m_s: float = number("treadmill belt speed at the start", unit="m/s")
+    belt_speed_m_s: float = number("treadmill belt speed at the start", unit="m/s", ge=-3,
+                                   le=3)
     hydraulics: HydraulicsConfig
     ground: SimGroundConfig
     noise: SimNoiseConfig
@@ -333,11 +335,12 @@ class SimConfig:
 class LoopConfig:
     """The control loop."""
 
-    rate_hz: float = number("control rate", unit="Hz", gt=0, le=20000)
-    spin_s: float = number("busy-wait this long before each deadline", unit="s", ge=0)
+    rate_hz: float = number("control rate", unit="Hz", ge=100, le=20000)
+    spin_s: float = number("busy-wait this long before each deadline", unit="s", ge=0,
+                           le=0.01)
     overrun_burst: int = integer("this many overruns within overrun_window_s is a fault",
-                                 ge=1)
-    overrun_window_s: float = number("window of the overrun burst", unit="s", gt=0)
+                                 ge=1, le=10000)
+    overrun_window_s: float = number("window of the overrun burst", unit="s", gt=0, le=60)
     realtime_priority: int = integer("SCHED_FIFO priority in real-time mode (0: none)",
                                      ge=0, le=99)
     cpu: int = integer("CPU to pin the loop to in real-time mode (-1: none)", ge=-1)
@@ -353,10 +356,11 @@ class EstimatorConfig:
     """State estimation (``hopper_rt/estimator.py``)."""
 
     accel_noise_m_s2: float = number("accelerometer noise the height filter assumes",
-                                     unit="m/s^2", gt=0)
+                                     unit="m/s^2", ge=1e-4, le=100)
     height_noise_m: float = number("string-pot height noise the filter assumes", unit="m",
-                                   gt=0)
-    joint_rate_cutoff_hz: float = number("joint-rate low-pass cutoff", unit="Hz", gt=0)
+                                   ge=1e-7, le=0.1)
+    joint_rate_cutoff_hz: float = number("joint-rate low-pass cutoff", unit="Hz", ge=0.1,
+                                         le=1000)
 
 
 @dataclass(frozen=True)
@@ -376,7 +380,8 @@ class FlightConfig:
     hip_kp_v_per_rad: float = number("hip P gain", unit="V/rad", gt=0)
     knee_kp_v_per_rad: float = number("knee P gain", unit="V/rad", gt=0)
     zvd: bool = flag("shape the hip reference with a ZVD shaper (closed-loop signal shaping)")
-    zvd_freq_hz: float = number("hip closed-loop mode the shaper cancels", unit="Hz", gt=0)
+    zvd_freq_hz: float = number("hip closed-loop mode the shaper cancels", unit="Hz",
+                                ge=0.5, le=100)
     zvd_zeta: float = number("damping ratio of that mode", ge=0, lt=1)
 
 
@@ -499,30 +504,35 @@ class SafetyConfig:
     """Clamps and fault limits. Soft stroke limits are stated at the joints: a command
     that would drive a joint further past its limit is zeroed."""
 
-    hip_soft_min_rad: float = number("hip soft stroke limit, low", unit="rad")
-    hip_soft_max_rad: float = number("hip soft stroke limit, high", unit="rad")
-    knee_soft_min_rad: float = number("knee soft stroke limit, low", unit="rad")
-    knee_soft_max_rad: float = number("knee soft stroke limit, high", unit="rad")
+    # Bounds: a joint turns less than half a turn either way; the string pot reads
+    # +/-0.30 rad at its ADC ends; the accelerometer's range is +/-16 g.
+    hip_soft_min_rad: float = number("hip soft stroke limit, low", unit="rad", ge=-3.2, le=3.2)
+    hip_soft_max_rad: float = number("hip soft stroke limit, high", unit="rad", ge=-3.2,
+                                     le=3.2)
+    knee_soft_min_rad: float = number("knee soft stroke limit, low", unit="rad", ge=-3.2,
+                                      le=3.2)
+    knee_soft_max_rad: float = number("knee soft stroke limit, high", unit="rad", ge=-3.2,
+                                      le=3.2)
     sensor_margin_rad: float = number("a joint this far past its soft limit is a sensor fault",
-                                      unit="rad", gt=0)
-    beam_min_rad: float = number("lowest plausible beam angle", unit="rad")
-    beam_max_rad: float = number("highest plausible beam angle", unit="rad")
+                                      unit="rad", gt=0, le=1.0)
+    beam_min_rad: float = number("lowest plausible beam angle", unit="rad", ge=-0.3, le=0.3)
+    beam_max_rad: float = number("highest plausible beam angle", unit="rad", ge=-0.3, le=0.3)
     accel_limit_m_s2: float = number("an accelerometer reading beyond this is a fault",
-                                     unit="m/s^2", gt=0)
+                                     unit="m/s^2", gt=0, le=157)
     foot_depth_limit_m: float = number(
         "encoders and string pot disagree when the foot is this far below the ground",
-        unit="m", gt=0)
+        unit="m", gt=0, le=0.5)
     foot_height_limit_m: float = number(
         "encoders and string pot disagree when the foot is this far above the ground",
-        unit="m", gt=0)
+        unit="m", gt=0, le=1.5)
     analog_freeze_s: float = number(
         "string pot or accelerometer code unchanged this long: frozen (0: no check)",
-        unit="s", ge=0)
+        unit="s", ge=0, le=1)
     encoder_freeze_s: float = number(
         "encoder count unchanged this long while its valve is driven: frozen (0: no check)",
-        unit="s", ge=0)
+        unit="s", ge=0, le=1)
     encoder_freeze_min_v: float = number("valve command that must move its joint", unit="V",
-                                         gt=0)
+                                         gt=0, le=10)
 
     def problems(self) -> Iterator[tuple[str, str]]:
         for joint in ("hip", "knee"):
@@ -545,9 +555,11 @@ class SerialConfig:
     stale_age_s: float = number("a SAMPLE older than this when used is stale (0: no check)",
                                 unit="s", ge=0, le=1)
     bad_frame_limit: int = integer("bad frames within bad_frame_window_s that are a fault",
-                                   ge=1)
-    bad_frame_window_s: float = number("window of the bad-frame count", unit="s", gt=0)
-    cmd_loss_limit: int = integer("COMMANDs in a row the board did not echo: a fault", ge=2)
+                                   ge=1, le=1000)
+    bad_frame_window_s: float = number("window of the bad-frame count", unit="s", gt=0,
+                                       le=10)
+    cmd_loss_limit: int = integer("COMMANDs in a row the board did not echo: a fault", ge=2,
+                                  le=1000)
     watchdog_timeout_s: float = number("the board's watchdog: no valid COMMAND this long",
                                        unit="s", ge=0.002, le=1.0)
 
@@ -561,7 +573,7 @@ class RunConfig:
     """``hopper-rt run``'s defaults."""
 
     duration_s: float = number("run length when neither --hops nor --duration is given",
-                               unit="s", gt=0)
+                               unit="s", gt=0, le=86400)
     demand: str = text("demand: PERIOD, steps:P1,P2,..., random:LO:HI or a CSV file")
     step_hops: int = integer("hops each value of a steps: demand is held", ge=1)
     random_hold_hops: int = integer("hops each random demand is held", ge=1)
