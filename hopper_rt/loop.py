@@ -43,6 +43,9 @@ from hopper_rt.config.schema import LoopConfig
 from hopper_rt.controller import HopperController, TickOutput
 from hopper_rt.records import CommandRecord, EventRecord, HopRecord, TimingRecord
 
+#: How often the loop asks the log writer whether it is alive and taking records, s.
+HEALTH_PERIOD_S = 0.02
+
 #: Signals that stop a run: name -> exit status the command returns (128 + number).
 STOP_SIGNALS = {signal.SIGINT: 130, signal.SIGTERM: 143}
 
@@ -88,10 +91,19 @@ class LoopResult:
 
 
 class Sink:
-    """Where a tick's records go: the MCAP writer, or nothing. ``log(topic, t_ns, rec)``."""
+    """Where a tick's records go: the MCAP writer, or nothing. ``log(topic, t_ns, rec)``;
+    ``dropped`` (records lost so far), ``fault_on_drop`` (whether a loss is a fault) and
+    ``health()`` (None, or why the record can no longer be kept) let the loop treat the
+    record as part of the safety chain."""
+
+    dropped = 0
+    fault_on_drop = False
 
     def log(self, topic: str, log_time_ns: int, record) -> None:  # pragma: no cover
         pass
+
+    def health(self) -> str | None:
+        return None
 
 
 def saved_scheduling() -> Callable[[], None]:
@@ -180,6 +192,7 @@ class ControlLoop:
         # The backend's link statistics (serial), logged on /loop/link once a second.
         self._link_record = getattr(backend, "link_record", None)
         self._link_every = max(1, round(cfg.rate_hz))
+        self._health_every = max(1, round(cfg.rate_hz * HEALTH_PERIOD_S))
 
     def run(self, max_ticks: int | None = None, max_hops: int | None = None,
             warn: Callable[[str], None] | None = None) -> LoopResult:
@@ -222,6 +235,7 @@ class ControlLoop:
         bursts: deque[int] = deque()
         window_ns = round(self.cfg.overrun_window_s * 1e9)
         last_overrun_log = -(10**18)
+        dropped = sink.dropped  # records lost before this call (a resumed calibration run)
         deadline = clock() + period
         while True:
             if self._stop_signal is not None:
@@ -295,12 +309,28 @@ class ControlLoop:
                                                       result.overruns))
             if result.ticks % self._link_every == 0:
                 self._log_link()
+            problem = self._record_problem(result.ticks, dropped)
+            if problem is not None:  # the leg must not move while its record is lost
+                self._fault(result, problem, t_ns)
+                return
             if (max_ticks is not None and result.ticks >= max_ticks) or (
                     max_hops is not None and result.hops > max_hops):
                 return
             deadline += period
             if overran:
                 deadline = max(deadline, clock() + period)
+
+    def _record_problem(self, ticks: int, dropped_before: int) -> str | None:
+        """Why the run's record is being lost, or None: records dropped from a full ring
+        (when that is a fault), or, every ``HEALTH_PERIOD_S``, a writer that died or
+        stalled."""
+        sink = self.sink
+        if sink.fault_on_drop and sink.dropped != dropped_before:
+            return (f"log ring overflowed: {sink.dropped - dropped_before} records dropped "
+                    "(the writer cannot keep up; [log] on_overflow = \"drop\" allows it)")
+        if ticks % self._health_every == 0:
+            return sink.health()
+        return None
 
     def _fault(self, result: LoopResult, reason: str, t_ns: int | None) -> None:
         """Safe state now, then record why (a failing log never hides the fault)."""

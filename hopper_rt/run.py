@@ -24,7 +24,7 @@ from hopper_rt.config.schema import Config
 from hopper_rt.controller import HopperController, TickOutput
 from hopper_rt.demand import DemandError, ScenarioEvent, parse_demand
 from hopper_rt.loop import STOP_SIGNALS, ControlLoop, LoopResult
-from hopper_rt.mcaplog import LogWriter, run_topics
+from hopper_rt.mcaplog import LogError, LogStats, LogWriter, run_topics
 from hopper_rt.metrics import TrackingStats, tracking
 from hopper_rt.records import FLIGHT, EventRecord
 
@@ -196,7 +196,9 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     writer = LogWriter(path, _metadata(cfg, opts, seed, spec),
                        run_topics(sim=opts.driver == "sim", link=opts.driver == "serial"),
                        chunk_size=cfg.log.chunk_size_bytes,
-                       flush_interval_s=cfg.log.flush_interval_s, print_hops=opts.print_hops)
+                       flush_interval_s=cfg.log.flush_interval_s, print_hops=opts.print_hops,
+                       wait_when_full=opts.fast, stall_s=cfg.log.writer_stall_s,
+                       fault_on_drop=cfg.log.on_overflow == "fault")
     writer.start()
     try:
         backend.__enter__()  # configure and activate (it closes itself if that fails)
@@ -228,7 +230,9 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                 "the board did not confirm the safe state: its watchdog nulls and "
                 "disarms the valves")))
     finally:
-        stats = writer.close()
+        stats, log_fault = _close_log(writer)
+    if log_fault is not None:  # the summary still comes: the fault is the log's
+        result.fault = result.fault or log_fault
     exit_code = 0
     if result.signal is not None:
         exit_code = STOP_SIGNALS[result.signal]
@@ -247,6 +251,17 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         warnings=result.warnings, timing_us=timing, loop=result, link=link,
         law=cfg.controller.hop.law,
     )
+
+
+def _close_log(writer: LogWriter) -> tuple[LogStats, str | None]:
+    """Finish the log; its stats and, if the writer failed, why (a one-line fault that
+    must not replace the run's summary). A writer found dead or stalled is not waited
+    for long: what it wrote is kept for `hopper-rt log recover`."""
+    stalled = writer.health() is not None
+    try:
+        return writer.close(timeout_s=2.0 if stalled else 10.0), None
+    except LogError as err:
+        return writer.stats or LogStats(str(writer.path), ended="error"), str(err)
 
 
 def _close(backend: Backend) -> Exception | None:

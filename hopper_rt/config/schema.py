@@ -590,6 +590,10 @@ class LogConfig:
     flush_interval_s: float = number("force a chunk boundary at least this often", unit="s",
                                      gt=0, le=0.5)
     truth: bool = flag("log the sim's ground truth on /sim/truth")
+    on_overflow: str = choice("a real-time record lost from a full ring: 'fault' stops the "
+                              "run safe; 'drop' goes on with a gap", "fault", "drop")
+    writer_stall_s: float = number("the writer taking no record this long while records "
+                                   "wait is a fault", unit="s", ge=0.05, le=10)
 
 
 @dataclass(frozen=True)

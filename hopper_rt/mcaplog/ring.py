@@ -155,6 +155,15 @@ class Ring:
         words[W_HEAD] = head  # publish: after the whole slot (see the module docstring)
         return True
 
+    def has_room(self) -> bool:
+        """Whether a push now would find a free slot (the producer's view)."""
+        return self.head - self.words[W_TAIL] < self.n_slots
+
+    @property
+    def consumed(self) -> int:
+        """Records the consumer has taken so far, as it last published."""
+        return self.words[W_TAIL]
+
     def count_drop(self, topic_id: int) -> None:
         """Count one dropped record of ``topic_id``."""
         words = self.words

@@ -28,6 +28,7 @@ import contextlib
 import multiprocessing
 import operator
 import os
+import signal
 import struct
 import time
 from collections.abc import Mapping, Sequence
@@ -117,13 +118,25 @@ class LogWriter:
     start_method : str
         ``multiprocessing`` start method of the writer process (``"spawn"`` or
         ``"forkserver"``; never ``"fork"`` from a threaded loop).
+    wait_when_full : bool
+        :meth:`log` waits for room in a full ring instead of dropping the record (a
+        lockstep run, which has no deadline and must never drop); it still never waits
+        on a writer that is dead or has stopped taking records (:meth:`health`).
+    stall_s : float
+        The writer has not taken a record for this long while records waited: stalled
+        (stopped, hung, or stuck on a full disk).
+    fault_on_drop : bool
+        A record dropped from a full ring is a fault of the run (:attr:`fault_on_drop`,
+        read by the loop); False lets a run go on with a gap in its record.
     """
 
     def __init__(self, path: str | os.PathLike, metadata: Mapping | None = None,
                  topics: Sequence[Topic] | None = None, *,
                  chunk_size: int = DEFAULT_CHUNK_SIZE, flush_interval_s: float = 0.2,
                  compression: str = "auto", ring_slots: int = DEFAULT_RING_SLOTS,
-                 print_hops: bool = False, fsync: bool = False, start_method: str = "spawn"):
+                 print_hops: bool = False, fsync: bool = False, start_method: str = "spawn",
+                 wait_when_full: bool = False, stall_s: float = 0.5,
+                 fault_on_drop: bool = False):
         self.path = os.path.abspath(os.fspath(path))
         self.metadata = _check_metadata(metadata or {}, self.path)
         self.topics = tuple(run_topics() if topics is None else topics)
@@ -142,6 +155,9 @@ class LogWriter:
         self.print_hops = print_hops
         self.fsync = fsync
         self.start_method = start_method
+        self.wait_when_full, self.stall_s = wait_when_full, float(stall_s)
+        self.fault_on_drop = fault_on_drop and not wait_when_full
+        self._progress = (-1, 0.0)  # (records consumed, monotonic time it was seen)
         self._layouts = [t.layout for t in self.topics]  # LogError for a bad record type
         self._entries: dict[str, tuple] = {}
         for tid, (topic, layout) in enumerate(zip(self.topics, self._layouts, strict=True)):
@@ -255,6 +271,8 @@ class LogWriter:
             values = getter(record)
         else:
             raise LogError(f"{topic}: expected a {cls.__name__} or a tuple, got {kind.__name__}")
+        if self.wait_when_full and not ring.has_room():
+            self._wait_for_room()
         try:
             if strs:
                 values = list(values)
@@ -264,6 +282,34 @@ class LogWriter:
         except (struct.error, TypeError, AttributeError, IndexError) as err:
             raise LogError(one_line(f"{topic}: record does not fit {cls.__name__} ({n} fields): "
                                     f"{err}")) from err
+
+    def _wait_for_room(self) -> None:
+        """Wait while the writer drains a full ring (lockstep); LogError if it cannot."""
+        while not self._ring.has_room():
+            problem = self.health()
+            if problem is not None:
+                raise LogError(problem)
+            time.sleep(0.0005)
+
+    def health(self, now_s: float | None = None) -> str | None:
+        """Why the writer can no longer keep the record, or None while it can: the process
+        is gone, or records have waited ``stall_s`` without it taking one. A system call
+        (is the process alive): every few ticks, not every tick."""
+        ring, process = self._ring, self._process
+        if ring is None:
+            return None
+        if not process.is_alive():
+            return (f"the log writer died (exit code {process.exitcode}): the run's record "
+                    "is lost from here on")
+        now = time.monotonic() if now_s is None else now_s
+        consumed = ring.consumed
+        if consumed != self._progress[0] or ring.head == consumed:
+            self._progress = (consumed, now)
+        elif now - self._progress[1] > self.stall_s:
+            return (f"the log writer has taken no record for {now - self._progress[1]:.2f} s "
+                    f"with {ring.head - consumed} waiting (stopped, hung or disk full; "
+                    f"limit {self.stall_s:g} s)")
+        return None
 
     @property
     def dropped(self) -> int:
@@ -308,6 +354,7 @@ class LogWriter:
         with contextlib.suppress(AttributeError):
             atexit.unregister(self._at_exit)
         with contextlib.suppress(OSError):
+            os.kill(process.pid, signal.SIGCONT)  # a stopped writer can still finish the file
             conn.send("close")  # after the last head store: the pipe orders them
         reply = _wait_reply(conn, process, timeout_s, want="done")
         process.join(timeout=5.0 if reply is not None and reply[0] == "done" else 0.1)
@@ -391,6 +438,8 @@ def _wait_reply(conn, process, timeout_s: float, want: str | None = None):
 
 def _stop(process) -> None:
     """SIGTERM (the writer then finishes the file), then SIGKILL if it does not exit."""
+    with contextlib.suppress(OSError):
+        os.kill(process.pid, signal.SIGCONT)  # a stopped process takes SIGTERM only then
     process.terminate()
     process.join(timeout=5.0)
     if process.is_alive():

@@ -1,0 +1,188 @@
+"""The log is part of the safety chain (issue 12, case 1): a log writer that dies, stops
+taking records, or cannot write (a file-size limit, as a full disk) stops the run in the
+safe state, with the run's summary and a readable log; a ring that overflows in real time
+is a fault unless ``[log] on_overflow = "drop"``; a lockstep run waits instead of dropping.
+
+The loop runs the sim in lockstep against a real writer process; the faults are made in
+the loop's ``after_tick`` hook at a known tick, and the hook waits for the process to have
+died or for the stall limit to have passed, so no assertion depends on how fast this
+machine runs.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import resource
+import signal
+import time
+
+import pytest
+
+from drivers import open_backend
+from drivers.base import ValveCommand
+from hopper_rt.config import load_config
+from hopper_rt.controller import HopperController
+from hopper_rt.demand import DemandSchedule
+from hopper_rt.loop import HEALTH_PERIOD_S, ControlLoop
+from hopper_rt.mcaplog import LogError, LogWriter, log_info, run_topics
+
+CFG = load_config()
+KILL_AT = 400  # tick at which the writer is hurt
+HEALTH_TICKS = round(CFG.loop.rate_hz * HEALTH_PERIOD_S)
+
+
+class Recording:
+    """Wraps the sim backend: every command written, in order."""
+
+    def __init__(self, backend) -> None:
+        self.backend, self.commands = backend, []
+
+    def __getattr__(self, name):
+        return getattr(self.backend, name)
+
+    def write(self, command: ValveCommand) -> None:
+        self.commands.append(command)
+        self.backend.write(command)
+
+
+def run_loop(tmp_path, hurt, *, ticks=3000, stall_s=0.5, **writer_options):
+    """Lockstep sim run of ``ticks`` with ``hurt(writer)`` called after tick KILL_AT;
+    ``(result, commands, the tick hurt at, writer)`` (the writer closed)."""
+    writer = LogWriter(tmp_path / "run.mcap", {}, run_topics(sim=True), stall_s=stall_s,
+                       **writer_options)
+    seen = []
+
+    def after(out, t_ns):
+        seen.append(t_ns)
+        if len(seen) == KILL_AT:
+            hurt(writer)
+
+    writer.start()
+    with open_backend("sim", CFG, seed=1) as sim:
+        rec = Recording(sim)
+        controller = HopperController(CFG, DemandSchedule((0.47,), 1, 0, "0.47"))
+        loop = ControlLoop(rec, controller, CFG.loop, writer, realtime=False,
+                           after_tick=after)
+        result = loop.run(max_ticks=ticks)
+    with contextlib.suppress(LogError):  # a dead writer's close says so: tested apart
+        writer.close(timeout_s=5.0)
+    return result, rec.commands, KILL_AT, writer
+
+
+def _wait_dead(writer) -> None:
+    deadline = time.monotonic() + 10.0
+    while writer.running and time.monotonic() < deadline:
+        time.sleep(0.001)
+
+
+def test_a_killed_writer_stops_the_run_safe(tmp_path):
+    def kill(writer):
+        os.kill(writer.writer_pid, signal.SIGKILL)
+        _wait_dead(writer)
+
+    result, commands, hurt, _ = run_loop(tmp_path, kill)
+    assert result.fault.startswith("the log writer died (exit code -9)")
+    assert result.fault_tick - hurt <= HEALTH_TICKS  # within one health period
+    assert commands[-1] == ValveCommand.safe()
+    assert len(commands) < 3000  # it did not run on unlogged
+
+
+def test_a_stopped_writer_stops_the_run_safe_and_the_log_is_still_finished(tmp_path):
+    def stop(writer):
+        os.kill(writer.writer_pid, signal.SIGSTOP)
+
+    result, commands, hurt, writer = run_loop(tmp_path, stop, ticks=200_000, stall_s=0.1)
+    # Found once the writer's last progress is stall_s old in wall time: the tick that is
+    # depends on this machine's speed, so only "well before the end" is asserted.
+    assert "the log writer has taken no record for" in result.fault
+    assert hurt < result.fault_tick < 200_000
+    assert commands[-1] == ValveCommand.safe()
+    # close() woke the writer (SIGCONT) and it finished the file: complete and readable.
+    info = log_info(writer.path)
+    assert info.complete and info.topics["/command"] > KILL_AT
+
+
+def test_a_writer_that_cannot_write_stops_the_run_safe(tmp_path):
+    """A file-size limit in the writer's process (as a full disk): its write fails, it
+    finishes what it can and exits; the run stops within a health period of that."""
+    soft, hard = resource.getrlimit(resource.RLIMIT_FSIZE)
+    # 3 MB: above the 2 MiB ring (shared memory counts too), about 7 s of this run's log.
+    resource.setrlimit(resource.RLIMIT_FSIZE, (3_000_000, hard))
+    try:
+        writer = LogWriter(tmp_path / "full.mcap", {}, run_topics(sim=True), chunk_size=4096,
+                           flush_interval_s=0.02, wait_when_full=True, ring_slots=2048)
+        writer.start()  # the spawned writer inherits the limit
+    finally:
+        resource.setrlimit(resource.RLIMIT_FSIZE, (soft, hard))
+    with open_backend("sim", CFG, seed=1) as sim:
+        rec = Recording(sim)
+        controller = HopperController(CFG, DemandSchedule((0.47,), 1, 0, "0.47"))
+        loop = ControlLoop(rec, controller, CFG.loop, writer, realtime=False)
+        result = loop.run(max_ticks=60_000)
+    with pytest.raises(Exception, match="log writer"):
+        writer.close(timeout_s=5.0)
+    assert result.fault is not None and "log writer" in result.fault
+    assert result.ticks < 60_000 and rec.commands[-1] == ValveCommand.safe()
+
+
+def test_a_real_time_overflow_is_a_fault_unless_drops_are_allowed(tmp_path):
+    """Stop the writer in a real-time-like loop (no waiting): the ring fills and the first
+    record it drops ends the run, unless the config allows drops."""
+    realtime_like = {"wait_when_full": False, "ring_slots": 1024}
+
+    def stop(writer):
+        os.kill(writer.writer_pid, signal.SIGSTOP)
+
+    result, commands, _, _ = run_loop(tmp_path, stop, fault_on_drop=True, stall_s=10.0,
+                                      **realtime_like)
+    assert result.fault.startswith("log ring overflowed:")
+    assert commands[-1] == ValveCommand.safe()
+    result, _, _, _ = run_loop(tmp_path, stop, ticks=1500, fault_on_drop=False, stall_s=10.0,
+                               **realtime_like)
+    assert result.fault is None and result.ticks == 1500  # drops allowed: it goes on
+
+
+def test_a_lockstep_run_waits_for_a_slow_writer_and_drops_nothing(tmp_path):
+    """A writer stopped for a while (shorter than the stall limit) holds a lockstep run
+    back instead of losing records."""
+    def pause(writer):
+        pid = writer.writer_pid
+        os.kill(pid, signal.SIGSTOP)
+        # Resume it from a timer while the loop waits for room in the ring.
+        signal.signal(signal.SIGALRM, lambda *_: os.kill(pid, signal.SIGCONT))
+        signal.setitimer(signal.ITIMER_REAL, 0.2)
+
+    try:
+        result, _, _, writer = run_loop(tmp_path, pause, ticks=20_000, stall_s=5.0,
+                                        wait_when_full=True, ring_slots=1024)
+    finally:
+        signal.signal(signal.SIGALRM, signal.SIG_DFL)
+    assert result.fault is None and result.ticks == 20_000
+    assert writer.stats.dropped == 0
+
+
+def test_the_run_summary_survives_a_dead_writer(tmp_path, monkeypatch):
+    """`hopper-rt run` ends with its summary and exit status 1 when the writer dies (the
+    error closing the log no longer replaces the summary)."""
+    from hopper_rt.run import RunOptions, execute
+
+    started: list[LogWriter] = []
+    real_start, real_step = LogWriter.start, HopperController.step
+
+    def start(self, *a, **k):
+        started.append(self)
+        return real_start(self, *a, **k)
+
+    def step(self, raw):
+        if raw.board_time_us == 300_000 and started[0].running:  # 0.3 s into the run
+            os.kill(started[0].writer_pid, signal.SIGKILL)
+            _wait_dead(started[0])
+        return real_step(self, raw)
+
+    monkeypatch.setattr(LogWriter, "start", start)
+    monkeypatch.setattr(HopperController, "step", step)
+    summary = execute(CFG, RunOptions(driver="sim", fast=True, hops=20, demand="0.47",
+                                      log_path=tmp_path / "s.mcap", print_hops=False))
+    assert summary.exit_code == 1 and summary.fault.startswith("the log writer died")
+    assert summary.ticks < 300 + 2 * HEALTH_TICKS
