@@ -363,3 +363,35 @@ def test_a_board_clock_that_goes_backwards_is_a_fault(board):
     with pytest.raises(LinkFault, match="clock went backwards"):
         backend.read()
     backend.close()
+
+
+def test_damage_counts_increments_not_running_totals():
+    from drivers.serial.health import DamageCounter
+
+    c = DamageCounter()
+    assert c.new(500, 0, 400) == 500  # 20 s of tolerated garbage: dropped, no gaps
+    assert [c.new(500, k, 1) for k in range(1, 5)] == [1, 1, 1, 1]  # then 4 lost frames
+    # A damaged frame that kept its sequence number ends a read: the gap is the next's.
+    assert c.new(501, 4, 0) == 1 and c.new(501, 5, 1) == 0
+    assert c.new(502, 6, 1) == 1  # damaged, then a good frame in the same read
+    assert c.new(503, 8, 1) == 2  # one damaged (explained) and one lost beyond it
+
+
+def test_tolerated_garbage_long_ago_does_not_hide_later_losses(board):
+    """Before: the burst rule compared max(dropped, lost) totals, so N bad frames ridden
+    out earlier hid the next N lost frames."""
+    backend = _active()
+    backend.read()
+    board.auto = False
+    for _ in range(LINK.bad_frame_limit - 1):  # tolerated: below the limit
+        backend.write(ValveCommand.safe())
+        board._inject(b"\x00\x07garbage\x00")
+        board.sample(echo=board.last_command_seq())
+        backend.read()
+    assert backend.link_stats["dropped"] == LINK.bad_frame_limit - 1
+    time.sleep(2 * LINK.bad_frame_window_s)  # the window moves past them
+    backend.write(ValveCommand.safe())
+    board.sample(echo=board.last_command_seq(), seq=board.seq + LINK.bad_frame_limit)
+    with pytest.raises(LinkFault, match=f"burst of bad frames: {LINK.bad_frame_limit} within"):
+        backend.read()
+    backend.close()

@@ -43,7 +43,7 @@ import serial
 from drivers.base import Backend, RawSample, ValveCommand
 from drivers.errors import DriverError
 from drivers.scaling import Scaling
-from drivers.serial.health import BoardClock, LinkMonitor, LinkRecord
+from drivers.serial.health import BoardClock, DamageCounter, LinkMonitor, LinkRecord
 from drivers.serial.protocol import (
     BOARD_TO_HOST,
     PROTOCOL_VERSION,
@@ -109,7 +109,7 @@ class SerialBackend(Backend):
         self._seq = 0
         self._last_sample_seq: int | None = None
         self._sample_seq = 0
-        self._bad_seen = 0
+        self._damage = DamageCounter()  # bad and lost frames, each once, as increments
         self._resets_seen = 0
         self._first_read = True
         self._stats = {"samples": 0, "seq_gaps": 0, "stale": 0, "cmd_stale": 0,
@@ -160,15 +160,15 @@ class SerialBackend(Backend):
         now = time.monotonic()
         counters = self._decoder.counters
         lost = counters.lost
-        for frame in self._decoder.feed(self._port.read(n)):
+        frames = self._decoder.feed(self._port.read(n))
+        for frame in frames:
             if frame.type == MsgType.SAMPLE and counters.lost != lost:
                 self._stats["seq_gaps"] += 1
                 lost = counters.lost
             self._pending.append((frame, now))
-        bad = _bad_frames(counters)
-        if bad != self._bad_seen and not self._first_read:
-            fault = self._monitor.bad_frames(bad - self._bad_seen, now)
-            self._bad_seen = bad
+        bad = self._damage.new(counters.dropped, counters.lost, len(frames))
+        if bad and not self._first_read:
+            fault = self._monitor.bad_frames(bad, now)
             if fault is not None:
                 raise LinkFault(fault)
 
@@ -275,7 +275,7 @@ class SerialBackend(Backend):
         if not self._pending:  # a lockstep board sends its first SAMPLE for a COMMAND
             self._write(ValveCommand.safe())
         counters = self._decoder.counters
-        self._bad_seen = _bad_frames(counters)
+        self._damage.rebase(counters.dropped, counters.lost)
         self._resets_seen = counters.seq_resets
         self._first_read = False
 
@@ -363,13 +363,6 @@ class SerialBackend(Backend):
                 port.flush()
             finally:
                 port.close()
-
-
-def _bad_frames(counters) -> int:
-    """Frames lost or damaged so far, each once: a damaged frame with a valid sequence
-    number is both dropped and, when the next one arrives, a gap of one; garbage with no
-    sequence number is only dropped."""
-    return max(counters.dropped, counters.lost)
 
 
 def _disarmed_echo(frame: Frame, sent: set[int]) -> bool:

@@ -33,6 +33,37 @@ _BLOCKS = 8  # ... and blocks kept: the offset is the best of the last ~2 s at 1
 _WRAP_US = 1 << 32
 
 
+class DamageCounter:
+    """New frames lost or damaged, each once, from the decoder's running totals.
+
+    A damaged frame that kept a valid sequence number is dropped now and shows up as a
+    gap of one when the next good frame arrives, in the same read or, when it was the
+    read's last frame, in the next; garbage with no sequence number is only dropped; a
+    lost frame is only a gap. So each read counts its new drops and its new gaps, less the
+    gaps that this read's drops, or the last read's when it ended on them, explain. Only
+    increments are compared: however much was tolerated before (20 s of garbage), the next
+    lost frames count in full.
+    """
+
+    __slots__ = ("_carry", "_dropped", "_lost")
+
+    def __init__(self, dropped: int = 0, lost: int = 0) -> None:
+        self.rebase(dropped, lost)
+
+    def rebase(self, dropped: int, lost: int) -> None:
+        """Start counting from these totals (what came before is not this session's)."""
+        self._dropped, self._lost, self._carry = dropped, lost, 0
+
+    def new(self, dropped: int, lost: int, good_frames: int) -> int:
+        """Frames lost or damaged since the last call, given the decoder's totals now and
+        the good frames this read delivered (none: its drops may be the next read's gap)."""
+        d, gaps = dropped - self._dropped, lost - self._lost
+        self._dropped, self._lost = dropped, lost
+        explained = min(gaps, self._carry + d)
+        self._carry = 0 if good_frames else min(d, self._carry + d - explained)
+        return d + gaps - explained
+
+
 class BoardClock:
     """The board's 32-bit microsecond clock (it wraps every 71.6 min) extended to 64 bits.
 
