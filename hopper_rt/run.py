@@ -77,6 +77,8 @@ class RunSummary:
     loop: LoopResult = field(repr=False)
     link: dict = field(default_factory=dict)
     law: str = "paper"
+    #: What is known of the valves at the end, for the operator's last line.
+    safe_state: str = "valves nulled and disarmed"
 
     def as_dict(self) -> dict:
         t = self.tracking
@@ -223,6 +225,7 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
             result.fault = result.fault or reason
             writer.log("/events", round(sim_time * 1e9), EventRecord(sim_time, "fault", reason))
         link = link_summary(backend)
+        safe_state = _safe_state_text(backend, close_error, cfg)
         confirmed = getattr(backend, "disarm_confirmed", None)
         if confirmed is not None:  # the board's word on the safe state, after close()
             writer.log("/events", round(sim_time * 1e9), EventRecord(sim_time, "info", (
@@ -249,8 +252,23 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         tracking=tracking(result.hop_records, SCORED_FROM_HOP, STEP_TOLERANCE_S),
         fault=result.fault, exit_code=exit_code, dropped_records=stats.dropped,
         warnings=result.warnings, timing_us=timing, loop=result, link=link,
-        law=cfg.controller.hop.law,
+        law=cfg.controller.hop.law, safe_state=safe_state,
     )
+
+
+def _safe_state_text(backend: Backend, close_error: Exception | None, cfg: Config) -> str:
+    """What is known of the valves after close(): said as it is, not as hoped."""
+    link = getattr(backend, "link", cfg.serial)  # the serial backend's limits in force
+    watchdog_ms = getattr(link, "watchdog_timeout_s", cfg.serial.watchdog_timeout_s) * 1e3
+    if getattr(backend, "disarm_confirmed", None) is False:
+        return (f"safe command not confirmed by the board; its watchdog nulls and disarms "
+                f"the valves within {watchdog_ms:g} ms of the last COMMAND")
+    if close_error is not None:
+        if getattr(backend, "name", "") == "serial":
+            return (f"the safe command could not be sent; the board's watchdog nulls and "
+                    f"disarms the valves within {watchdog_ms:g} ms of the last COMMAND")
+        return "the safe command could not be written: check the valves"
+    return "valves nulled and disarmed"
 
 
 def _close_log(writer: LogWriter) -> tuple[LogStats, str | None]:

@@ -161,6 +161,6 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
             click.echo(_link_line(summary.link))
     if summary.exit_code:
         reason = summary.fault or "stopped"
-        click.echo(f"hopper-rt: {reason}; valves nulled and disarmed; log: {summary.log_path}",
+        click.echo(f"hopper-rt: {reason}; {summary.safe_state}; log: {summary.log_path}",
                    err=True)
         sys.exit(summary.exit_code)
