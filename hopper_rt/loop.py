@@ -195,33 +195,49 @@ class ControlLoop:
         self._health_every = max(1, round(cfg.rate_hz * HEALTH_PERIOD_S))
 
     def run(self, max_ticks: int | None = None, max_hops: int | None = None,
-            warn: Callable[[str], None] | None = None) -> LoopResult:
+            warn: Callable[[str], None] | None = None, safe_stop: bool = True) -> LoopResult:
         """Run until ``max_ticks`` ticks or ``max_hops`` hops, a fault or a signal.
 
         ``warn`` is told each real-time privilege the process did not get (before the
-        first tick)."""
+        first tick). At the normal end of a real-time run the safe command is written
+        first, before anything slow (putting the scheduling back forks, with memory
+        locked), unless ``safe_stop`` is False (a calibration point resumes the same loop
+        hop by hop); a stop signal that comes after the last tick is recorded, not
+        swallowed."""
         result = LoopResult()
-        restore_scheduling = saved_scheduling() if self.realtime else (lambda: None)
-        if self.realtime:
-            result.warnings = request_realtime(self.cfg)
-            for warning in result.warnings:
-                self.sink.log("/events", 0, EventRecord(0.0, "warning", warning))
-                if warn is not None:
-                    warn(warning)
+        restore_scheduling = lambda: None  # noqa: E731
         previous = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS}
-        gc.collect()
-        gc.freeze()
         try:
+            if self.realtime:  # inside the try: a failing warn() still puts it all back
+                restore_scheduling = saved_scheduling()
+                result.warnings = request_realtime(self.cfg)
+                for warning in result.warnings:
+                    self.sink.log("/events", 0, EventRecord(0.0, "warning", warning))
+                    if warn is not None:
+                        warn(warning)
+            gc.collect()
+            gc.freeze()
             self._ticks(result, max_ticks, max_hops)
+            if safe_stop and self.realtime and result.fault is None:
+                self._safe_stop()  # (lockstep: the backend's close() follows at once)
         except Exception as err:  # a fault like any other: safe state, say why
             self._fault(result, f"exception: {type(err).__name__}: {err}", None)
         finally:
+            if self._stop_signal is not None and result.signal is None:
+                result.signal = self._stop_signal  # came after the last tick
             restore_scheduling()
             self._log_link()
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
             gc.unfreeze()
         return result
+
+    def _safe_stop(self) -> None:
+        """A real-time run's normal end: valves nulled and disarmed at once (the backend's
+        close() repeats it), said on /events (/command keeps one record per tick)."""
+        self.backend.write(ValveCommand.safe())
+        self.sink.log("/events", self._last_t_ns, EventRecord(
+            self._last_t_ns * 1e-9, "info", "end of run: valves nulled and disarmed"))
 
     def _on_signal(self, signum, frame) -> None:
         self._stop_signal = signum

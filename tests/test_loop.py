@@ -330,3 +330,54 @@ def test_real_time_takes_the_wall_time_and_keeps_timings():
     assert [r.lateness_s for r in timings] == [x * 1e-9 for x in late]
     assert [r.compute_s for r in timings] == [x * 1e-9 for x in compute]
     assert timings[-1].overruns == result.overruns
+
+
+def test_a_real_time_run_ends_with_the_safe_command_before_anything_slow(monkeypatch):
+    """Before: the last armed command stayed while the scheduling was put back (a fork of
+    ldconfig with memory locked: 16-21 ms), until the backend's close()."""
+    import hopper_rt.loop as loop_module
+
+    order = []
+    with MockBackend(CFG) as mock:
+        monkeypatch.setattr(loop_module, "saved_scheduling",
+                            lambda: lambda: order.append(list(mock.commands)))
+        monkeypatch.setattr(loop_module, "request_realtime", lambda cfg: [])
+        loop, _, sink = make_loop(mock, realtime=True)
+        result = loop.run(max_ticks=5)
+        assert result.fault is None and result.ticks == 5
+        (at_restore,) = order
+        assert len(at_restore) == 6 and at_restore[-1] == SAFE  # safe first, then restore
+        assert any("end of run" in e.text for _, e in sink.events("info"))
+
+
+def test_a_stop_signal_after_the_last_tick_is_not_swallowed(monkeypatch):
+    import hopper_rt.loop as loop_module
+
+    with MockBackend(CFG) as mock:
+        loop, _, _ = make_loop(mock)
+        real = loop_module.ControlLoop._ticks
+
+        def ticks_then_signal(self, result, max_ticks, max_hops):
+            real(self, result, max_ticks, max_hops)
+            os.kill(os.getpid(), signal.SIGTERM)  # between the last tick and the return
+
+        monkeypatch.setattr(loop_module.ControlLoop, "_ticks", ticks_then_signal)
+        result = loop.run(max_ticks=3)
+    assert result.signal == signal.SIGTERM
+
+
+def test_a_failing_warning_callback_still_puts_the_scheduling_back(monkeypatch):
+    import hopper_rt.loop as loop_module
+
+    restored = []
+    with MockBackend(CFG) as mock:
+        monkeypatch.setattr(loop_module, "saved_scheduling",
+                            lambda: lambda: restored.append(True))
+        monkeypatch.setattr(loop_module, "request_realtime", lambda cfg: ["no SCHED_FIFO"])
+        loop, _, _ = make_loop(mock, realtime=True)
+
+        def warn(text):
+            raise RuntimeError("the terminal is gone")
+
+        result = loop.run(max_ticks=3, warn=warn)
+    assert restored == [True] and result.fault.startswith("exception: RuntimeError")

@@ -562,7 +562,8 @@ class HopSession:
         """
         rate = self.cfg.loop.rate_hz
         result = self.loop.run(max_ticks=round(n * MAX_HOP_S * rate) + 1, max_hops=n - 1,
-                               warn=self.warn if self._calls == 0 else None)
+                               warn=self.warn if self._calls == 0 else None,
+                               safe_stop=False)  # resumed: the session's close() nulls
         self._calls += 1
         self.records.extend(result.hop_records)
         if result.signal is not None:
