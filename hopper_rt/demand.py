@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import csv
 import math
+import stat
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -93,10 +94,15 @@ def parse_demand(spec: str, *, seed: int, hops: int, step_hops: int, random_hold
 
 def _read_csv(path: Path) -> tuple[float, ...]:
     try:
-        with open(path, newline="") as fh:
+        if not stat.S_ISREG(path.stat().st_mode):  # a FIFO or a device would hang the run
+            raise DemandError(f"{path}: not a regular file: a demand CSV must be one")
+        with open(path, newline="", encoding="utf-8") as fh:
             rows = list(csv.DictReader(fh))
     except OSError as err:
         raise DemandError(f"{path}: cannot read: {err.strerror}") from err
+    except UnicodeDecodeError as err:
+        raise DemandError(f"{path}: not UTF-8 text (byte {err.start}): a demand CSV must "
+                          "be") from err
     except csv.Error as err:
         raise DemandError(f"{path}: not a CSV file: {err}") from err
     if not rows or "period_s" not in rows[0]:

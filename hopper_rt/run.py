@@ -194,7 +194,11 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     belt = opts.treadmill_speed_m_s or 0.0
     controller = HopperController(cfg, demand, belt_speed_m_s=belt)
     path = opts.log_path or default_log_path(cfg, opts.driver)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise LogError(f"{path.parent}: cannot make the log folder: "
+                       f"{err.strerror or err}") from err
     writer = LogWriter(path, _metadata(cfg, opts, seed, spec),
                        run_topics(sim=opts.driver == "sim", link=opts.driver == "serial"),
                        chunk_size=cfg.log.chunk_size_bytes,

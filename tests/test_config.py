@@ -137,3 +137,10 @@ def test_limits_that_would_switch_safety_off_are_refused(tmp_path, key, value, a
         load_config(f)
     message = str(err.value)
     assert message.startswith(f"{f}: {key} = ") and allowed in message
+
+
+def test_a_nul_in_a_string_is_refused(tmp_path):
+    f = tmp_path / "nul.toml"
+    f.write_text('[run]\nlog_dir = "a\\u0000b"\n')
+    with pytest.raises(ConfigError, match="must be a string without NUL characters"):
+        load_config(f)

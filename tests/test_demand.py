@@ -139,7 +139,7 @@ def test_csv_missing_file(tmp_path):
 def test_csv_that_is_a_directory(tmp_path):
     path = tmp_path / "dir.csv"
     path.mkdir()
-    assert one_line_error(str(path)).startswith(f"{path}: cannot read: ")
+    assert one_line_error(str(path)) == f"{path}: not a regular file: a demand CSV must be one"
 
 
 @pytest.mark.parametrize(("spec", "expected"), [
@@ -210,3 +210,16 @@ def test_parse_event_errors_are_one_line(spec, expected):
 def test_parse_event_with_a_non_ascii_digit_hop_is_a_demand_error():
     with pytest.raises(DemandError):
         parse_event("\u00b2:ground=soft")
+
+
+def test_a_demand_csv_that_is_not_utf8_or_not_a_file_is_one_line(tmp_path):
+    import os
+
+    bad = tmp_path / "bad.csv"
+    bad.write_bytes(b"period_s\n\xff\xfe0.4\n")
+    with pytest.raises(DemandError, match=r"bad.csv: not UTF-8 text \(byte 9\)"):
+        parse_demand(str(bad), seed=1, hops=10, step_hops=6, random_hold=3, start_hops=4)
+    fifo = tmp_path / "fifo.csv"
+    os.mkfifo(fifo)  # opening it would wait for a writer for ever
+    with pytest.raises(DemandError, match=r"fifo\.csv: not a regular file"):
+        parse_demand(str(fifo), seed=1, hops=10, step_hops=6, random_hold=3, start_hops=4)

@@ -156,3 +156,19 @@ def test_serve_in_a_forked_process(tmp_path, how):
     assert report["watchdog_tripped"]
     assert [d["cause"] for d in report["disarms"]] == ["watchdog"]
     assert report["board_time_s"] > 0.1  # the sim kept running with the cable out
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--seed", "-1"], "-1 is not in the range x>=0"),
+    (["--fault-window", "0:inf"], "'0:inf' is not LO:HI with 0 <= LO <= HI, finite"),
+    (["--port-link", "/proc/no/such"], "no folder /proc/no to make the link in"),
+    (["--port-link", "/proc/x"], "port link /proc/x: cannot make it there"),
+])
+def test_bad_emulator_options_are_one_line(args, message):
+    from click.testing import CliRunner
+
+    from hopper_rt.cli import cli
+
+    result = CliRunner().invoke(cli, ["emulate", "--duration", "0.1", *args])
+    assert result.exit_code == 2, result.output
+    assert message in result.output and "Traceback" not in result.output

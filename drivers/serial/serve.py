@@ -25,6 +25,7 @@ from typing import Protocol
 
 import orjson
 
+from drivers.errors import DriverError
 from drivers.serial.emulator import BoardEmulator, PtyMaster, open_pty
 from drivers.serial.faults import FaultSpec
 from hopper_rt.config.schema import Config
@@ -180,9 +181,13 @@ def _link(path: Path, target: str) -> None:
     if path.exists() and not path.is_symlink():
         raise FileExistsError(f"port link {path} exists and is not a symlink: not replaced")
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.unlink(missing_ok=True)
-    tmp.symlink_to(target)
-    os.replace(tmp, path)
+    try:
+        tmp.unlink(missing_ok=True)
+        tmp.symlink_to(target)
+        os.replace(tmp, path)
+    except OSError as err:
+        raise DriverError(f"port link {path}: cannot make it there: "
+                          f"{err.strerror or err}") from err
 
 
 def _unlink(path: Path, target: str) -> None:

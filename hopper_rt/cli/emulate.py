@@ -3,6 +3,7 @@ with fault injection (``docs/emulator.md``)."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import click
@@ -24,9 +25,10 @@ class _Window(click.ParamType):
             window = (float(lo), float(hi))
         except ValueError:
             window = None
-        if not sep or window is None or not 0 <= window[0] <= window[1]:
-            self.fail(f"{value!r} is not LO:HI with 0 <= LO <= HI (seconds of board time)",
-                      param, ctx)
+        if (not sep or window is None or not all(map(math.isfinite, window))
+                or not 0 <= window[0] <= window[1]):
+            self.fail(f"{value!r} is not LO:HI with 0 <= LO <= HI, finite (seconds of board "
+                      "time)", param, ctx)
         return window
 
 
@@ -38,7 +40,7 @@ class _Window(click.ParamType):
                    "e.g. drop@2.0x3, drop:rx@2.0+0.05, corrupt@3.1, delay@2.5+0.03, "
                    "freeze:accel@2.0, range:stringpot@2.2+0.1, disconnect@3.0, drop@rand. "
                    "Repeatable.")
-@click.option("--seed", type=int, default=None,
+@click.option("--seed", type=click.IntRange(min=0), default=None,
               help="Seed of the WHEN=rand draws (default: fresh entropy).")
 @click.option("--fault-window", type=_Window(), default=None,
               help="Board-time window of WHEN=rand, seconds.")
@@ -77,6 +79,9 @@ def emulate(port_link: Path | None, fault_texts: tuple[str, ...], seed: int | No
     if port_link is not None and port_link.exists() and not port_link.is_symlink():
         raise click.BadParameter(f"{port_link} exists and is not a symlink",
                                  param_hint="'--port-link'")
+    if port_link is not None and not port_link.parent.is_dir():
+        raise click.BadParameter(f"{port_link}: no folder {port_link.parent} to make the "
+                                 "link in", param_hint="'--port-link'")
     cfg = load_config(config_path)
     for spec in specs:
         click.echo(f"fault {spec.text}: {spec.describe()}")

@@ -45,7 +45,7 @@ class Check:
             return "true or false"
         if self.kind == "str":
             if not self.choices:
-                return "a string"
+                return "a string without NUL characters"
             return "one of " + ", ".join(repr(c) for c in self.choices)
         noun = {"float": "a number", "int": "a whole number"}.get(self.kind)
         if noun is None:
@@ -64,7 +64,8 @@ class Check:
         if self.kind == "bool":
             return isinstance(value, bool)
         if self.kind == "str":
-            return isinstance(value, str) and (not self.choices or value in self.choices)
+            return (isinstance(value, str) and "\0" not in value
+                    and (not self.choices or value in self.choices))
         if self.kind == "float_list":
             return (
                 isinstance(value, list)
