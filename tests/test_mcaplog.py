@@ -701,3 +701,26 @@ def test_writer_finishes_the_file_when_the_loop_process_dies(tmp_path):
     assert info.complete and info.ended == "parent-died"
     assert info.topics["/sensors/raw"] == info.topics["/state"] == 500
     assert not _unlink(shm_name)  # the writer removed the ring itself
+
+
+def test_a_ring_left_by_a_killed_run_is_removed_at_the_next_start(tmp_path):
+    """A group SIGKILL leaves the run's 16 MiB ring in /dev/shm; the next ring made sweeps
+    away the rings of processes that no longer exist, and only those."""
+    import subprocess
+
+    from hopper_rt.mcaplog.ring import RING_PREFIX, remove_stale_rings
+
+    gone = subprocess.Popen(["true"])
+    gone.wait()
+    stale = tmp_path / f"{RING_PREFIX}{gone.pid}-0"
+    live = tmp_path / f"{RING_PREFIX}{os.getpid()}-7"
+    other = tmp_path / "not-ours"
+    for f in (stale, live, other):
+        f.write_bytes(b"x")
+    assert remove_stale_rings(str(tmp_path)) == [stale.name]
+    assert not stale.exists() and live.exists() and other.exists()
+    ring = Ring.create(4, 64)
+    try:
+        assert ring.name.startswith(f"{RING_PREFIX}{os.getpid()}-")
+    finally:
+        ring.close(unlink=True)

@@ -190,13 +190,23 @@ def test_a_sequence_gap_counts_its_lost_frames(board):
         backend.read()
 
 
-def test_a_stale_sample_is_a_fault(board):
+def test_a_stale_sample_is_a_fault(board, monkeypatch):
+    """The host's clock is injected: a busy machine cannot make the warm-up stale, and the
+    16 ms the sample waits are exactly 16 ms."""
+    import types
+
+    import drivers.serial.backend as backend_module
+
+    now = [1000.0]
+    fake = types.SimpleNamespace(monotonic=lambda: now[0], sleep=time.sleep)
+    monkeypatch.setattr(backend_module, "time", fake)
     backend = _active(stale_age_s=LINK.stale_age_s)
     for _ in range(20):  # the best latency: immediate
         backend.read()
         backend.write(ValveCommand.safe())
+        now[0] += 0.001  # one tick of host time per board tick
     board.auto = False
-    time.sleep(4 * LINK.stale_age_s)  # the board's clock says 1 ms passed; 16 ms did
+    now[0] += 4 * LINK.stale_age_s  # the board's clock says 1 ms passed; 16 ms did
     board.sample(echo=board.last_command_seq())
     with pytest.raises(LinkFault, match=r"stale sample: \d+\.\d ms old when used"):
         backend.read()

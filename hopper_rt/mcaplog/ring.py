@@ -47,6 +47,8 @@ the kernel's locking around the pipe orders everything the producer wrote before
 from __future__ import annotations
 
 import contextlib
+import itertools
+import os
 import struct
 import time
 import zlib
@@ -71,6 +73,46 @@ def slot_size_for(payload_sizes: list[int]) -> int:
     """Slot bytes for payloads up to ``max(payload_sizes)``, rounded up to 8."""
     size = SLOT_HEADER_BYTES + max(payload_sizes, default=0)
     return (size + 7) // 8 * 8
+
+
+#: Ring segments are named after the process that made them, so a ring left behind by a
+#: run that was killed with its writer (a group SIGKILL) can be told from a live one.
+RING_PREFIX = "hopper-rt-ring-"
+SHM_DIR = "/dev/shm"
+_count = itertools.count()
+
+
+def _new_name() -> str:
+    return f"{RING_PREFIX}{os.getpid()}-{next(_count)}"
+
+
+def remove_stale_rings(folder: str = SHM_DIR) -> list[str]:
+    """Unlink the rings of processes that no longer exist; the names removed."""
+    removed = []
+    try:
+        names = os.listdir(folder)
+    except OSError:
+        return removed  # no /dev/shm here: nothing to sweep
+    for name in names:
+        if not name.startswith(RING_PREFIX):
+            continue
+        pid_text = name[len(RING_PREFIX):].split("-", 1)[0]
+        if not pid_text.isdigit() or _alive(int(pid_text)):
+            continue
+        with contextlib.suppress(OSError):
+            os.unlink(os.path.join(folder, name))
+            removed.append(name)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # someone else's
+    return True
 
 
 class Ring:
@@ -113,8 +155,9 @@ class Ring:
         if slot_size % 8 or slot_size < SLOT_HEADER_BYTES:
             raise LogError(f"ring slot size must be a multiple of 8 >= 24, not {slot_size}")
         size = HEADER_BYTES + n_slots * slot_size
+        remove_stale_rings()
         try:
-            shm = shared_memory.SharedMemory(create=True, size=size)
+            shm = shared_memory.SharedMemory(name=_new_name(), create=True, size=size)
         except OSError as err:
             raise LogError(f"cannot create a {size} byte log ring: {err}") from err
         zero = bytes(1 << 20)
