@@ -420,3 +420,20 @@ def test_the_last_line_says_what_is_known_of_the_valves(board):
                     "disarms the valves within 20 ms of the last COMMAND")
     assert _safe_state_text(object(), None, CONFIG) == "valves nulled and disarmed"
     assert "could not be written" in _safe_state_text(object(), OSError("x"), CONFIG)
+
+
+def test_the_hello_ack_answering_configure_is_version_checked(board, monkeypatch):
+    """Before, only the first HELLO_ACK's protocol version was checked."""
+    acks = []
+    real = board.send
+
+    def send(msg, *, seq=None):
+        if isinstance(msg, HelloAck):
+            acks.append(msg)
+            if len(acks) == 2:  # the answer to CONFIGURE
+                msg = HelloAck(2, msg.board_id, msg.firmware_version, msg.sample_period_us)
+        return real(msg, seq=seq)
+
+    monkeypatch.setattr(board, "send", send)
+    with pytest.raises(DriverError, match=r"protocol version mismatch: .* speaks v2"):
+        _active()

@@ -228,6 +228,7 @@ class SerialBackend(Backend):
             raise DriverError(f"serial: the board refused CONFIGURE "
                               f"({_code_name(err.code)}: {err.text})")
         ack = HelloAck.unpack(frame.payload)
+        _check_version(ack, self.url)  # every HELLO_ACK, not only the first
         if ack.sample_period_us != self.sample_period_us:
             raise DriverError(f"serial: the board runs at {ack.sample_period_us} us, "
                               f"not the configured {self.sample_period_us} us")
@@ -245,10 +246,7 @@ class SerialBackend(Backend):
             except LinkFault:
                 continue
             ack = HelloAck.unpack(frame.payload)
-            if ack.protocol_version != PROTOCOL_VERSION:
-                raise DriverError(
-                    f"serial: protocol version mismatch: the board on {self.url} speaks "
-                    f"v{ack.protocol_version}, this host v{PROTOCOL_VERSION}")
+            _check_version(ack, self.url)
             return ack
         raise DriverError(
             f"serial: no HELLO_ACK from the board on {self.url} after "
@@ -363,6 +361,12 @@ class SerialBackend(Backend):
                 port.flush()
             finally:
                 port.close()
+
+
+def _check_version(ack: HelloAck, url: str) -> None:
+    if ack.protocol_version != PROTOCOL_VERSION:
+        raise DriverError(f"serial: protocol version mismatch: the board on {url} speaks "
+                          f"v{ack.protocol_version}, this host v{PROTOCOL_VERSION}")
 
 
 def _disarmed_echo(frame: Frame, sent: set[int]) -> bool:
