@@ -52,6 +52,7 @@ class LoopBoard:
         self.board_us = 0
         self.auto = True
         self.ignore = 0  # COMMANDs to leave unanswered
+        self.armed: dict[int, bool] = {}  # COMMAND seq -> its arm flag
         real = serial.serial_for_url
 
         def open_port(url, **kwargs):
@@ -70,11 +71,12 @@ class LoopBoard:
                 if frame.type == MsgType.HELLO:
                     self.seq = 0
                 self.send(HelloAck(1, 0xB0A2D001, 0x0100, 1000))
-            elif frame.type == MsgType.COMMAND and self.ignore:
-                self.ignore -= 1  # lost on the way: no answer
-            elif frame.type == MsgType.COMMAND and self.auto:
-                armed = Command.unpack(frame.payload).arm == 1
-                self.sample(echo=frame.seq, status=Status.ARMED if armed else 0)
+            elif frame.type == MsgType.COMMAND:
+                self.armed[frame.seq] = Command.unpack(frame.payload).arm == 1
+                if self.ignore:
+                    self.ignore -= 1  # lost on the way: no answer
+                elif self.auto:
+                    self.sample(echo=frame.seq)
         return len(data)
 
     def send(self, msg, *, seq: int | None = None) -> bytes:
@@ -83,8 +85,12 @@ class LoopBoard:
         self._inject(wire)
         return wire
 
-    def sample(self, *, echo: int, status: int = Status.ARMED, dt_us: int = 1000,
+    def sample(self, *, echo: int, status: int | None = None, dt_us: int = 1000,
                seq: int | None = None) -> bytes:
+        """A SAMPLE echoing COMMAND ``echo``; ``status`` by default ARMED as that COMMAND
+        said, as a real board reports it."""
+        if status is None:
+            status = Status.ARMED if self.armed.get(echo, False) else 0
         self.board_us += dt_us  # the board's u32 clock wraps
         return self.send(Sample(self.board_us & 0xFFFFFFFF, echo, 1000, -2000, 32768, 2048,
                                 status), seq=seq)
@@ -437,3 +443,17 @@ def test_the_hello_ack_answering_configure_is_version_checked(board, monkeypatch
     monkeypatch.setattr(board, "send", send)
     with pytest.raises(DriverError, match=r"protocol version mismatch: .* speaks v2"):
         _active()
+
+
+@pytest.mark.parametrize("armed_command", [False, True])
+def test_an_armed_bit_that_contradicts_the_command_is_a_fault(board, armed_command):
+    """Before, the ARMED bit was never compared with what was commanded."""
+    backend = _active()
+    backend.read()
+    board.auto = False
+    backend.write(ValveCommand(1.0, 1.0, armed=True) if armed_command else ValveCommand.safe())
+    wrong = 0 if armed_command else Status.ARMED
+    board.sample(echo=board.last_command_seq(), status=wrong)
+    with pytest.raises(LinkFault, match=r"the board reports (ARMED|disarmed) though the COMMAND"):
+        backend.read()
+    backend.close()

@@ -105,6 +105,7 @@ class SerialBackend(Backend):
         self._decoder = FrameDecoder(BOARD_TO_HOST)
         self._monitor = LinkMonitor(link)
         self._clock = BoardClock()  # the board's u32 microseconds, extended to 64 bits
+        self._armed_sent: dict[int, bool] = {}  # COMMAND seq -> armed, the recent ones
         self._pending: list[tuple[Frame, float]] = []  # frames and their arrival, s
         self._seq = 0
         self._last_sample_seq: int | None = None
@@ -310,10 +311,23 @@ class SerialBackend(Backend):
         fault = self._monitor.sample(board_us, sample.cmd_seq_echo, sample.status,
                                      arrival, time.monotonic())
         raw = sample.to_raw(seq, board_us)
+        if fault is None:
+            fault = self._armed_mismatch(sample)
         if fault is not None:
             self._latest = raw  # the log's last word is this sample's time
             raise LinkFault(fault)
         return raw
+
+    def _armed_mismatch(self, sample: Sample) -> str | None:
+        """The board's ARMED bit against the COMMAND it says it applied: a board armed when
+        we disarmed it (or disarmed on its own without saying why) is not under control."""
+        want = self._armed_sent.get(sample.cmd_seq_echo)
+        armed = bool(sample.status & Status.ARMED)
+        if want is None or armed == want:
+            return None
+        return (f"serial link: the board reports {'ARMED' if armed else 'disarmed'} though "
+                f"the COMMAND it applied (seq {sample.cmd_seq_echo}) was "
+                f"{'armed' if want else 'disarmed'}")
 
     def _confirm_disarmed(self) -> bool:
         """Repeat the null, disarmed COMMAND once a period until a SAMPLE echoing one of
@@ -348,6 +362,10 @@ class SerialBackend(Backend):
         msg = Command.from_valve(command, self.scaling) if command.armed else Command(0, 0, 0)
         seq = self._send(msg)
         self._monitor.command_sent(seq, time.monotonic())
+        armed = self._armed_sent
+        armed[seq] = command.armed
+        if len(armed) > 64:  # the recent ones only
+            del armed[next(iter(armed))]
 
     def _close(self) -> None:
         if self._port is not None and self.board is not None:
