@@ -43,6 +43,17 @@ from hopper_rt.config.schema import LoopConfig
 from hopper_rt.controller import HopperController, TickOutput
 from hopper_rt.records import CommandRecord, EventRecord, HopRecord, TimingRecord
 
+
+class BackendStuck(BaseException):
+    """Raised by the loop's own signal handlers into a backend call that must end: a stop
+    signal, or the real-time tick watchdog. A BaseException, so that a backend's wrapping
+    of its errors into DriverError does not catch it."""
+
+    def __init__(self, reason: str, signum: int | None = None) -> None:
+        super().__init__(reason)
+        self.reason, self.signum = reason, signum
+
+
 #: How often the loop asks the log writer whether it is alive and taking records, s.
 HEALTH_PERIOD_S = 0.02
 
@@ -188,6 +199,7 @@ class ControlLoop:
         self.period_ns = round(1e9 / cfg.rate_hz)
         self.spin_ns = round(cfg.spin_s * 1e9)
         self._stop_signal: int | None = None
+        self._in_backend = False  # inside backend.read() or write(): signals end the call
         self._last_t_ns = 0  # log time of the last tick, to stamp a fault found between ticks
         # The backend's link statistics (serial), logged on /loop/link once a second.
         self._link_record = getattr(backend, "link_record", None)
@@ -207,6 +219,8 @@ class ControlLoop:
         result = LoopResult()
         restore_scheduling = lambda: None  # noqa: E731
         previous = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS}
+        if self.realtime:  # the tick watchdog: a backend call stuck past stuck_tick_s
+            previous[signal.SIGALRM] = signal.signal(signal.SIGALRM, self._on_alarm)
         try:
             if self.realtime:  # inside the try: a failing warn() still puts it all back
                 restore_scheduling = saved_scheduling()
@@ -220,9 +234,16 @@ class ControlLoop:
             self._ticks(result, max_ticks, max_hops)
             if safe_stop and self.realtime and result.fault is None:
                 self._safe_stop()  # (lockstep: the backend's close() follows at once)
+        except BackendStuck as stuck:
+            self._in_backend = False
+            if stuck.signum is not None:
+                result.signal = stuck.signum
+            self._fault(result, stuck.reason, None)
         except Exception as err:  # a fault like any other: safe state, say why
             self._fault(result, f"exception: {type(err).__name__}: {err}", None)
         finally:
+            if self.realtime:
+                signal.setitimer(signal.ITIMER_REAL, 0.0)
             if self._stop_signal is not None and result.signal is None:
                 result.signal = self._stop_signal  # came after the last tick
             restore_scheduling()
@@ -241,6 +262,16 @@ class ControlLoop:
 
     def _on_signal(self, signum, frame) -> None:
         self._stop_signal = signum
+        if self._in_backend:  # a call that may never return: end it now
+            self._in_backend = False
+            raise BackendStuck(f"stopped by {signal.Signals(signum).name} inside a backend "
+                               "call", signum)
+
+    def _on_alarm(self, signum, frame) -> None:
+        if self._in_backend:
+            self._in_backend = False
+            raise BackendStuck(f"tick stuck in a backend call for more than "
+                               f"{self.cfg.stuck_tick_s * 1e3:g} ms")
 
     def _ticks(self, result: LoopResult, max_ticks: int | None, max_hops: int | None) -> None:
         clock, period, spin = time.perf_counter_ns, self.period_ns, self.spin_ns
@@ -252,6 +283,7 @@ class ControlLoop:
         window_ns = round(self.cfg.overrun_window_s * 1e9)
         last_overrun_log = -(10**18)
         dropped = sink.dropped  # records lost before this call (a resumed calibration run)
+        stuck_s = self.cfg.stuck_tick_s
         deadline = clock() + period
         while True:
             if self._stop_signal is not None:
@@ -262,22 +294,32 @@ class ControlLoop:
             if realtime:
                 _wait_until(deadline, spin, clock)
             start = clock()
+            if realtime:
+                signal.setitimer(signal.ITIMER_REAL, stuck_s)
+            self._in_backend = True
             try:
                 raw = backend.read()
             except DriverError as err:  # link lost, stale, bad frames: the same tick
+                self._in_backend = False
                 self._fault(result, str(err), self._rejected(backend))
                 return
+            self._in_backend = False
             out = controller.step(raw)
             if out.fault is not None:  # keep the sample that was rejected, then stop
                 sink.log("/sensors/raw", raw.board_time_us * 1000, raw)
                 self._fault(result, out.fault, raw.board_time_us * 1000)
                 return
+            self._in_backend = True
             try:
                 backend.write(out.command)
             except DriverError as err:  # a board that takes nothing: a fault of this tick
+                self._in_backend = False
                 self._last_t_ns = raw.board_time_us * 1000
                 self._fault(result, str(err), self._last_t_ns)
                 return
+            self._in_backend = False
+            if realtime:
+                signal.setitimer(signal.ITIMER_REAL, 0.0)
             t_ns = raw.board_time_us * 1000
             self._last_t_ns = t_ns
             sink.log("/sensors/raw", t_ns, raw)

@@ -381,3 +381,45 @@ def test_a_failing_warning_callback_still_puts_the_scheduling_back(monkeypatch):
 
         result = loop.run(max_ticks=3, warn=warn)
     assert restored == [True] and result.fault.startswith("exception: RuntimeError")
+
+
+class HangingMock(MockBackend):
+    """A backend whose read() never returns from tick ``hang_at`` on (a hung driver)."""
+
+    hang_at = 3
+
+    def _read(self):
+        if self.calls.count("read") > self.hang_at:
+            while True:
+                time.sleep(0.01)
+        return super()._read()
+
+
+def test_a_real_time_tick_stuck_in_the_backend_is_a_fault(monkeypatch):
+    """Before: a backend call that never returned hung the run with the last command held."""
+    import hopper_rt.loop as loop_module
+
+    monkeypatch.setattr(loop_module, "request_realtime", lambda cfg: [])
+    cfg = dataclasses.replace(LOOP, stuck_tick_s=0.05)
+    with HangingMock(CFG) as mock:
+        loop, _, _ = make_loop(mock, realtime=True, loop_cfg=cfg)
+        result = loop.run(max_ticks=100)
+        assert result.fault == "tick stuck in a backend call for more than 50 ms"
+        assert result.ticks <= HangingMock.hang_at + 1 and mock.commands[-1] == SAFE
+
+
+def test_a_stop_signal_ends_a_backend_call_that_never_returns():
+    """Before: SIGTERM only set a flag checked between ticks, so a hung call ignored it."""
+    import threading
+
+    with HangingMock(CFG) as mock:
+        loop, _, _ = make_loop(mock)  # lockstep: no tick watchdog, the signal must do it
+        timer = threading.Timer(0.1, os.kill, (os.getpid(), signal.SIGTERM))
+        timer.start()
+        try:
+            result = loop.run(max_ticks=100)
+        finally:
+            timer.cancel()
+        assert result.signal == signal.SIGTERM
+        assert result.fault == "stopped by SIGTERM inside a backend call"
+        assert mock.commands[-1] == SAFE

@@ -345,6 +345,8 @@ class LoopConfig:
                                      ge=0, le=99)
     cpu: int = integer("CPU to pin the loop to in real-time mode (-1: none)", ge=-1)
     lock_memory: bool = flag("mlockall in real-time mode")
+    stuck_tick_s: float = number("real time: a backend call that has not returned after "
+                                 "this long is a fault", unit="s", ge=0.005, le=10)
 
     def problems(self) -> Iterator[tuple[str, str]]:
         if not self.spin_s < 1.0 / self.rate_hz:
