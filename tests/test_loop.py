@@ -384,12 +384,17 @@ def test_a_failing_warning_callback_still_puts_the_scheduling_back(monkeypatch):
 
 
 class HangingMock(MockBackend):
-    """A backend whose read() never returns from tick ``hang_at`` on (a hung driver)."""
+    """A backend whose read() never returns from tick ``hang_at`` on (a hung driver);
+    with ``signal_when_hung``, it sends that signal to its own process once it hangs, so
+    the signal comes inside the call however slow the machine."""
 
     hang_at = 3
+    signal_when_hung: int | None = None
 
     def _read(self):
         if self.calls.count("read") > self.hang_at:
+            if self.signal_when_hung is not None:
+                os.kill(os.getpid(), self.signal_when_hung)
             while True:
                 time.sleep(0.01)
         return super()._read()
@@ -410,16 +415,10 @@ def test_a_real_time_tick_stuck_in_the_backend_is_a_fault(monkeypatch):
 
 def test_a_stop_signal_ends_a_backend_call_that_never_returns():
     """Before: SIGTERM only set a flag checked between ticks, so a hung call ignored it."""
-    import threading
-
     with HangingMock(CFG) as mock:
+        mock.signal_when_hung = signal.SIGTERM
         loop, _, _ = make_loop(mock)  # lockstep: no tick watchdog, the signal must do it
-        timer = threading.Timer(0.1, os.kill, (os.getpid(), signal.SIGTERM))
-        timer.start()
-        try:
-            result = loop.run(max_ticks=100)
-        finally:
-            timer.cancel()
+        result = loop.run(max_ticks=100)
         assert result.signal == signal.SIGTERM
         assert result.fault == "stopped by SIGTERM inside a backend call"
         assert mock.commands[-1] == SAFE
