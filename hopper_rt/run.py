@@ -9,6 +9,7 @@ log is closed last, after the loop has written the safe command.
 from __future__ import annotations
 
 import datetime as _dt
+import json
 import math
 import statistics
 from collections.abc import Callable
@@ -22,7 +23,7 @@ from hopper_rt import __version__
 from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
 from hopper_rt.controller import HopperController, TickOutput
-from hopper_rt.demand import DemandError, ScenarioEvent, parse_demand
+from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_demand
 from hopper_rt.loop import STOP_SIGNALS, ControlLoop, LoopResult
 from hopper_rt.mcaplog import LogError, LogStats, LogWriter, run_topics
 from hopper_rt.metrics import TrackingStats, tracking
@@ -129,11 +130,16 @@ def _backend(cfg: Config, opts: RunOptions, seed: int) -> Backend:
     return open_backend(opts.driver, cfg, **options)
 
 
-def _metadata(cfg: Config, opts: RunOptions, seed: int, demand: str) -> dict:
+def _metadata(cfg: Config, opts: RunOptions, seed: int, demand: str,
+              schedule: DemandSchedule) -> dict:
     return {
         "hopper-rt": {
             "version": __version__, "driver": opts.driver, "seed": str(seed),
             "clock": "lockstep" if opts.fast else "realtime", "demand": demand,
+            # The schedule itself, so replay never opens a path a log names.
+            "demand_schedule": json.dumps({"values": list(schedule.values),
+                                           "hold": schedule.hold,
+                                           "start_hops": schedule.start_hops}),
             "events": ",".join(f"{e.hop}:{e.key}={e.value}" for e in opts.events),
             "treadmill_speed_m_s": repr(opts.treadmill_speed_m_s or 0.0),
             "ground": opts.ground or cfg.sim.ground.initial,
@@ -199,7 +205,7 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     except OSError as err:
         raise LogError(f"{path.parent}: cannot make the log folder: "
                        f"{err.strerror or err}") from err
-    writer = LogWriter(path, _metadata(cfg, opts, seed, spec),
+    writer = LogWriter(path, _metadata(cfg, opts, seed, spec, demand),
                        run_topics(sim=opts.driver == "sim", link=opts.driver == "serial"),
                        chunk_size=cfg.log.chunk_size_bytes,
                        flush_interval_s=cfg.log.flush_interval_s, print_hops=opts.print_hops,

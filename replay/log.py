@@ -15,6 +15,7 @@ Every problem is a one-line :class:`~hopper_rt.mcaplog.LogError` (or the config 
 
 from __future__ import annotations
 
+import json
 import math
 import os
 import re
@@ -105,12 +106,43 @@ def _limits(cfg: Config, run: dict[str, str]) -> int:
 
 
 def build_demand(cfg: Config, run: dict[str, str]) -> DemandSchedule:
-    """The run's demand schedule, as :func:`hopper_rt.run.execute` built it."""
-    seed = int(run.get("seed", cfg.run.seed))
+    """The run's demand schedule, as :func:`hopper_rt.run.execute` built it: from the
+    schedule the log carries (``demand_schedule``), or, for a log from before it did, from
+    the demand spec when that is self-contained (a period, ``steps:``, ``random:``). A
+    log is data: a file path it names is never opened.
+
+    Raises
+    ------
+    DemandError
+        The schedule is malformed, or an older log names a demand file.
+    """
     spec = run.get("demand") or cfg.run.demand
+    stored = run.get("demand_schedule")
+    if stored is not None:
+        return _stored_schedule(stored, spec)
+    if spec.lower().endswith(".csv"):
+        raise DemandError(f"its demand is a file ({spec!r}) and it does not carry the "
+                          "schedule itself (made before logs did): replay does not open "
+                          "paths a log names")
+    seed = int(run.get("seed", cfg.run.seed))
     return parse_demand(spec, seed=seed, hops=_limits(cfg, run) + 10,
                         step_hops=cfg.run.step_hops, random_hold=cfg.run.random_hold_hops,
                         start_hops=cfg.run.start_hops)
+
+
+def _stored_schedule(text: str, spec: str) -> DemandSchedule:
+    try:
+        doc = json.loads(text)
+        values = tuple(float(v) for v in doc["values"])
+        hold, start = doc["hold"], doc["start_hops"]
+    except (ValueError, TypeError, KeyError) as err:
+        raise DemandError(f"demand_schedule metadata is not a schedule: {err}") from err
+    ok = (values and all(math.isfinite(v) and 0.05 <= v <= 5.0 for v in values)
+          and isinstance(hold, int) and hold >= 1 and isinstance(start, int) and start >= 0)
+    if not ok:
+        raise DemandError("demand_schedule metadata: periods must be 0.05-5 s, hold >= 1, "
+                          "start_hops >= 0")
+    return DemandSchedule(values, hold, start, spec)
 
 
 def build_events(run: dict[str, str]) -> tuple[ScenarioEvent, ...]:

@@ -193,3 +193,24 @@ def test_the_sample_log_replays_identically():
     sample = Path(__file__).resolve().parents[1] / "logs" / "sample.mcap"
     r = replay(sample)
     assert r.identical and r.ticks == 2500
+
+
+def test_a_log_carries_its_demand_schedule_and_replay_opens_no_path(tmp_path):
+    """Before: replay re-read the demand CSV at the path the log named (any file; a FIFO
+    hung it). Now the log holds the schedule: the CSV can be gone."""
+    from hopper_rt.demand import DemandError
+    from replay.log import build_demand
+
+    csv = tmp_path / "demand.csv"
+    csv.write_text("period_s\n0.45\n0.5\n0.47\n")
+    log = _record(tmp_path / "csv.mcap", demand=str(csv), hops=10)
+    csv.unlink()
+    r = replay(log)
+    assert r.identical and r.ticks > 3000
+    assert open_run_log(log).demand.values == (0.45, 0.5, 0.47)
+    cfg = load_config()
+    with pytest.raises(DemandError, match="replay does not open paths a log names"):
+        build_demand(cfg, {"demand": str(tmp_path / "fifo.csv"), "seed": "1"})
+    with pytest.raises(DemandError, match=r"periods must be 0\.05-5 s"):
+        build_demand(cfg, {"demand": "x", "demand_schedule":
+                           '{"values": [1e9], "hold": 1, "start_hops": 0}'})
