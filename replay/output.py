@@ -4,7 +4,6 @@ indexed MCAP file, so a viewer shows recorded and replayed commands side by side
 
 from __future__ import annotations
 
-import contextlib
 import os
 from pathlib import Path
 
@@ -12,6 +11,7 @@ import orjson
 from mcap.writer import Writer
 
 from hopper_rt import __version__
+from hopper_rt.atomic import atomic_output
 from hopper_rt.mcaplog import LogError, layout_of, log_info
 from hopper_rt.mcaplog.errors import one_line
 from hopper_rt.mcaplog.scan import Scan, open_log, read_summary, scan_messages
@@ -46,16 +46,11 @@ def write_replay_log(report: ReplayReport, out: str | os.PathLike) -> int:
     if Path(dst).resolve() == Path(src).resolve():
         raise LogError(f"{dst}: the output must differ from the log replayed")
     metadata = log_info(src).metadata
-    part = dst + ".part"
     try:
-        with open(part, "wb") as fh:
-            n = _write(fh, src, metadata, report)
-        os.replace(part, dst)
+        with atomic_output(dst) as fh:  # created exclusively: no planted symlink followed
+            return _write(fh, src, metadata, report)
     except OSError as err:
-        with contextlib.suppress(OSError):
-            os.remove(part)
         raise LogError(f"{dst}: cannot write: {err.strerror or one_line(err)}") from err
-    return n
 
 
 def _write(fh, src: str, metadata: dict, report: ReplayReport) -> int:

@@ -724,3 +724,23 @@ def test_a_ring_left_by_a_killed_run_is_removed_at_the_next_start(tmp_path):
         assert ring.name.startswith(f"{RING_PREFIX}{os.getpid()}-")
     finally:
         ring.close(unlink=True)
+
+
+def test_outputs_never_follow_a_planted_symlink(tmp_path, written):
+    """Before, `log recover -o OUT` (and `replay -o`, the emulator's report) opened
+    OUT + ".part" for writing, following a symlink planted there."""
+    from hopper_rt.atomic import atomic_output
+
+    path, _, _ = written
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep me")
+    out = tmp_path / "out.mcap"
+    os.symlink(victim, str(out) + ".part")
+    recover(path, out)
+    assert victim.read_text() == "keep me" and log_info(out).complete
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(".out.mcap.")]
+    with pytest.raises(RuntimeError), atomic_output(tmp_path / "x.bin") as fh:
+        fh.write(b"half")
+        raise RuntimeError("failed half way")
+    assert not (tmp_path / "x.bin").exists()  # nothing left behind, whole or part
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".x.bin")] == []

@@ -28,6 +28,7 @@ import orjson
 from drivers.errors import DriverError
 from drivers.serial.emulator import BoardEmulator, PtyMaster, open_pty
 from drivers.serial.faults import FaultSpec
+from hopper_rt.atomic import atomic_output
 from hopper_rt.config.schema import Config
 
 __all__ = ["serve"]
@@ -201,6 +202,5 @@ def _unlink(path: Path, target: str) -> None:
 
 
 def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(orjson.dumps(data, option=orjson.OPT_INDENT_2))
-    os.replace(tmp, path)
+    with atomic_output(path) as fh:  # created exclusively: no planted symlink followed
+        fh.write(orjson.dumps(data, option=orjson.OPT_INDENT_2))

@@ -10,13 +10,13 @@ way (and reported as complete).
 
 from __future__ import annotations
 
-import contextlib
 import os
 from dataclasses import dataclass, field
 
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.writer import Writer
 
+from hopper_rt.atomic import atomic_output
 from hopper_rt.mcaplog.errors import LogError, one_line
 from hopper_rt.mcaplog.scan import Scan
 from hopper_rt.mcaplog.sink import compression_type
@@ -75,7 +75,8 @@ def recover(path_in: str | os.PathLike, path_out: str | os.PathLike, *,
             chunk_size: int = DEFAULT_CHUNK_SIZE, compression: str = "auto") -> RecoverReport:
     """Rewrite ``path_in`` (complete or cut short) into a complete file ``path_out``.
 
-    ``path_out`` is written as ``path_out + ".part"`` and renamed at the end, so a failure
+    ``path_out`` is written through a temporary file (:func:`hopper_rt.atomic.atomic_output`)
+    and renamed at the end, so a failure
     never leaves a half-written output.
 
     Raises
@@ -90,20 +91,11 @@ def recover(path_in: str | os.PathLike, path_out: str | os.PathLike, *,
     scan = Scan(src)
     records = scan.records()
     first = next(records, None)  # LogError here: not an MCAP log at all
-    part = dst + ".part"
     try:
-        out = open(part, "wb")  # noqa: SIM115 - closed below
+        with atomic_output(dst) as out:
+            return _copy(scan, first, records, out, src, dst, chunk_size, compression)
     except OSError as err:
-        raise LogError(f"{dst}: cannot write: {err.strerror}") from err
-    try:
-        with out:
-            report = _copy(scan, first, records, out, src, dst, chunk_size, compression)
-        os.replace(part, dst)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.remove(part)
-        raise
-    return report
+        raise LogError(f"{dst}: cannot write: {err.strerror or err}") from err
 
 
 def _copy(scan: Scan, first, records, out, src: str, dst: str, chunk_size: int,
