@@ -49,7 +49,7 @@ i32 = st.integers(-(2**31), 2**31 - 1)
 
 messages = st.one_of(
     st.builds(Hello, u8),
-    st.builds(HelloAck, u8, u32, u16, u32),
+    st.builds(HelloAck, u8, u32, u16, u32, u16, u8),
     st.builds(Sample, u32, u16, i32, i32, u16, i16, u16),
     st.builds(Command, i16, i16, st.integers(0, 1)),
     st.builds(Configure, u32, u32),
@@ -147,7 +147,7 @@ def test_every_message_round_trips(msg, seq):
     ("msg", "wire_len"),
     [
         (Hello(), 9),
-        (HelloAck(1, 7, 0x0102, 1000), 19),
+        (HelloAck(2, 7, 0x0102, 1000, 10_000, 16), 22),
         (Command(0, 0, 0), 13),
         (Configure(), 16),
         (FaultReset(), 8),
@@ -223,7 +223,7 @@ def test_worked_example_matches_the_doc():
     assert wire == _doc_hex("wire")
     raw = _doc_hex("raw")
     assert cobs_decode(wire[:-1]) == raw
-    assert int.from_bytes(raw[-2:], "little") == crc16(raw[:-2]) == 0x8C96
+    assert int.from_bytes(raw[-2:], "little") == crc16(raw[:-2]) == 0xD593
     (frame,) = FrameDecoder(BOARD_TO_HOST).feed(_doc_hex("wire"))
     assert frame.message() == sample and frame.seq == 42
 
@@ -240,6 +240,7 @@ def _wire(raw: bytes) -> bytes:
     return cobs_encode(raw) + b"\x00"
 
 
+V = p.PROTOCOL_VERSION
 SAMPLE_PAYLOAD = Sample(1, 2, 3, 4, 5, 6, 0).pack()
 
 
@@ -248,12 +249,12 @@ SAMPLE_PAYLOAD = Sample(1, 2, 3, 4, 5, 6, 0).pack()
     [
         (b"\x05\x01\x02\x00", "bad_cobs"),
         (_wire(b"\x01\x80\x00"), "bad_length"),
-        (_wire(_raw_frame(1, 0x80, 0, SAMPLE_PAYLOAD)[:-1] + b"\x00"), "bad_crc"),
-        (_wire(_raw_frame(1, 0x55, 0, b"")), "unknown_type"),
-        (_wire(_raw_frame(1, MsgType.COMMAND, 0, Command(0, 0, 1).pack())), "unknown_type"),
-        (_wire(_raw_frame(2, MsgType.SAMPLE, 0, SAMPLE_PAYLOAD)), "bad_version"),
-        (_wire(_raw_frame(1, MsgType.SAMPLE, 0, SAMPLE_PAYLOAD[:-1])), "bad_length"),
-        (_wire(_raw_frame(1, MsgType.ERROR, 0, b"")), "bad_length"),
+        (_wire(_raw_frame(V, 0x80, 0, SAMPLE_PAYLOAD)[:-1] + b"\x00"), "bad_crc"),
+        (_wire(_raw_frame(V, 0x55, 0, b"")), "unknown_type"),
+        (_wire(_raw_frame(V, MsgType.COMMAND, 0, Command(0, 0, 1).pack())), "unknown_type"),
+        (_wire(_raw_frame(V + 1, MsgType.SAMPLE, 0, SAMPLE_PAYLOAD)), "bad_version"),
+        (_wire(_raw_frame(V, MsgType.SAMPLE, 0, SAMPLE_PAYLOAD[:-1])), "bad_length"),
+        (_wire(_raw_frame(V, MsgType.ERROR, 0, b"")), "bad_length"),
         (b"\x01" * (p.MAX_ENCODED_LEN + 1) + b"\x00", "bad_length"),
     ],
 )
@@ -268,14 +269,14 @@ def test_each_kind_of_bad_frame_is_dropped_and_counted(wire, counter):
 
 def test_bad_arm_value_is_dropped_on_the_board_side():
     dec = FrameDecoder(HOST_TO_BOARD)
-    bad = _wire(_raw_frame(1, MsgType.COMMAND, 0, b"\x00\x00\x00\x00\x02"))
+    bad = _wire(_raw_frame(V, MsgType.COMMAND, 0, b"\x00\x00\x00\x00\x02"))
     assert dec.feed(bad) == []
     assert dec.counters.bad_value == 1
 
 
 def test_handshake_frames_pass_with_another_version():
     dec = FrameDecoder(BOARD_TO_HOST)
-    ack = _wire(_raw_frame(7, MsgType.HELLO_ACK, 0, HelloAck(7, 1, 2, 1000).pack()))
+    ack = _wire(_raw_frame(7, MsgType.HELLO_ACK, 0, HelloAck(7, 1, 2, 1000, 10_000, 16).pack()))
     (frame,) = dec.feed(ack)
     assert frame.version == 7 and frame.message().protocol_version == 7
 
@@ -302,7 +303,7 @@ def test_sequence_gaps_wrap_and_resets():
     assert dec.counters.seq_resets == 1
     dec.feed(s.encode(2))
     assert dec.counters.lost == 2
-    dec.feed(HelloAck(1, 1, 1, 1000).encode(500))  # handshake re-bases, no count
+    dec.feed(HelloAck(2, 1, 1, 1000, 10_000, 16).encode(500))  # handshake re-bases, no count
     dec.feed(s.encode(501))
     assert (dec.counters.lost, dec.counters.seq_resets) == (2, 1)
 

@@ -22,6 +22,7 @@ from drivers.serial.backend import SerialBackend  # noqa: E402
 from drivers.serial.emulator import BoardEmulator, open_pty  # noqa: E402
 from drivers.serial.protocol import (  # noqa: E402
     BOARD_TO_HOST,
+    PROTOCOL_VERSION,
     Command,
     FaultReset,
     FrameDecoder,
@@ -32,6 +33,7 @@ from drivers.serial.protocol import (  # noqa: E402
     Status,
 )
 from hopper_rt.config import load_config  # noqa: E402
+from hopper_rt.config.schema import DacScaling  # noqa: E402
 
 CONFIG = load_config()
 
@@ -67,8 +69,9 @@ def test_handshake_ticks_and_close(pty):
     with board.run_in_thread():
         with backend:
             assert backend.board is not None
-            assert backend.board.protocol_version == 1
+            assert backend.board.protocol_version == PROTOCOL_VERSION
             assert backend.board.sample_period_us == 1000
+            assert (backend.board.dac_full_scale_mv, backend.board.dac_bits) == (10_000, 16)
             times, seqs = [], []
             for i in range(200):
                 raw = backend.read()
@@ -99,12 +102,12 @@ def test_handshake_ticks_and_close(pty):
 
 def test_version_mismatch_is_one_line(pty):
     master, name = pty
-    board = BoardEmulator(CONFIG, master, protocol_version=2)
+    board = BoardEmulator(CONFIG, master, protocol_version=PROTOCOL_VERSION + 1)
     backend = _backend(name, 0.3)
     with board.run_in_thread(), pytest.raises(DriverError) as info, backend:
         pass
     msg = str(info.value)
-    assert "\n" not in msg and "version" in msg and "v2" in msg
+    assert "\n" not in msg and "version" in msg and f"v{PROTOCOL_VERSION + 1}" in msg
 
 
 def test_no_board_answers(pty):
@@ -158,7 +161,7 @@ def test_watchdog_in_board_time(pty):
         board.step(clock=False)
         (ack,) = frames()
         assert ack.type == MsgType.HELLO_ACK
-        assert HelloAck.unpack(ack.payload).protocol_version == 1
+        assert HelloAck.unpack(ack.payload).protocol_version == PROTOCOL_VERSION
         send(Command(1000, -1000, 1))
         time.sleep(0.01)
         board.step(clock=False)
@@ -196,7 +199,11 @@ def test_run_driver_serial_hops_against_the_emulator(tmp_path):
     from hopper_rt.mcaplog import log_info
     from hopper_rt.run import RunOptions, execute
 
-    cfg = load_config()
+    # The emulator shares this process (and its GIL) with the host, which a busy machine
+    # turns into overrun bursts: this test is of the serial path, not of the scheduler.
+    relaxed = tmp_path / "relaxed.toml"
+    relaxed.write_text("[loop]\noverrun_burst = 1000\n")
+    cfg = load_config(relaxed)
     master, name, slave_fd = open_pty()
     try:
         board = BoardEmulator(cfg, master)
@@ -231,5 +238,75 @@ def test_a_spy_url_wraps_the_port_and_logs_the_traffic(pty, capfd):
     assert raw.board_time_us == 5000 and backend.link_stats["samples"] == 5
     dump = capfd.readouterr().err
     # The HELLO frame on the wire (protocol.md, worked example), and SAMPLEs coming back.
-    assert "TX   0000  03 01 01 01 04 01 C8 DD  00" in dump
+    assert "TX   0000  03 02 01 01 04 02 79 03  00" in dump
     assert dump.count("RX ") >= 5
+
+
+# --- The DAC scale is the board's (issue 12, case 3) -------------------------------------
+
+
+def _config_with_dac(tmp_path, range_v: float, bits: int = 16):
+    path = tmp_path / "dac.toml"
+    path.write_text(f"[rig.scaling.dac]\nrange_v = {range_v}\nbits = {bits}\n")
+    return path
+
+
+@pytest.mark.parametrize(("host", "board_dac", "ratio"), [
+    ((1.0, 16), DacScaling(10.0, 16), "10x"),  # the issue's case: the valves get 10 V
+    ((10.0, 16), DacScaling(10.0, 12), "16x"),  # a 12-bit board takes 16-bit codes
+])
+def test_a_board_with_another_dac_scale_is_refused(pty, tmp_path, host, board_dac, ratio):
+    """Before, the host assumed ±10 V in 16 bits whatever the board: with range_v = 1 V
+    the clamp allowed ±1 V while the code sent was full scale (10 V at the valve)."""
+    master, name = pty
+    cfg = load_config(_config_with_dac(tmp_path, *host))
+    board = BoardEmulator(cfg, master, dac=board_dac)
+    backend = SerialBackend(cfg, port=name, link_timeout_s=0.3, handshake_timeout_s=0.3,
+                            stale_age_s=0.0)
+    with board.run_in_thread(), pytest.raises(DriverError) as info, backend:
+        pass
+    msg = str(info.value)
+    assert "\n" not in msg
+    assert f"±{board_dac.range_v:g} V in {board_dac.bits} bits" in msg
+    assert f"rig.scaling.dac says ±{host[0]:g} V in {host[1]} bits" in msg
+    assert f"{ratio} as large" in msg
+    assert board.commands_received == 0 and not board.command.armed
+
+
+def test_the_board_turns_codes_into_volts_by_its_own_scale(pty, tmp_path):
+    """A ±5 V board and a host configured for it: what the host commands, in volts, is
+    what the board outputs and the rig behind it sees."""
+    master, name = pty
+    cfg = load_config(_config_with_dac(tmp_path, 5.0))
+    board = BoardEmulator(load_config(), master, dac=DacScaling(5.0, 16))  # its own side
+    backend = SerialBackend(cfg, port=name, link_timeout_s=0.5, handshake_timeout_s=0.5,
+                            stale_age_s=0.0)
+    with board.run_in_thread(), backend:
+        assert backend.board.dac_range_v == 5.0
+        backend.read()
+        backend.write(ValveCommand(2.5, -1.25, armed=True))
+        backend.read()
+        assert board.command.hip_v == pytest.approx(2.5, abs=2e-4)
+        assert board.command.knee_v == pytest.approx(-1.25, abs=2e-4)
+        assert board.sim.last_command.hip_v == pytest.approx(2.5, abs=2e-4)
+        backend.write(ValveCommand.safe())
+
+
+def test_run_refuses_a_board_with_another_dac_scale_in_one_line(pty, tmp_path):
+    """`hopper-rt run --driver serial` against a ±10 V board with range_v = 1 V: exit 1,
+    one line naming both scales, and the board never armed."""
+    from click.testing import CliRunner
+
+    from hopper_rt.cli import cli
+
+    master, name = pty
+    board = BoardEmulator(CONFIG, master)
+    args = ["run", "--driver", "serial", "--port", name, "--hops", "2",
+            "--config", str(_config_with_dac(tmp_path, 1.0)), "--log", str(tmp_path / "r.mcap")]
+    with board.run_in_thread():
+        result = CliRunner().invoke(cli, args)
+    assert result.exit_code != 0
+    assert "Traceback" not in result.output
+    lines = [line for line in result.output.splitlines() if "rig.scaling.dac" in line]
+    assert len(lines) == 1 and "±10 V in 16 bits" in lines[0], result.output
+    assert board.commands_received == 0 and not board.disarms

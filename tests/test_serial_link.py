@@ -9,6 +9,8 @@ not echoed, latched board faults, a board restart, link loss) one by one.
 
 from __future__ import annotations
 
+import dataclasses
+import struct
 import time
 
 import pytest
@@ -21,6 +23,7 @@ from drivers.scaling import Scaling  # noqa: E402
 from drivers.serial.backend import LinkFault, SerialBackend  # noqa: E402
 from drivers.serial.protocol import (  # noqa: E402
     HOST_TO_BOARD,
+    PROTOCOL_VERSION,
     Command,
     Configure,
     FaultReset,
@@ -30,6 +33,7 @@ from drivers.serial.protocol import (  # noqa: E402
     MsgType,
     Sample,
     Status,
+    encode_frame,
 )
 from hopper_rt.config import load_config  # noqa: E402
 
@@ -70,7 +74,7 @@ class LoopBoard:
             if frame.type in (MsgType.HELLO, MsgType.CONFIGURE):
                 if frame.type == MsgType.HELLO:
                     self.seq = 0
-                self.send(HelloAck(1, 0xB0A2D001, 0x0100, 1000))
+                self.send(HelloAck(PROTOCOL_VERSION, 0xB0A2D001, 0x0100, 1000, 10_000, 16))
             elif frame.type == MsgType.COMMAND:
                 self.armed[frame.seq] = Command.unpack(frame.payload).arm == 1
                 if self.ignore:
@@ -118,7 +122,7 @@ def _active(**overrides) -> SerialBackend:
 def test_the_handshake_and_commands_bit_for_bit(board):
     backend = _active()
     period = round(1e6 / CONFIG.loop.rate_hz)
-    expected = (b"\x00" + Hello(1).encode(0)
+    expected = (b"\x00" + Hello(PROTOCOL_VERSION).encode(0)
                 + Configure(round(LINK.watchdog_timeout_s * 1e6), period).encode(1)
                 + FaultReset().encode(2))
     assert bytes(board.host_bytes) == expected  # no COMMAND yet: the watchdog waits
@@ -247,7 +251,7 @@ def test_a_board_restart_is_a_fault(board):
     backend.read()
     board.auto = False
     backend.write(ValveCommand.safe())
-    board.send(HelloAck(1, 0xB0A2D001, 0x0100, 1000), seq=0)
+    board.send(HelloAck(PROTOCOL_VERSION, 0xB0A2D001, 0x0100, 1000, 10_000, 16), seq=0)
     with pytest.raises(LinkFault, match="restarted its session"):
         backend.read()
 
@@ -437,11 +441,12 @@ def test_the_hello_ack_answering_configure_is_version_checked(board, monkeypatch
         if isinstance(msg, HelloAck):
             acks.append(msg)
             if len(acks) == 2:  # the answer to CONFIGURE
-                msg = HelloAck(2, msg.board_id, msg.firmware_version, msg.sample_period_us)
+                msg = dataclasses.replace(msg, protocol_version=PROTOCOL_VERSION + 1)
         return real(msg, seq=seq)
 
     monkeypatch.setattr(board, "send", send)
-    with pytest.raises(DriverError, match=r"protocol version mismatch: .* speaks v2"):
+    wrong = PROTOCOL_VERSION + 1
+    with pytest.raises(DriverError, match=rf"protocol version mismatch: .* speaks v{wrong}"):
         _active()
 
 
@@ -457,3 +462,21 @@ def test_an_armed_bit_that_contradicts_the_command_is_a_fault(board, armed_comma
     with pytest.raises(LinkFault, match=r"the board reports (ARMED|disarmed) though the COMMAND"):
         backend.read()
     backend.close()
+
+
+def test_a_version_1_board_is_named_not_timed_out(board, monkeypatch):
+    """A v1 board's HELLO_ACK (11 bytes, no DAC fields, v1 header) passes the decoder as a
+    foreign handshake frame: the host names the version instead of timing out on a frame
+    it cannot parse (or assuming a ±10 V DAC)."""
+    v1_ack = struct.pack("<BIHI", 1, 0xB0A2D001, 0x0100, 1000)
+
+    def send(msg, *, seq=None):
+        if isinstance(msg, HelloAck):
+            board._inject(encode_frame(MsgType.HELLO_ACK, 0, v1_ack, version=1))
+            return b""
+        return LoopBoard.send(board, msg, seq=seq)
+
+    monkeypatch.setattr(board, "send", send)
+    with pytest.raises(DriverError, match=r"protocol version mismatch: .* speaks v1, this "
+                                          rf"host v{PROTOCOL_VERSION}"):
+        _active(handshake_timeout_s=0.05, hello_attempts=2)

@@ -5,7 +5,8 @@ arguments override any of its fields (tests, ``--port``).
 
 ``configure()`` opens the port (any pyserial URL: a device path, ``socket://``,
 ``loop://``, ``spy://``), asks a USB serial adapter for low latency where the OS allows,
-sends HELLO and checks the board's HELLO_ACK (protocol version), sends CONFIGURE (watchdog
+sends HELLO and checks the board's HELLO_ACK (protocol version, and the board's DAC scale
+against ``rig.scaling.dac``: a mismatch refuses to start), sends CONFIGURE (watchdog
 timeout, sample period) and checks the HELLO_ACK that answers it, then FAULT_RESET (a
 watchdog trip latched by an earlier session is not this run's fault). ``activate()``
 sends nothing: the board's stream and watchdog start with the first COMMAND, which the
@@ -228,8 +229,7 @@ class SerialBackend(Backend):
             err = self._note_error(frame)
             raise DriverError(f"serial: the board refused CONFIGURE "
                               f"({_code_name(err.code)}: {err.text})")
-        ack = HelloAck.unpack(frame.payload)
-        _check_version(ack, self.url)  # every HELLO_ACK, not only the first
+        ack = self._check_board(frame)  # every HELLO_ACK, not only the first
         if ack.sample_period_us != self.sample_period_us:
             raise DriverError(f"serial: the board runs at {ack.sample_period_us} us, "
                               f"not the configured {self.sample_period_us} us")
@@ -246,12 +246,22 @@ class SerialBackend(Backend):
                                       link.handshake_timeout_s)
             except LinkFault:
                 continue
-            ack = HelloAck.unpack(frame.payload)
-            _check_version(ack, self.url)
-            return ack
+            return self._check_board(frame)
         raise DriverError(
             f"serial: no HELLO_ACK from the board on {self.url} after "
             f"{link.hello_attempts} HELLO(s), {link.handshake_timeout_s * 1e3:g} ms each")
+
+    def _check_board(self, frame: Frame) -> HelloAck:
+        """Every HELLO_ACK: the protocol version (read from the first byte alone: the rest
+        of a foreign version's HELLO_ACK may be laid out otherwise), then the board's DAC
+        scale against ``rig.scaling.dac``."""
+        version = frame.payload[0]
+        if version != PROTOCOL_VERSION or frame.version != PROTOCOL_VERSION:
+            raise DriverError(f"serial: protocol version mismatch: the board on {self.url} "
+                              f"speaks v{version}, this host v{PROTOCOL_VERSION}")
+        ack = HelloAck.unpack(frame.payload)
+        _check_dac(ack, self.config.rig.scaling.dac, self.url)
+        return ack
 
     def _activate(self) -> None:
         # No COMMAND yet: the board's watchdog starts with the first one, which the loop's
@@ -381,10 +391,19 @@ class SerialBackend(Backend):
                 port.close()
 
 
-def _check_version(ack: HelloAck, url: str) -> None:
-    if ack.protocol_version != PROTOCOL_VERSION:
-        raise DriverError(f"serial: protocol version mismatch: the board on {url} speaks "
-                          f"v{ack.protocol_version}, this host v{PROTOCOL_VERSION}")
+def _check_dac(ack: HelloAck, dac, url: str) -> None:
+    """Refuse a board whose DAC scale is not ``rig.scaling.dac``: the safety clamp, the log
+    and replay would all be in the host's volts while the valves get the board's."""
+    same_range = abs(ack.dac_range_v - dac.range_v) <= 0.5e-3  # the board states mV
+    if same_range and ack.dac_bits == dac.bits:
+        return
+    ratio = ack.dac_range_v / dac.range_v * 2.0 ** (dac.bits - ack.dac_bits)
+    raise DriverError(
+        f"serial: the board on {url} drives its valves at ±{ack.dac_range_v:g} V in "
+        f"{ack.dac_bits} bits, but rig.scaling.dac says ±{dac.range_v:g} V in {dac.bits} "
+        f"bits: every command would reach the valves {ratio:.3g}x as large; set "
+        f"rig.scaling.dac to the board's (range_v = {ack.dac_range_v:g}, bits = "
+        f"{ack.dac_bits}) or check the board")
 
 
 def _disarmed_echo(frame: Frame, sent: set[int]) -> bool:

@@ -37,14 +37,20 @@ import threading
 import time
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import replace
 
 from drivers.base import ValveCommand
+from drivers.scaling import Scaling
 from drivers.serial.faults import FaultInjector, FaultSpec
 from drivers.serial.protocol import (
+    DAC_BITS_RANGE,
+    DAC_FULL_SCALE_V_RANGE,
     HOST_TO_BOARD,
     LATCHED,
     MAX_ENCODED_LEN,
     PROTOCOL_VERSION,
+    REFERENCE_DAC_BITS,
+    REFERENCE_DAC_FULL_SCALE_V,
     Command,
     Configure,
     Error,
@@ -57,12 +63,15 @@ from drivers.serial.protocol import (
     Status,
 )
 from drivers.sim.backend import SimBackend
-from hopper_rt.config.schema import Config
+from hopper_rt.config.schema import Config, DacScaling
 
-__all__ = ["BoardEmulator", "PtyMaster", "open_pty"]
+__all__ = ["BOARD_DAC", "BoardEmulator", "PtyMaster", "open_pty"]
 
 _WATCHDOG_RANGE = (2000, 1_000_000)
 _PERIOD_RANGE = (250, 100_000)
+#: The emulated board's valve DACs by default, a property of its hardware (not of the
+#: host's config), stated in every HELLO_ACK.
+BOARD_DAC = DacScaling(range_v=REFERENCE_DAC_FULL_SCALE_V, bits=REFERENCE_DAC_BITS)
 
 
 class PtyMaster:
@@ -120,6 +129,17 @@ class PtyMaster:
         os.close(self.fd)
 
 
+def _check_dac(dac: DacScaling) -> None:
+    lo, hi = DAC_FULL_SCALE_V_RANGE
+    if not lo <= dac.range_v <= hi:
+        raise ValueError(f"board DAC range {dac.range_v!r} V is outside {lo:g}..{hi:g} V "
+                         "(HELLO_ACK states it in u16 millivolts)")
+    lo, hi = DAC_BITS_RANGE
+    if not lo <= dac.bits <= hi:
+        raise ValueError(f"board DAC resolution {dac.bits!r} bits is outside {lo}..{hi} "
+                         "(COMMAND carries i16 codes)")
+
+
 def open_pty() -> tuple[PtyMaster, str, int]:
     """A pseudo-terminal pair: (master port, slave device name, slave fd).
 
@@ -145,21 +165,33 @@ class BoardEmulator:
         The version this board speaks (set it to something else to test a mismatch).
     faults : sequence of FaultSpec, or FaultInjector, optional
         Faults to inject (:mod:`drivers.serial.faults`); times in board seconds.
+    dac : DacScaling
+        The board's own valve DACs (default :data:`BOARD_DAC`), whatever
+        ``config.rig.scaling.dac`` says: COMMAND codes become volts by this scale, the sim
+        behind sees those volts, and HELLO_ACK states it, so a host configured otherwise
+        can see the mismatch.
     """
 
     def __init__(self, config: Config, port, *, lockstep: bool = True,
                  protocol_version: int = PROTOCOL_VERSION, board_id: int = 0xB0A2D001,
                  firmware_version: int = 0x0100, sim: SimBackend | None = None,
-                 faults: Sequence[FaultSpec] | FaultInjector = ()) -> None:
+                 faults: Sequence[FaultSpec] | FaultInjector = (),
+                 dac: DacScaling = BOARD_DAC) -> None:
+        _check_dac(dac)
         self.port = port
         self.lockstep = lockstep
         self.protocol_version = protocol_version
         self.board_id = board_id
         self.firmware_version = firmware_version
-        self.sim = SimBackend(config) if sim is None else sim
+        self.dac = dac
+        # The rig behind the board has the board's DACs: the valve amplifiers see the
+        # volts this board outputs, not the ones the host believes it commands.
+        board_scaling = replace(config.rig.scaling, dac=dac)
+        board_config = replace(config, rig=replace(config.rig, scaling=board_scaling))
+        self.sim = SimBackend(board_config) if sim is None else sim
         self.sim.configure()
         self.sim.activate()
-        self.scaling = self.sim.scaling
+        self.scaling = Scaling(board_scaling)
         half_turn = self.sim.config.rig.scaling.encoder.counts_per_rev // 2
         self.faults = (faults if isinstance(faults, FaultInjector)
                        else FaultInjector(faults, half_turn_counts=half_turn))
@@ -242,7 +274,8 @@ class BoardEmulator:
 
     def _hello_ack(self) -> None:
         self._send(HelloAck(self.protocol_version, self.board_id, self.firmware_version,
-                            self.sample_period_us))
+                            self.sample_period_us, round(self.dac.range_v * 1e3),
+                            self.dac.bits))
 
     # receiving --------------------------------------------------------------------------
     def step(self, *, clock: bool = True) -> int:
@@ -439,6 +472,7 @@ class BoardEmulator:
             "commands": {"received": self.commands_received,
                          "max_abs_hip_code": self.max_abs_code[0],
                          "max_abs_knee_code": self.max_abs_code[1]},
+            "dac": {"range_v": self.dac.range_v, "bits": self.dac.bits},
             "truth": {"theta1_min_rad": r[0] if finite else None,
                       "theta1_max_rad": r[1] if finite else None,
                       "theta2_min_rad": r[2] if finite else None,

@@ -35,6 +35,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BOARD_TO_HOST",
+    "DAC_BITS_RANGE",
+    "DAC_FULL_SCALE_V_RANGE",
     "DEFAULT_SAMPLE_PERIOD_US",
     "DEFAULT_WATCHDOG_TIMEOUT_US",
     "HOST_TO_BOARD",
@@ -43,6 +45,8 @@ __all__ = [
     "MAX_ERROR_TEXT",
     "MAX_PAYLOAD",
     "PROTOCOL_VERSION",
+    "REFERENCE_DAC_BITS",
+    "REFERENCE_DAC_FULL_SCALE_V",
     "Command",
     "Configure",
     "Counters",
@@ -66,8 +70,15 @@ __all__ = [
     "seq_distance",
 ]
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2  # v2: HELLO_ACK states the board's DAC scale
 DEFAULT_WATCHDOG_TIMEOUT_US = 20_000
+#: What a board can state in HELLO_ACK: a full scale of ±0.001..65.535 V (u16 mV) in 8..16
+#: bits (COMMAND carries i16 codes).
+DAC_FULL_SCALE_V_RANGE = (0.001, 65.535)
+DAC_BITS_RANGE = (8, 16)
+#: The reference board's valve DACs (and the emulator's default): ±10 V in 16 bits.
+REFERENCE_DAC_FULL_SCALE_V = 10.0
+REFERENCE_DAC_BITS = 16
 DEFAULT_SAMPLE_PERIOD_US = 1_000
 MAX_ERROR_TEXT = 48  # bytes of ASCII text in an ERROR
 MAX_PAYLOAD = 1 + MAX_ERROR_TEXT  # the longest payload (ERROR)
@@ -359,6 +370,8 @@ class FrameDecoder:
             return None
         plen = n - _MIN_RAW
         fixed = _PAYLOAD_LEN[msg_type]
+        if version != self._version:
+            fixed = -1  # a foreign handshake frame: only its first byte (version) is ours
         if (plen != fixed) if fixed >= 0 else not (1 <= plen <= MAX_PAYLOAD):
             c.bad_length += 1
             return None
@@ -432,14 +445,26 @@ class Hello(_Message):
 
 @dataclass(frozen=True, slots=True)
 class HelloAck(_Message):
-    """HELLO_ACK, board→host: the board's version, identity and sample period."""
+    """HELLO_ACK, board→host: the board's version, identity, sample period and DAC scale.
+
+    The DAC scale is the board's: COMMAND code ``c`` drives ``c * full_scale / 2**(bits-1)``
+    volts, ``-2**(bits-1) <= c < 2**(bits-1)`` (docs/protocol.md, COMMAND). The host does
+    not assume it: it refuses a board whose scale differs from ``rig.scaling.dac``.
+    """
 
     TYPE: ClassVar[MsgType] = MsgType.HELLO_ACK
-    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIHI")
+    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIHIHB")
     protocol_version: int
     board_id: int
     firmware_version: int  # major << 8 | minor
     sample_period_us: int
+    dac_full_scale_mv: int  # ± output at full scale, mV
+    dac_bits: int  # codes span ±2**(dac_bits-1); at most 16 (i16 in COMMAND)
+
+    @property
+    def dac_range_v(self) -> float:
+        """The board's DAC output range, ±volts."""
+        return self.dac_full_scale_mv * 1e-3
 
 
 @dataclass(frozen=True, slots=True)

@@ -26,10 +26,10 @@ from typing import Protocol
 import orjson
 
 from drivers.errors import DriverError
-from drivers.serial.emulator import BoardEmulator, PtyMaster, open_pty
+from drivers.serial.emulator import BOARD_DAC, BoardEmulator, PtyMaster, open_pty
 from drivers.serial.faults import FaultSpec
 from hopper_rt.atomic import atomic_output
-from hopper_rt.config.schema import Config
+from hopper_rt.config.schema import Config, DacScaling
 
 __all__ = ["serve"]
 
@@ -47,7 +47,7 @@ class _Event(Protocol):
 def serve(config: Config, *, port_link: Path | None = None, faults: Sequence[FaultSpec] = (),
           lockstep: bool = False, duration_s: float | None = None,
           report_path: Path | None = None, on_ready: Callable[[str], None] | None = None,
-          stop: _Event | None = None) -> dict:
+          stop: _Event | None = None, dac: DacScaling = BOARD_DAC) -> dict:
     """Emulate the board on a new pseudo-terminal until ``duration_s``, ``stop``, SIGTERM
     or SIGINT; return (and write) the board's report.
 
@@ -71,6 +71,8 @@ def serve(config: Config, *, port_link: Path | None = None, faults: Sequence[Fau
         Called with the device name once the board listens (after the link is made).
     stop : threading.Event or multiprocessing.Event, optional
         Stop when it is set (checked every 5 ms).
+    dac : DacScaling
+        The board's valve DACs (its own hardware, not ``config.rig.scaling.dac``).
 
     Returns
     -------
@@ -94,7 +96,7 @@ def serve(config: Config, *, port_link: Path | None = None, faults: Sequence[Fau
     t0 = time.monotonic()
     try:
         # The board first, then the link: a host that sees the link finds a board listening.
-        board = BoardEmulator(config, master, lockstep=lockstep, faults=faults)
+        board = BoardEmulator(config, master, lockstep=lockstep, faults=faults, dac=dac)
         if port_link is not None:
             _link(port_link, name)
             linked = True

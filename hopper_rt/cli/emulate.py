@@ -8,8 +8,15 @@ from pathlib import Path
 
 import click
 
+from drivers.serial.protocol import (
+    DAC_BITS_RANGE,
+    DAC_FULL_SCALE_V_RANGE,
+    REFERENCE_DAC_BITS,
+    REFERENCE_DAC_FULL_SCALE_V,
+)
 from hopper_rt.cli.config_cmd import config_option
 from hopper_rt.config import load_config
+from hopper_rt.config.schema import DacScaling
 
 
 class _Window(click.ParamType):
@@ -49,13 +56,20 @@ class _Window(click.ParamType):
                    "ticks by the wall clock at the configured rate, like the real board.")
 @click.option("--duration", "duration_s", type=click.FloatRange(min=0.1), default=None,
               help="Stop after this many seconds (default: until Ctrl-C or SIGTERM).")
+@click.option("--dac-range-v", type=click.FloatRange(*DAC_FULL_SCALE_V_RANGE),
+              default=REFERENCE_DAC_FULL_SCALE_V,
+              show_default=True,
+              help="The board's valve DAC output at full scale, ±V (its hardware: a host "
+                   "whose rig.scaling.dac differs refuses to start).")
+@click.option("--dac-bits", type=click.IntRange(*DAC_BITS_RANGE), default=REFERENCE_DAC_BITS,
+              show_default=True, help="The board's valve DAC resolution, bits.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Write the board's record of the run here (JSON).")
 @config_option
 def emulate(port_link: Path | None, fault_texts: tuple[str, ...], seed: int | None,
             fault_window: tuple[float, float] | None, lockstep: bool,
-            duration_s: float | None, report_path: Path | None,
-            config_path: Path | None) -> None:
+            duration_s: float | None, dac_range_v: float, dac_bits: int,
+            report_path: Path | None, config_path: Path | None) -> None:
     """Speak the board protocol (docs/protocol.md) on a pseudo-terminal, with the simulated
     rig behind it. Free running by default: the board streams one SAMPLE per sample period
     by the wall clock, as the real one does, and applies the host's latest COMMAND;
@@ -86,13 +100,15 @@ def emulate(port_link: Path | None, fault_texts: tuple[str, ...], seed: int | No
     for spec in specs:
         click.echo(f"fault {spec.text}: {spec.describe()}")
     mode = "lockstep" if lockstep else f"free running at {cfg.loop.rate_hz:g} Hz"
+    mode += f", valve DACs ±{dac_range_v:g} V in {dac_bits} bits"
 
     def ready(name: str) -> None:
         link = f" ({port_link})" if port_link else ""
         click.echo(f"board emulator on {name}{link}, {mode}")
 
+    dac = DacScaling(range_v=dac_range_v, bits=dac_bits)
     report = serve(cfg, port_link=port_link, faults=specs, lockstep=lockstep,
-                   duration_s=duration_s, report_path=report_path, on_ready=ready)
+                   duration_s=duration_s, report_path=report_path, on_ready=ready, dac=dac)
     click.echo(f"stopped at board time {report['board_time_s']:.3f} s: "
                f"{report['samples_sent']} samples sent, "
                f"{report['commands']['received']} commands received, "
