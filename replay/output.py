@@ -13,6 +13,7 @@ from mcap.writer import Writer
 from hopper_rt import __version__
 from hopper_rt.atomic import atomic_output
 from hopper_rt.mcaplog import LogError, layout_of, log_info
+from hopper_rt.mcaplog.chunks import indexed_messages
 from hopper_rt.mcaplog.errors import one_line
 from hopper_rt.mcaplog.scan import Scan, open_log, read_summary, scan_messages
 from hopper_rt.mcaplog.sink import compression_type
@@ -26,8 +27,8 @@ def _originals(path: str):
     with open_log(path) as f:
         found = read_summary(f)
         if found is not None:
-            reader, _ = found
-            for schema, channel, message in reader.iter_messages(log_time_order=True):
+            _, summary = found
+            for schema, channel, message in indexed_messages(f, summary, name=path):
                 yield channel, schema, message
             return
     yield from scan_messages(Scan(path))

@@ -97,6 +97,11 @@ with all schemas, channels and metadata, to a new complete, indexed file.
 :func:`log_info` and :func:`read_messages` read cut files directly too, flagging them
 ``complete=False``.
 
+A log is untrusted input: every reader here (info, read, replay, recover) decompresses a
+chunk by streaming, at most 64 MiB and at most what the chunk declares
+(:mod:`~hopper_rt.mcaplog.chunks`), so a small file whose frame claims gigabytes is one
+line about that chunk, not an allocation of what it claims.
+
 How it runs
 ===========
 

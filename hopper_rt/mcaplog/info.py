@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 import orjson
 from mcap.records import Channel, Message, Metadata, Schema
 
+from hopper_rt.mcaplog.chunks import indexed_messages
 from hopper_rt.mcaplog.errors import LogError, TruncatedLogError
 from hopper_rt.mcaplog.scan import Scan, open_log, read_summary, scan_messages
 from hopper_rt.mcaplog.sink import END_METADATA
@@ -118,7 +119,7 @@ def log_info(path: str | os.PathLike) -> LogInfo:
             metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
             faults = []
             if EVENTS.name in topics:
-                for _, _, message in reader.iter_messages(topics=[EVENTS.name]):
+                for _, _, message in indexed_messages(f, summary, [EVENTS.name], name=name):
                     _add_fault(faults, message)
             has = stats.message_count > 0
             return LogInfo(name, True, None, topics,
@@ -185,12 +186,11 @@ class LogMessages:
                 found = read_summary(f)
                 if found is None:
                     raise LogError(f"{self.path}: changed while being read")
-                reader, _ = found
-                topics = None if self.topics is None else sorted(self.topics)
+                _, summary = found
                 # File order: the writer writes in the loop's hand-off order, which is log
-                # time order, and skipping the reader's heap merge halves the read time.
-                for schema, channel, message in reader.iter_messages(
-                        topics=topics, log_time_order=False):
+                # time order, and skipping a heap merge halves the read time.
+                for schema, channel, message in indexed_messages(
+                        f, summary, self.topics, name=self.path):
                     yield self._decode(decoders, channel, schema, message)
             return
         scan = Scan(self.path)

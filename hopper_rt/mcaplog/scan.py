@@ -28,9 +28,10 @@ from mcap.records import (
     Metadata,
     Schema,
 )
-from mcap.stream_reader import StreamReader, breakup_chunk
+from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
+from hopper_rt.mcaplog.chunks import chunk_records
 from hopper_rt.mcaplog.errors import LogError, one_line
 
 MAGIC = b"\x89MCAP0\r\n"
@@ -68,8 +69,9 @@ def open_log(path: str | os.PathLike) -> BinaryIO:
 
 
 def read_summary(f: BinaryIO) -> tuple[McapReader, Summary] | None:
-    """Reader and summary of a complete, indexed file; None if it is cut short or has no
-    summary (then use :class:`Scan`)."""
+    """Reader and summary of a complete, indexed file; None if it is cut short, has no
+    summary or has messages outside chunks (then use :class:`Scan`). Read its messages with
+    :func:`~hopper_rt.mcaplog.chunks.indexed_messages` (bounded chunks), not the reader's."""
     size = os.fstat(f.fileno()).st_size
     if size < 2 * len(MAGIC) + _FOOTER_BYTES:
         return None
@@ -87,6 +89,8 @@ def read_summary(f: BinaryIO) -> tuple[McapReader, Summary] | None:
         return None
     if summary is None or summary.statistics is None:
         return None
+    if summary.statistics.message_count and not summary.chunk_indexes:
+        return None  # messages outside chunks: only a scan reads them
     return reader, summary
 
 
@@ -142,10 +146,10 @@ class Scan:
                 return
             if isinstance(record, Chunk):
                 try:
-                    inner = breakup_chunk(record, validate_crc=True)
-                except Exception as err:
-                    self._stop(f"the chunk at byte {pos} of {self.size} is damaged "
-                               f"({type(err).__name__}: {err})")
+                    inner = chunk_records(record, where=f"the chunk at byte {pos} of "
+                                                        f"{self.size}")
+                except LogError as err:
+                    self._stop(str(err))
                     return
                 self.chunks += 1
                 self.good_bytes = f.tell()

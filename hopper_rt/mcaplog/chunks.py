@@ -1,0 +1,165 @@
+"""Chunks decompressed within a bound, and the messages of an indexed file read through it.
+
+A log is untrusted input: an 18 kB file whose zstd frame declares 860 MB decompresses to
+860 MB in ``mcap``'s own reader (``zstandard.decompress`` allocates what the frame says,
+whatever bound it is given). Here every chunk is decompressed by streaming, at most
+:data:`MAX_CHUNK_BYTES` (and at most what the chunk record declares), then CRC-checked.
+This writer's chunks are about 256 KiB; the bound leaves room for other tools' (the mcap CLI
+writes 4 MiB chunks by default).
+"""
+
+from __future__ import annotations
+
+import io
+import os
+import zlib
+from collections.abc import Iterable, Iterator
+from typing import BinaryIO
+
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Channel, Chunk, McapRecord, Message, Schema
+from mcap.summary import Summary
+
+from hopper_rt.mcaplog.errors import LogError
+
+__all__ = ["MAX_CHUNK_BYTES", "chunk_records", "indexed_messages"]
+
+#: The largest decompressed chunk read, bytes.
+MAX_CHUNK_BYTES = 64 << 20
+_READ_BYTES = 1 << 20
+_CHUNK_HEADER_MAX = 1 << 10  # a chunk record's fields besides its data
+
+
+def chunk_records(chunk: Chunk, *, where: str = "a chunk",
+                  limit_bytes: int | None = None) -> list[McapRecord]:
+    """The Schema, Channel and Message records of ``chunk``.
+
+    Parameters
+    ----------
+    chunk : mcap.records.Chunk
+        The chunk record.
+    where : str
+        How to name the chunk in an error ("the chunk at byte 1234 of f.mcap").
+    limit_bytes : int, optional
+        The most decompressed bytes accepted (default :data:`MAX_CHUNK_BYTES`).
+
+    Raises
+    ------
+    LogError
+        The chunk declares or decompresses to more than ``limit_bytes`` or than it
+        declares, its compression is unknown, its data is damaged or its CRC is wrong.
+    """
+    limit_bytes = MAX_CHUNK_BYTES if limit_bytes is None else limit_bytes
+    declared = chunk.uncompressed_size
+    if declared > limit_bytes:
+        raise LogError(f"{where} declares {declared} bytes uncompressed, more than the "
+                       f"{limit_bytes} bytes a chunk may have here")
+    data = _decompress(chunk, declared, where)
+    if len(data) != declared:
+        raise LogError(f"{where} decompresses to {len(data)}{'+' * (len(data) > declared)} "
+                       f"bytes, not the {declared} it declares")
+    if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
+        raise LogError(f"{where} fails its CRC (damaged)")
+    return _records(data, where)
+
+
+def _decompress(chunk: Chunk, declared: int, where: str) -> bytes:
+    """At most ``declared + 1`` bytes of the chunk's data, decompressed by streaming."""
+    most = declared + 1
+    try:
+        if chunk.compression == "":
+            return bytes(chunk.data[:most])
+        if chunk.compression == "zstd":
+            import zstandard
+
+            reader = zstandard.ZstdDecompressor().stream_reader(io.BytesIO(chunk.data))
+            return _read_up_to(reader, most)
+        if chunk.compression == "lz4":
+            import lz4.frame
+
+            return lz4.frame.LZ4FrameDecompressor().decompress(chunk.data, max_length=most)
+    except ImportError as err:
+        raise LogError(f"{where} is {chunk.compression}-compressed and {err.name} is not "
+                       "installed") from None
+    except Exception as err:  # zstd/lz4 errors on damaged data
+        raise LogError(f"{where} does not decompress ({type(err).__name__}: {err})") from None
+    raise LogError(f"{where} has unknown compression {chunk.compression!r} (known: zstd, "
+                   "lz4, none)")
+
+
+def _read_up_to(reader, most: int) -> bytes:
+    out = bytearray()
+    while len(out) < most:
+        part = reader.read(min(_READ_BYTES, most - len(out)))
+        if not part:
+            break
+        out += part
+    return bytes(out)
+
+
+def _records(data: bytes, where: str) -> list[McapRecord]:
+    stream = ReadDataStream(io.BytesIO(data))
+    records: list[McapRecord] = []
+    try:
+        while stream.count < len(data):
+            opcode = stream.read1()
+            length = stream.read8()
+            if opcode == Opcode.MESSAGE:
+                records.append(Message.read(stream, length))
+            elif opcode == Opcode.CHANNEL:
+                records.append(Channel.read(stream))
+            elif opcode == Opcode.SCHEMA:
+                records.append(Schema.read(stream))
+            else:  # a record type this reader does not know: skip it
+                stream.read(length)
+    except Exception as err:  # a short read or a bad field inside the chunk
+        raise LogError(f"{where} holds a damaged record ({type(err).__name__}: {err})") from None
+    return records
+
+
+def indexed_messages(f: BinaryIO, summary: Summary, topics: Iterable[str] | None = None,
+                     *, name: str = "the log"
+                     ) -> Iterator[tuple[Schema | None, Channel, Message]]:
+    """``(schema, channel, message)`` of a complete, indexed file, chunk by chunk in file
+    order (this writer's file order is log-time order), each chunk through
+    :func:`chunk_records`: memory stays at one chunk whatever the file's size.
+
+    Raises
+    ------
+    LogError
+        A chunk is over the bound, damaged, or not where its index says.
+    """
+    wanted = None if topics is None else set(topics)
+    channels = summary.channels
+    ids = None if wanted is None else {c.id for c in channels.values() if c.topic in wanted}
+    for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
+        if ids is not None and not ids.intersection(index.message_index_offsets):
+            continue
+        where = f"{name}: the chunk at byte {index.chunk_start_offset}"
+        for record in chunk_records(_read_chunk(f, index.chunk_start_offset, where),
+                                    where=where):
+            if not isinstance(record, Message):
+                continue
+            channel = channels.get(record.channel_id)
+            if channel is None or (ids is not None and channel.id not in ids):
+                continue
+            yield summary.schemas.get(channel.schema_id), channel, record
+
+
+def _read_chunk(f: BinaryIO, offset: int, where: str) -> Chunk:
+    """The chunk record at ``offset``, its length checked against the file and the bound
+    before anything is read (a length field of 2**60 must not become an allocation)."""
+    size = os.fstat(f.fileno()).st_size
+    f.seek(offset)
+    head = f.read(9)
+    if len(head) != 9 or head[0] != Opcode.CHUNK:
+        raise LogError(f"{where} is not a chunk (the index is wrong)")
+    length = int.from_bytes(head[1:], "little")
+    if length > min(size - offset - 9, MAX_CHUNK_BYTES + _CHUNK_HEADER_MAX):
+        raise LogError(f"{where} claims {length} bytes, more than the file or a chunk has")
+    body = f.read(length)
+    try:
+        return Chunk.read(ReadDataStream(io.BytesIO(body)))
+    except Exception as err:
+        raise LogError(f"{where} is damaged ({type(err).__name__}: {err})") from None
