@@ -1,4 +1,4 @@
-"""The fault campaign's path end to end, a few faults (``hopper-rt bench faults`` runs 224).
+"""The fault campaign's path end to end, a few faults (``hopper-rt bench faults`` runs 240).
 
 Each case forks a free-running board emulator with one injected fault, runs
 ``run --driver serial`` in real time against it, and checks what the campaign checks: the
@@ -18,6 +18,7 @@ import pytest
 
 pytest.importorskip("serial")
 
+from hopper_rt.bench.fault_kinds import Plan
 from hopper_rt.bench.faults import KINDS, emulator_config, run_one
 
 T_S = 0.9  # board time of the injection: hopping by then
@@ -32,12 +33,13 @@ def _config():
 
 
 def _run(kind, spec, tmp_path):
-    """One injected fault; again (at most twice more) if the host faulted before the
-    fault acted: a VM pause, not the path under test."""
+    """One injected fault (an emulator spec, or a Plan); again (at most twice more) if the
+    host faulted before the fault acted: a VM pause, not the path under test."""
+    plan = spec if isinstance(spec, Plan) else Plan((spec,))
     for attempt in range(3):
         folder = tmp_path / str(attempt)
         folder.mkdir()
-        row = run_one(_config(), kind, spec, T_S, folder)
+        row = run_one(_config(), kind, plan, T_S, folder)
         if row["frames_affected"] or row["fault"] is None:
             return row
     return row
@@ -65,3 +67,27 @@ def test_isolated_bad_frames_are_ridden_out(tmp_path):
     row = _run("isolated", f"corrupt@{T_S}x1", tmp_path)
     assert row["frames_affected"] == 1
     assert row["fault"] is None and row["as_expected"] and row["log_complete"]
+
+
+def test_a_killed_log_writer_ends_safe_on_the_board_and_the_log_recovers(tmp_path):
+    """The writer dies mid-run: the log cannot hold the safe command, so the board's
+    record shows it: its first disarm after detection came from the host, at once."""
+    row = _run("writer-kill", Plan(host="writer-kill"), tmp_path)
+    assert row["frames_affected"] == 1, row["fault"]
+    assert row["fault"].startswith("the log writer died (exit code -9)")
+    assert row["board_disarm_cause"] == "host" and row["safe_in_fault_tick"] is True
+    assert row["board_arms_after_fault"] == 0
+    assert not row["log_complete"] and row["log_recovered"]
+
+
+def test_a_board_with_another_dac_scale_is_never_commanded(tmp_path):
+    row = _run("dac-mismatch", Plan(dac=(1.0, 16)), tmp_path)
+    assert row["refused_at_start"] and row["as_expected"]
+    assert "±1 V in 16 bits" in row["fault"] and "0.1x as large" in row["fault"]
+    assert row["board_commands"] == 0 and row["safe_in_fault_tick"] is True
+
+
+def test_a_board_clock_wrap_mid_run_is_ridden_out(tmp_path):
+    row = _run("clock-wrap", f"wrap@{T_S}", tmp_path)
+    assert row["frames_affected"] > 0 and row["fault"] is None, row["fault"]
+    assert row["hops_after_injection"] >= 1 and row["as_expected"]

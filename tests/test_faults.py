@@ -66,7 +66,8 @@ def test_parse_good(text, expected):
 
 
 @pytest.mark.parametrize(("text", "why"), [
-    ("bogus", "kind 'bogus' is not one of drop, corrupt, delay, freeze, range, disconnect"),
+    ("bogus", "kind 'bogus' is not one of drop, corrupt, delay, freeze, range, disconnect, "
+              "wrap"),
     ("drop", "missing '@WHEN'"),
     ("drop:sideways@1", "target 'sideways' of drop must be tx or rx"),
     ("delay:rx@1", "target 'rx' of delay must be tx"),
@@ -217,6 +218,40 @@ def test_drop_tx_duration_lockstep_ticks_through(link):
     assert _times_ms([s for g in got for s in g]) == [1, 2, 5, 6, 7, 8]
     assert host.decoder.counters.lost == 2
     assert board.report()["faults"][0]["frames_affected"] == 2
+
+
+def test_wrap_makes_the_u32_counter_wrap_at_when(link):
+    board, host = link(["wrap@0.004"])
+    for _ in range(6):
+        board.tick()
+    assert [s.board_time_us for _, s in host.samples()] == [
+        (1 << 32) - 3000, (1 << 32) - 2000, (1 << 32) - 1000, 0, 1000, 2000]
+    (fault,) = board.report()["faults"]
+    assert fault["start_board_s"] == pytest.approx(0.004) and fault["frames_affected"] == 3
+
+
+def test_the_host_carries_on_through_a_wrap(tmp_path):
+    """`run --driver serial` (lockstep board) across the board's 32-bit clock wrap: no
+    fault, the hops go on after it (before the 64-bit extension the flight lockout stayed
+    on and the stance timeout never fired)."""
+    from hopper_rt.mcaplog import read_messages
+    from hopper_rt.run import RunOptions, execute
+
+    master, name, slave_fd = open_pty()
+    try:
+        board = BoardEmulator(CONFIG, master, faults=[parse_fault("wrap@0.5")])
+        with board.run_in_thread():
+            summary = execute(CONFIG, RunOptions(
+                driver="serial", hops=8, demand="0.472", log_path=tmp_path / "w.mcap",
+                print_hops=False, fast=True,
+                driver_options={"port": name, "link_timeout_s": 0.5, "stale_age_s": 0.0}))
+    finally:
+        master.close()
+        os.close(slave_fd)
+    assert summary.exit_code == 0, summary.fault
+    assert summary.hops == 8
+    hops = [t for topic, t, _ in read_messages(tmp_path / "w.mcap", ["/hop"])]
+    assert sum(t >= (1 << 32) * 1000 for t in hops) >= 5  # log times run on past 2**32 µs
 
 
 def test_corrupt_tx(link):

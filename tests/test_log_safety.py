@@ -122,7 +122,9 @@ def test_a_writer_that_cannot_write_stops_the_run_safe(tmp_path):
         result = loop.run(max_ticks=60_000)
     with pytest.raises(Exception, match="log writer"):
         writer.close(timeout_s=5.0)
-    assert result.fault is not None and "log writer" in result.fault
+    # Its own error, not "died (exit code 0)": it exited on purpose, having said why.
+    assert result.fault.startswith("the log writer stopped on an error (")
+    assert "File too large" in result.fault
     assert result.ticks < 60_000 and rec.commands[-1] == ValveCommand.safe()
 
 

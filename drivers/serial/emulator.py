@@ -216,6 +216,7 @@ class BoardEmulator:
         self._last_refusal_us: int | None = None
         # The board-side record of a fault campaign (report()).
         self.disarms: list[dict] = []
+        self.arms: list[dict] = []  # disarmed -> armed changes: board_time_s, monotonic_s
         self.commands_received = 0
         self.max_abs_code = [0, 0]  # hip, knee
         self.theta_range = [math.inf, -math.inf, math.inf, -math.inf]  # θ1 min/max, θ2 min/max
@@ -414,6 +415,9 @@ class BoardEmulator:
         if self.command.armed and not command.armed:
             self.disarms.append({"board_time_s": self.board_time_us * 1e-6,
                                  "monotonic_s": time.monotonic(), "cause": cause})
+        elif command.armed and not self.command.armed:
+            self.arms.append({"board_time_s": self.board_time_us * 1e-6,
+                              "monotonic_s": time.monotonic()})
         self.command = command
 
     # one sample period ------------------------------------------------------------------
@@ -469,6 +473,7 @@ class BoardEmulator:
         return {
             "faults": self.faults.report(),
             "disarms": list(self.disarms),
+            "arms": list(self.arms),
             "commands": {"received": self.commands_received,
                          "max_abs_hip_code": self.max_abs_code[0],
                          "max_abs_knee_code": self.max_abs_code[1]},

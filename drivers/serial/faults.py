@@ -11,6 +11,8 @@ time (the sim's clock, ``board_time_us / 1e6``)::
     freeze:accel@2.0        the accelerometer channel holds its value from 2.0 s on
     range:stringpot@2.2+0.1 the string pot reads ADC code 0 (broken wire) for 100 ms
     disconnect@3.0          the cable is pulled at 3.0 s: nothing sent, nothing received
+    wrap@1.5                the board's u32 µs counter wraps at 1.5 s (it started 1.5 s
+                            short of 2**32): the host must extend it and carry on
     drop@rand+0.1           WHEN drawn uniformly from a window (``rng``, ``window_s``)
 
 :func:`parse_fault` turns the text into a :class:`FaultSpec` (or raises
@@ -43,7 +45,7 @@ __all__ = [
     "parse_faults",
 ]
 
-KINDS = ("drop", "corrupt", "delay", "freeze", "range", "disconnect")
+KINDS = ("drop", "corrupt", "delay", "freeze", "range", "disconnect", "wrap")
 SENSORS = ("hip", "knee", "stringpot", "accel")
 _FORM = "KIND[:TARGET]@WHEN[+DURATION][xCOUNT]"
 _DEFAULT_DELAY_S = 0.03
@@ -67,7 +69,7 @@ class FaultSpec:
         One of :data:`KINDS`.
     target : str
         ``tx`` (board→host) or ``rx`` (host→board) for drop/corrupt/delay, a sensor of
-        :data:`SENSORS` for freeze/range, ``link`` for disconnect.
+        :data:`SENSORS` for freeze/range, ``link`` for disconnect, ``clock`` for wrap.
     when_s : float
         Board time the fault starts, s (a ``rand`` WHEN already drawn).
     duration_s : float or None
@@ -102,7 +104,7 @@ class FaultSpec:
 
     def describe(self) -> str:
         """The spec in canonical form, WHEN resolved (e.g. ``drop:tx@2.347051x3``)."""
-        target = "" if self.kind == "disconnect" else f":{self.target}"
+        target = "" if self.kind in ("disconnect", "wrap") else f":{self.target}"
         out = f"{self.kind}{target}@{self.when_s}"  # repr: the exact float, round-trips
         if self.duration_s is not None:
             out += f"+{self.duration_s}"
@@ -175,9 +177,9 @@ def parse_fault(text: str, *, rng: np.random.Generator | None = None,
             raise _bad(text, f"{kind} needs a sensor target, one of {', '.join(SENSORS)} "
                              f"(e.g. {kind}:accel@2.0), not {target!r}")
     elif colon:
-        raise _bad(text, f"disconnect takes no target, not {target!r}")
+        raise _bad(text, f"{kind} takes no target, not {target!r}")
     else:
-        target = "link"
+        target = "link" if kind == "disconnect" else "clock"
 
     # WHEN.
     if when_txt == "rand":
@@ -199,6 +201,8 @@ def parse_fault(text: str, *, rng: np.random.Generator | None = None,
         if not count_txt.isdigit() or int(count_txt) < 1:
             raise _bad(text, f"COUNT {count_txt!r} must be a whole number >= 1")
         count = int(count_txt)
+    if kind == "wrap" and duration is not None:
+        raise _bad(text, "wrap takes no +DURATION: the counter wraps once, at WHEN")
     if kind in ("drop", "corrupt") and duration is None and count is None:
         count = 1
     if kind == "delay" and duration is None:
@@ -378,9 +382,14 @@ class FaultInjector:
 
     # sensors ----------------------------------------------------------------------------
     def sample(self, sample: Sample, t_us: int) -> Sample:
-        """``sample`` with the freeze/range faults acting at ``t_us`` (µs) applied."""
+        """``sample`` with the freeze/range/wrap faults acting at ``t_us`` (µs) applied."""
         changes: dict[str, int] = {}
         for i, s in enumerate(self.specs):
+            if s.kind == "wrap":  # the counter started short of 2**32 by WHEN
+                changes["board_time_us"] = (t_us + (1 << 32) - s.start_us) & 0xFFFFFFFF
+                if s.covers(t_us):
+                    self._act(i, t_us)
+                continue
             if s.kind not in ("freeze", "range") or not s.covers(t_us):
                 continue
             field = _FIELD[s.target]

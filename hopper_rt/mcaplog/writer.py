@@ -172,6 +172,7 @@ class LogWriter:
         self._ring: Ring | None = None
         self._process = None
         self._conn = None
+        self._final = None  # the exited writer's last message, once health() read it
         self.stats: LogStats | None = None
 
     # lifecycle --------------------------------------------------------------------------
@@ -299,6 +300,10 @@ class LogWriter:
         if ring is None:
             return None
         if not process.is_alive():
+            error = self._exit_error()
+            if error is not None:  # it wrote what it could, finished the file and exited
+                return (f"the log writer stopped on an error ({error}): the run's record "
+                        "is lost from here on")
             return (f"the log writer died (exit code {process.exitcode}): the run's record "
                     "is lost from here on")
         now = time.monotonic() if now_s is None else now_s
@@ -310,6 +315,17 @@ class LogWriter:
                     f"with {ring.head - consumed} waiting (stopped, hung or disk full; "
                     f"limit {self.stall_s:g} s)")
         return None
+
+    def _exit_error(self) -> str | None:
+        """The error an exited writer reported in its last message (kept for close())."""
+        if self._final is None:
+            with contextlib.suppress(EOFError, OSError):
+                if self._conn.poll(0):
+                    self._final = self._conn.recv()
+        final = self._final
+        if final is not None and final[0] == "done" and isinstance(final[1], dict):
+            return final[1].get("error")
+        return final[1] if final is not None and final[0] == "error" else None
 
     @property
     def dropped(self) -> int:
@@ -356,7 +372,7 @@ class LogWriter:
         with contextlib.suppress(OSError):
             os.kill(process.pid, signal.SIGCONT)  # a stopped writer can still finish the file
             conn.send("close")  # after the last head store: the pipe orders them
-        reply = _wait_reply(conn, process, timeout_s, want="done")
+        reply = self._final or _wait_reply(conn, process, timeout_s, want="done")
         process.join(timeout=5.0 if reply is not None and reply[0] == "done" else 0.1)
         if process.is_alive():
             _stop(process)
