@@ -22,3 +22,26 @@ def with_law(cfg: Config, law: str) -> Config:
     """``cfg`` with the hop law ``law`` (``paper`` or ``model``)."""
     hop = dataclasses.replace(cfg.controller.hop, law=law)
     return dataclasses.replace(cfg, controller=dataclasses.replace(cfg.controller, hop=hop))
+
+
+def run_against_emulator(cfg: Config, log_path, *, fast: bool = False, faults=()):
+    """``execute(run --driver serial)`` for 8 hops against a lockstep board emulator (with
+    ``faults``) in a thread of this process, on a fresh pseudo-terminal; the summary.
+    The link timeout is generous: this shared VM stalls for up to ~0.2 s at times, and a
+    stall longer than the timeout is (rightly) a link-loss fault."""
+    import os
+
+    from drivers.serial.emulator import BoardEmulator, open_pty
+    from hopper_rt.run import RunOptions, execute
+
+    master, name, slave_fd = open_pty()
+    try:
+        board = BoardEmulator(cfg, master, faults=list(faults))
+        with board.run_in_thread():
+            return execute(cfg, RunOptions(
+                driver="serial", hops=8, demand="0.472", log_path=log_path,
+                print_hops=False, fast=fast,
+                driver_options={"port": name, "link_timeout_s": 0.5, "stale_age_s": 0.0}))
+    finally:
+        master.close()
+        os.close(slave_fd)

@@ -17,6 +17,8 @@ import pytest
 
 serial = pytest.importorskip("serial")
 
+from scripted import run_against_emulator  # noqa: E402
+
 from drivers.serial.emulator import BoardEmulator, open_pty  # noqa: E402
 from drivers.serial.faults import (  # noqa: E402
     FaultSpec,
@@ -235,19 +237,9 @@ def test_the_host_carries_on_through_a_wrap(tmp_path):
     fault, the hops go on after it (before the 64-bit extension the flight lockout stayed
     on and the stance timeout never fired)."""
     from hopper_rt.mcaplog import read_messages
-    from hopper_rt.run import RunOptions, execute
 
-    master, name, slave_fd = open_pty()
-    try:
-        board = BoardEmulator(CONFIG, master, faults=[parse_fault("wrap@0.5")])
-        with board.run_in_thread():
-            summary = execute(CONFIG, RunOptions(
-                driver="serial", hops=8, demand="0.472", log_path=tmp_path / "w.mcap",
-                print_hops=False, fast=True,
-                driver_options={"port": name, "link_timeout_s": 0.5, "stale_age_s": 0.0}))
-    finally:
-        master.close()
-        os.close(slave_fd)
+    summary = run_against_emulator(CONFIG, tmp_path / "w.mcap", fast=True,
+                                   faults=[parse_fault("wrap@0.5")])
     assert summary.exit_code == 0, summary.fault
     assert summary.hops == 8
     hops = [t for topic, t, _ in read_messages(tmp_path / "w.mcap", ["/hop"])]

@@ -16,6 +16,8 @@ import pytest
 
 serial = pytest.importorskip("serial")
 
+from scripted import run_against_emulator  # noqa: E402
+
 from drivers.base import ValveCommand  # noqa: E402
 from drivers.errors import DriverError  # noqa: E402
 from drivers.serial.backend import SerialBackend  # noqa: E402
@@ -194,29 +196,13 @@ def test_watchdog_in_board_time(pty):
 def test_run_driver_serial_hops_against_the_emulator(tmp_path):
     """End to end: `run --driver serial` (real time) against the board emulator on a
     pseudo-terminal: the controller hops the emulated rig and the log is complete."""
-    from drivers.serial.emulator import BoardEmulator, open_pty
-    from hopper_rt.config import load_config
     from hopper_rt.mcaplog import log_info
-    from hopper_rt.run import RunOptions, execute
 
     # The emulator shares this process (and its GIL) with the host, which a busy machine
     # turns into overrun bursts: this test is of the serial path, not of the scheduler.
     relaxed = tmp_path / "relaxed.toml"
     relaxed.write_text("[loop]\noverrun_burst = 1000\n")
-    cfg = load_config(relaxed)
-    master, name, slave_fd = open_pty()
-    try:
-        board = BoardEmulator(cfg, master)
-        with board.run_in_thread():
-            summary = execute(cfg, RunOptions(
-                driver="serial", hops=8, demand="0.472", log_path=tmp_path / "serial.mcap",
-                print_hops=False,
-                # A generous link timeout: this shared VM stalls for up to ~0.2 s at times,
-                # and a stall longer than the timeout is (rightly) a link-loss fault.
-                driver_options={"port": name, "link_timeout_s": 0.5, "stale_age_s": 0.0}))
-    finally:
-        master.close()
-        os.close(slave_fd)
+    summary = run_against_emulator(load_config(relaxed), tmp_path / "serial.mcap")
     assert summary.exit_code == 0, summary.fault
     assert summary.hops == 8
     info = log_info(tmp_path / "serial.mcap")
