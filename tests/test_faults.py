@@ -93,7 +93,7 @@ def test_parse_bad_is_one_line(text, why):
     msg = str(info.value)
     assert "\n" not in msg
     assert why in msg
-    assert repr(text) in msg and "KIND[:TARGET]@WHEN[+DURATION][xCOUNT]" in msg
+    assert repr(text) in msg and "KIND[:TARGET]@WHEN[+DURATION][/EVERY][xCOUNT]" in msg
     assert isinstance(info.value, ValueError)
 
 
@@ -192,6 +192,25 @@ def link():
 
 def _times_ms(samples) -> list[int]:
     return [s.board_time_us // 1000 for _, s in samples]
+
+
+def test_every_spaces_isolated_bad_frames(link):
+    """/EVERY: one frame, then none until EVERY later (a steady rate of garbage, as one
+    spec: forty specs would slow every tick of the board)."""
+    board, host = link(["drop@0.002+0.008/0.003"])
+    for _ in range(12):
+        board.tick()
+    assert _times_ms(host.samples()) == [1, 3, 4, 6, 7, 9, 10, 11, 12]
+    assert board.report()["faults"][0]["frames_affected"] == 3
+
+
+@pytest.mark.parametrize(("text", "why"), [
+    ("freeze:accel@1/0.1", "/EVERY is for drop and corrupt only"),
+    ("drop@1+2/0", "EVERY '0' must be a number of seconds > 0"),
+])
+def test_bad_every_is_one_line(text, why):
+    with pytest.raises(FaultSpecError, match=why):
+        parse_fault(text)
 
 
 def test_drop_tx_count(link):

@@ -1,10 +1,11 @@
 """Fault injection for the I/O board emulator (:mod:`drivers.serial.emulator`).
 
-A fault is written ``KIND[:TARGET]@WHEN[+DURATION][xCOUNT]``, times in seconds of *board*
+A fault is written ``KIND[:TARGET]@WHEN[+DURATION][/EVERY][xCOUNT]``, times in seconds of *board*
 time (the sim's clock, ``board_time_us / 1e6``)::
 
     drop@2.0x3              the first 3 SAMPLEs from t = 2.0 s are not sent
     drop:rx@2.0+0.05        every COMMAND received in [2.0, 2.05) s is discarded
+    corrupt@0.1+5/0.05      one SAMPLE every 50 ms from 0.1 s to 5.1 s is corrupted
     corrupt@3.1x1           one SAMPLE goes out with one byte flipped (host: bad_crc)
     delay@2.5+0.03          board→host frames from 2.5 s are held 30 ms, then sent at once
     delay:lag@2.5+0.008     from 2.5 s on, every board→host frame leaves 8 ms late
@@ -47,12 +48,13 @@ __all__ = [
 
 KINDS = ("drop", "corrupt", "delay", "freeze", "range", "disconnect", "wrap")
 SENSORS = ("hip", "knee", "stringpot", "accel")
-_FORM = "KIND[:TARGET]@WHEN[+DURATION][xCOUNT]"
+_FORM = "KIND[:TARGET]@WHEN[+DURATION][/EVERY][xCOUNT]"
 _DEFAULT_DELAY_S = 0.03
 _FIELD = {"hip": "hip_counts", "knee": "knee_counts", "stringpot": "stringpot_counts",
           "accel": "accel_counts"}
 _ACCEL_RAIL = 32767  # the i16 rail: a saturated or shorted accelerometer
-_TAIL = re.compile(r"(?P<when>[^+x]*)(?:\+(?P<dur>[^x]*))?(?:x(?P<count>.*))?")
+_TAIL = re.compile(r"(?P<when>[^+x/]*)(?:\+(?P<dur>[^x/]*))?(?:/(?P<every>[^x]*))?"
+                   r"(?:x(?P<count>.*))?")
 
 
 class FaultSpecError(ValueError):
@@ -76,6 +78,9 @@ class FaultSpec:
         How long it lasts, s; None: until the end (or, for drop/corrupt, ``count`` frames).
     count : int or None
         drop/corrupt: at most this many frames; None: every frame within ``duration_s``.
+    every_s : float or None
+        drop/corrupt: act on one frame, then on none until this many seconds later
+        (isolated bad frames at a steady rate); None: on every frame.
     text : str
         The spec as written (for reports).
     """
@@ -86,6 +91,7 @@ class FaultSpec:
     duration_s: float | None = None
     count: int | None = None
     text: str = ""
+    every_s: float | None = None
 
     @property
     def start_us(self) -> int:
@@ -108,6 +114,8 @@ class FaultSpec:
         out = f"{self.kind}{target}@{self.when_s}"  # repr: the exact float, round-trips
         if self.duration_s is not None:
             out += f"+{self.duration_s}"
+        if self.every_s is not None:
+            out += f"/{self.every_s}"
         if self.count is not None:
             out += f"x{self.count}"
         return out
@@ -159,8 +167,9 @@ def parse_fault(text: str, *, rng: np.random.Generator | None = None,
         raise _bad(text, "missing '@WHEN'")
     m = _TAIL.fullmatch(tail)
     if m is None:  # a second '+' or 'x' after COUNT, e.g. "x3+1"
-        raise _bad(text, f"{tail!r} after '@' is not WHEN[+DURATION][xCOUNT]")
+        raise _bad(text, f"{tail!r} after '@' is not WHEN[+DURATION][/EVERY][xCOUNT]")
     when_txt, dur_txt, count_txt = m.group("when"), m.group("dur"), m.group("count")
+    every_txt = m.group("every")
 
     # TARGET, per kind.
     if kind in ("drop", "corrupt"):
@@ -201,13 +210,18 @@ def parse_fault(text: str, *, rng: np.random.Generator | None = None,
         if not count_txt.isdigit() or int(count_txt) < 1:
             raise _bad(text, f"COUNT {count_txt!r} must be a whole number >= 1")
         count = int(count_txt)
+    every = None
+    if every_txt is not None:
+        if kind not in ("drop", "corrupt"):
+            raise _bad(text, f"/EVERY is for drop and corrupt only, not {kind}")
+        every = _seconds(text, "EVERY", every_txt, positive=True)
     if kind == "wrap" and duration is not None:
         raise _bad(text, "wrap takes no +DURATION: the counter wraps once, at WHEN")
-    if kind in ("drop", "corrupt") and duration is None and count is None:
+    if kind in ("drop", "corrupt") and duration is None and count is None and every is None:
         count = 1
     if kind == "delay" and duration is None:
         duration = _DEFAULT_DELAY_S
-    return FaultSpec(kind, target, when, duration, count, text)
+    return FaultSpec(kind, target, when, duration, count, text, every)
 
 
 def parse_faults(texts: Sequence[str], *, rng: np.random.Generator | None = None,
@@ -252,6 +266,7 @@ class _Record:
     start_monotonic_s: float | None = None
     frames: int = 0
     frozen: int | None = None  # freeze: the value held
+    next_us: int = 0  # /EVERY: board time before which it does not act again, µs
 
 
 class FaultInjector:
@@ -282,12 +297,16 @@ class FaultInjector:
             rec.start_board_s = t_us * 1e-6
             rec.start_monotonic_s = time.monotonic()
         rec.frames += frames
+        every = self.specs[i].every_s
+        if every is not None:
+            rec.next_us = t_us + round(every * 1e6)
 
     def _active(self, kind: str, target: str, t_us: int) -> int | None:
         """Index of the first spec of ``kind``/``target`` acting at ``t_us``, else None."""
         for i, s in enumerate(self.specs):
             if (s.kind == kind and s.target == target and s.covers(t_us)
-                    and (s.count is None or self.records[i].frames < s.count)):
+                    and (s.count is None or self.records[i].frames < s.count)
+                    and t_us >= self.records[i].next_us):
                 return i
         return None
 

@@ -11,8 +11,6 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-import numpy as np
-
 __all__ = ["KINDS", "ONLY", "TOLERATED", "Plan"]
 
 TOLERATED = "tolerated"
@@ -32,8 +30,7 @@ class Plan:
             return f"{self.host}@{t_s}"
         if self.dac is not None:
             return f"board DAC ±{self.dac[0]:g} V in {self.dac[1]} bits"
-        return self.specs[-1] if len(self.specs) == 1 else (
-            f"{len(self.specs) - 1} isolated bad frames, then {self.specs[-1]}")
+        return " then ".join(self.specs)
 
 
 def _burst(r, c) -> int:
@@ -41,12 +38,12 @@ def _burst(r, c) -> int:
 
 
 def _garbage_then_loss(r, t, c) -> Plan:
-    """Isolated bad frames, spaced so that no window holds the burst limit, from 0.1 s to
-    WHEN; then a loss burst: the rule must see it however much garbage came first."""
-    spacing = 1.2 * c.serial.bad_frame_window_s / (c.serial.bad_frame_limit - 1)
-    times = np.arange(0.1, t - spacing, spacing)
-    isolated = tuple(f"{r.choice(['drop', 'corrupt'])}@{x:.6f}x1" for x in times)
-    return Plan((*isolated, f"drop@{t}x{_burst(r, c)}"))
+    """Isolated bad frames at a steady rate, spaced so that no window holds the burst
+    limit, from 0.1 s to WHEN; then a loss burst: the rule must see it however much
+    garbage came first."""
+    spacing = 1.5 * c.serial.bad_frame_window_s / (c.serial.bad_frame_limit - 1)
+    garbage = f"{r.choice(['drop', 'corrupt'])}@0.1+{t - 0.1 - spacing:.6f}/{spacing:.6f}"
+    return Plan((garbage, f"drop@{t}x{_burst(r, c)}"))
 
 
 _OTHER_DACS = ((1.0, 16), (5.0, 16), (10.0, 12), (20.0, 16))

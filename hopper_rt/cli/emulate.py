@@ -43,10 +43,10 @@ class _Window(click.ParamType):
 @click.option("--port-link", type=click.Path(dir_okay=False, path_type=Path), default=None,
               help="Also make this symlink to the pseudo-terminal's device.")
 @click.option("--fault", "fault_texts", multiple=True, metavar="SPEC",
-              help="Inject a fault, KIND[:TARGET]@WHEN[+DURATION][xCOUNT] in board seconds, "
-                   "e.g. drop@2.0x3, drop:rx@2.0+0.05, corrupt@3.1, delay@2.5+0.03, "
-                   "freeze:accel@2.0, range:stringpot@2.2+0.1, disconnect@3.0, drop@rand. "
-                   "Repeatable.")
+              help="Inject a fault, KIND[:TARGET]@WHEN[+DURATION][/EVERY][xCOUNT] in board "
+                   "seconds, e.g. drop@2.0x3, drop:rx@2.0+0.05, corrupt@3.1, delay@2.5+0.03, "
+                   "corrupt@0.1+5/0.05, freeze:accel@2.0, range:stringpot@2.2+0.1, "
+                   "disconnect@3.0, wrap@1.5, drop@rand. Repeatable.")
 @click.option("--seed", type=click.IntRange(min=0), default=None,
               help="Seed of the WHEN=rand draws (default: fresh entropy).")
 @click.option("--fault-window", type=_Window(), default=None,
