@@ -19,7 +19,6 @@ from pathlib import Path
 from drivers import open_backend
 from drivers.base import Backend
 from drivers.errors import DriverError
-from hopper_rt import __version__
 from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
 from hopper_rt.controller import HopperController, TickOutput
@@ -27,6 +26,7 @@ from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_d
 from hopper_rt.loop import STOP_SIGNALS, ControlLoop, LoopResult
 from hopper_rt.mcaplog import LogError, LogStats, LogWriter, run_topics
 from hopper_rt.metrics import TrackingStats, tracking
+from hopper_rt.provenance import provenance
 from hopper_rt.records import FLIGHT, EventRecord
 
 #: Longest a hop may take before a --hops run gives up waiting for it, s.
@@ -134,7 +134,10 @@ def _metadata(cfg: Config, opts: RunOptions, seed: int, demand: str,
               schedule: DemandSchedule) -> dict:
     return {
         "hopper-rt": {
-            "version": __version__, "driver": opts.driver, "seed": str(seed),
+            # The wall-clock anchor (Unix ns when the run was set up: log time 0 is its
+            # first tick, a set-up later), the host, the version and its git commit.
+            **provenance(),
+            "driver": opts.driver, "seed": str(seed),
             "clock": "lockstep" if opts.fast else "realtime", "demand": demand,
             # The schedule itself, so replay never opens a path a log names.
             "demand_schedule": json.dumps({"values": list(schedule.values),

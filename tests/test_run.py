@@ -39,6 +39,7 @@ import pytest
 from click.testing import CliRunner
 from mcap.reader import make_reader
 from scripted import SCRIPTED_CONFIG
+from viewer_rules import check_log
 
 from drivers.mock import MockBackend
 from hopper_rt import __version__
@@ -48,12 +49,8 @@ from hopper_rt.metrics import tracking
 from hopper_rt.records import HopRecord
 from hopper_rt.run import RunOptions, execute
 
-try:
-    import jsonschema
-except ImportError:  # not in every venv: the hand-written check below runs either way
-    jsonschema = None
-
 CFG = SCRIPTED_CONFIG  # scripted, noise-free samples: no frozen-sensor checks
+CFG_SIM = load_config()
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 TOPICS = {"/sensors/raw", "/state", "/command", "/hop", "/loop", "/events", "/sim/truth",
           "/controller/model"}
@@ -82,26 +79,6 @@ def hop_records(path) -> list[HopRecord]:
     from hopper_rt.mcaplog import read_messages
 
     return [HopRecord(**m) for _, _, m in read_messages(path, ["/hop"])]
-
-
-def check_against_schema(message: dict, schema: dict) -> None:
-    """Required keys, no others, and each value of the JSON type(s) the schema gives."""
-    props = schema["properties"]
-    assert schema["type"] == "object" and schema.get("additionalProperties") is False
-    assert set(message) == set(schema["required"]) == set(props)
-    for key, value in message.items():
-        kinds = props[key]["type"]
-        kinds = kinds if isinstance(kinds, list) else [kinds]
-        ok = {
-            "integer": isinstance(value, int) and not isinstance(value, bool),
-            "number": isinstance(value, int | float) and not isinstance(value, bool),
-            "boolean": isinstance(value, bool),
-            "string": isinstance(value, str),
-            "null": value is None,
-        }
-        assert any(ok[k] for k in kinds), (key, value, kinds)
-    if jsonschema is not None:
-        jsonschema.validate(message, schema)
 
 
 def one_error_line(text: str) -> str:
@@ -163,7 +140,7 @@ def test_the_log_has_every_topic_with_a_json_schema(cli_run):
             schema = summary.schemas[channel.schema_id]
             assert schema.encoding == "jsonschema"
             doc = json.loads(schema.data)
-            assert doc["$schema"] == "https://json-schema.org/draft/2020-12/schema"
+            assert doc["$schema"] == "http://json-schema.org/draft-07/schema#"
             schemas[cid] = doc
         counts = summary.statistics.channel_message_counts
         by_topic = {channels[c].topic: n for c, n in counts.items()}
@@ -174,22 +151,27 @@ def test_the_log_has_every_topic_with_a_json_schema(cli_run):
     assert schemas  # used below
 
 
-def test_every_sampled_message_validates_and_times_increase(cli_run):
+def test_every_channel_follows_the_viewer_rules_and_every_message_validates(cli_run):
+    """Issue 13: one JSON type per property, numbers optional, titles and descriptions
+    of their own, draft-07; every message checked by jsonschema (tests/viewer_rules.py).
+    Before, every float was typed ["number", "null"], which Foxglove's parser rejects."""
+    _, log = cli_run
+    counts = check_log(log)
+    assert set(counts) == TOPICS and counts["/hop"] == 31
+
+
+def test_times_increase(cli_run):
     _, log = cli_run
     seen: dict[str, int] = {}
     times: dict[str, list[int]] = {}
     with open(log, "rb") as f:
         reader = make_reader(f)
-        summary = reader.get_summary()
-        docs = {sid: json.loads(s.data) for sid, s in summary.schemas.items()}
-        for schema, channel, message in reader.iter_messages(log_time_order=False):
+        for _, channel, message in reader.iter_messages(log_time_order=False):
             topic = channel.topic
-            n = seen[topic] = seen.get(topic, 0) + 1
+            seen[topic] = seen.get(topic, 0) + 1
             assert isinstance(message.log_time, int)  # nanoseconds
             assert message.publish_time == message.log_time
             times.setdefault(topic, []).append(message.log_time)
-            if topic in ("/hop", "/events", "/loop") or n <= 50 or n % 97 == 0:
-                check_against_schema(json.loads(message.data), docs[schema.id])
     assert set(seen) == TOPICS
     # Per topic, log times increase in file order (a /loop row is written once its window
     # has closed, so across topics the file is only nearly in time order); /events may
@@ -606,3 +588,23 @@ def test_running_on_the_belt_keeps_hopping_without_slipping(tmp_path):
     assert len(slip) > 1000
     assert float(np.percentile(slip, 95)) < 0.03
     assert summary.tracking.rms_error_s < 0.010  # measured: 3.8 ms at 40 hops
+
+
+def test_the_run_metadata_anchors_the_log_in_wall_time_and_names_its_code(tmp_path):
+    """Issue 13 (3): the Unix start time, the host, the version and its git commit."""
+    import socket
+
+    from hopper_rt.mcaplog import log_info
+
+    before = time.time_ns()
+    execute(CFG_SIM, RunOptions(driver="sim", fast=True, hops=1, demand="0.47",
+                                log_path=tmp_path / "m.mcap", print_hops=False))
+    after = time.time_ns()
+    run = log_info(tmp_path / "m.mcap").metadata["hopper-rt"]
+    assert before <= int(run["start_unix_ns"]) <= after
+    assert run["host"] == socket.gethostname() and run["version"] == __version__
+    assert re.fullmatch(r"([0-9a-f]{40}(\+dirty)?)?", run["git_commit"])
+    here = subprocess.run(["git", "-C", str(Path(__file__).parent), "rev-parse", "HEAD"],
+                          capture_output=True, text=True, check=False)
+    if here.returncode == 0:  # a checkout: the commit is known and is this one
+        assert run["git_commit"].split("+")[0] == here.stdout.strip()
