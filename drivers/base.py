@@ -36,17 +36,21 @@ class RawSample:
     Attributes
     ----------
     board_time_us : int
-        Time stamp of the sample on the I/O board's clock, microseconds.
+        Time stamp of the sampling instant on the I/O board's clock (the serial backend
+        extends the board's 32-bit clock past its wrap).
     seq : int
-        Sample sequence number (wraps at 2**32).
-    hip_counts, knee_counts : int
-        Joint encoder counts of θ1 (hip) and θ2 (knee), relative angles.
+        Sample sequence number, increasing from sample to sample (the sim and mock
+        backends wrap it at 2**32).
+    hip_counts : int
+        Hip joint encoder reading: the thigh's angle θ1 relative to the hip body.
+    knee_counts : int
+        Knee joint encoder reading: the shank's angle θ2 relative to the thigh.
     stringpot_counts : int
-        ADC counts of the string potentiometer on the beam angle.
+        ADC reading of the string potentiometer that measures the beam angle.
     accel_counts : int
         Raw accelerometer reading along the hip body's vertical axis.
     status : int
-        Backend status flags (see each backend's docs); 0 when all is well.
+        Backend status flags as a bit set (see each backend's docs); 0 when all is well.
     """
 
     board_time_us: int

@@ -8,7 +8,7 @@ the field names.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 FLIGHT = 0  #: StateRecord.phase: foot in the air
 STANCE = 1  #: StateRecord.phase: foot on the ground
@@ -23,25 +23,38 @@ class StateRecord:
     t_s : float
         Sample time on the board's clock.
     phase : int
-        0 flight, 1 stance.
-    beam_rad, theta1_rad, theta2_rad : float
-        Scaled beam angle and relative joint angles.
-    hip_height_m, hip_speed_m_s : float
-        Hip joint height above the ground surface and its vertical speed (filtered).
-    foot_x_m, foot_z_m : float
-        Foot contact point relative to the hip joint (x forward, z up).
+        Gait phase from the touchdown and lift-off detector: 0 flight, 1 stance.
+    beam_rad : float
+        Scaled beam angle from level, from the string potentiometer.
+    theta1_rad : float
+        Hip joint angle (θ1) of the thigh relative to the level hip body, from the encoder.
+    theta2_rad : float
+        Knee joint angle (θ2) of the shank relative to the thigh, from the encoder.
+    hip_height_m : float
+        Filtered hip joint height above the ground surface (string-pot height corrected
+        by the accelerometer in the Kalman filter).
+    hip_speed_m_s : float
+        Filtered vertical speed of the hip joint (positive up), from the same filter.
+    foot_x_m : float
+        Forward position of the foot contact point relative to the hip joint.
+    foot_z_m : float
+        Vertical position of the foot contact point relative to the hip joint (up
+        positive, so negative below the hip).
     foot_height_m : float
         Bottom of the foot above the ground surface (negative: pad compressed).
     leg_length_m : float
-        Hip joint to foot contact point.
-    theta1_rate_rad_s, theta2_rate_rad_s : float
-        Filtered joint rates.
+        Straight-line distance from the hip joint to the foot contact point.
+    theta1_rate_rad_s : float
+        Hip joint rate: low-pass filtered encoder difference of θ1.
+    theta2_rate_rad_s : float
+        Knee joint rate: low-pass filtered encoder difference of θ2.
     accel_m_s2 : float
-        Scaled accelerometer reading (specific force, up).
+        Scaled accelerometer reading: specific force along the hip body's vertical axis,
+        up positive (+g at rest), unfiltered.
     """
 
     t_s: float
-    phase: int
+    phase: int = field(metadata={"enum": {FLIGHT: "FLIGHT", STANCE: "STANCE"}})
     beam_rad: float
     theta1_rad: float
     theta2_rad: float
@@ -62,16 +75,26 @@ class CommandRecord:
 
     Attributes
     ----------
-    hip_v, knee_v : float
-        Valve commands after the safety clamps, volts.
+    hip_v : float
+        Hip valve command after the safety clamps (0 in the safe state).
+    knee_v : float
+        Knee valve command after the safety clamps (0 in the safe state).
     armed : bool
-        The arm/enable output.
+        The arm/enable output; False (the safe state) nulls the valve drivers.
     v_c : float
-        The stance command of the current hop, volts.
-    hip_ref_rad, knee_ref_rad : float
-        The joint references the controller tracked (shaped, for the hip).
+        Stance command of the current hop, decided at its touchdown and held on the knee
+        valve through the stance.
+    hip_ref_rad : float
+        Hip angle reference the controller tracked: in flight the shaped home angle (plus
+        the foot sweep on a moving belt), in stance the angle that keeps the foot under
+        the hip or on its belt path (NaN in the safe state).
+    knee_ref_rad : float
+        Knee angle reference: in flight the home angle (the sweep's on a moving belt); in
+        stance, with the knee valve held at `v_c`, the measured knee angle (NaN in the
+        safe state).
     clamped : bool
-        A safety clamp (DAC range or soft stroke limit) changed a command this tick.
+        A safety clamp (DAC range or soft stroke limit) changed a command this tick; also
+        True in the safe state.
     """
 
     hip_v: float
@@ -90,11 +113,11 @@ class TimingRecord:
     Attributes
     ----------
     lateness_s : float
-        Start of the tick's work after its deadline.
+        How late the tick's work started after its deadline (0 in lockstep).
     compute_s : float
-        Read, control, write and log hand-off.
+        Time the tick's work took: read, control, valve write and log hand-off.
     overruns : int
-        Overruns counted so far.
+        Number of overruns counted so far in the run, this tick included.
     """
 
     lateness_s: float
@@ -114,35 +137,54 @@ class HopRecord:
     Attributes
     ----------
     hop : int
-        Touchdown count, from 0.
+        Touchdown count, from 0: the index of the hop starting at this touchdown.
     touchdown_s : float
         Touchdown time on the board's clock.
-    period_s, demand_s, error_s : float
-        Last hop's period, its demand and ``demand_s - period_s`` (NaN for hop 0).
+    period_s : float
+        Measured period of the hop that just ended, previous touchdown to this one (NaN
+        for hop 0).
+    demand_s : float
+        Period that was demanded of the hop that just ended (NaN for hop 0).
+    error_s : float
+        Tracking error of the hop that just ended, `demand_s - period_s`, positive when
+        the hop was too short (NaN for hop 0).
     next_demand_s : float
         Demanded period of the hop this stance launches (after envelope clipping).
-    v_c, ff_v, p_v, i_v, offset_v : float
-        Stance command and its feed-forward, proportional, integral and speed-offset
-        terms, volts.
-    kp_v_per_s, ki_v_per_s : float
-        Gains used.
+    v_c : float
+        Stance command held through the stance starting now, clamped to the command
+        limits.
+    ff_v : float
+        Feed-forward term of `v_c`: the steady-state lookup at the new demand (model law:
+        the model's one-hop solution).
+    p_v : float
+        Proportional term of `v_c`, 0 at hop 0 (model law: the preview's change to
+        `ff_v`).
+    i_v : float
+        Integral term of `v_c`, the gain times the summed errors (0 for the model law).
+    offset_v : float
+        Treadmill speed offset added to `v_c` for the belt speed (0 without one).
+    kp_v_per_s : float
+        Proportional gain used for this command, after adaptation (0 for the model law).
+    ki_v_per_s : float
+        Integral gain used for this command (0 for the model law).
     saturated : bool
-        ``v_c`` hit its limit (the model law: or the demand was out of its reach).
+        `v_c` hit its limit (the model law: or the demand was out of its reach).
     demand_clipped : bool
         The demand was limited to the performance envelope.
     touchdown_speed_m_s : float
         Estimated downward hip speed at this touchdown (the model law's hop state).
     predicted_period_s : float
-        The period the law expects of the hop starting now (NaN: the paper law has no
-        model).
+        Period the model law expects of the hop starting now with this `v_c` (NaN: the
+        paper law has no model).
     law : str
-        The hop law that decided: ``paper`` or ``model``.
+        Name of the hop law that decided: `paper` or `model` (`dither` in calibration
+        runs).
     reachable : bool
-        The law judged ``next_demand_s`` reachable within the ``V_c`` limits from this
+        The law judged `next_demand_s` reachable within the command limits from this
         touchdown speed (the paper law, which has no model: its sum did not saturate).
     prepared : bool
-        The model law's preview chose ``v_c`` to set up the next hop's demand (``p_v`` is
-        its change to the one-hop solution ``ff_v``).
+        The model law's preview chose `v_c` to set up the next hop's demand (`p_v` is its
+        change to the one-hop solution `ff_v`).
     """
 
     hop: int
@@ -178,20 +220,41 @@ class ModelRecord:
     Attributes
     ----------
     hop : int
-        The touchdown at which the update was made (it closed hop ``hop - 1``).
+        Touchdown count at which the update was made (it closed hop `hop - 1`).
     t_s : float
-        Its time on the board's clock.
+        Time of that touchdown on the board's clock.
     residual_s : float
         Measured minus predicted period of the hop just closed, before the update.
     weight : float
-        The weight the update gave that hop (below 1: Huber down-weighted a wild hop).
+        Dimensionless weight the update gave that hop (below 1: Huber down-weighted a
+        wild hop; 0: the hop left the information singular).
     refused : bool
-        The updated period model did not rise with ``V`` and ``s``: both models were
-        put back to the prior (the coefficients below are the prior's).
-    period_c0, period_c1, period_c2, period_c3, period_c4, period_c5 : float
-        Period model: s, s/V, s/(m/s), s/V², s/(V m/s), s/(m/s)².
-    speed_c0, speed_c1, speed_c2, speed_c3, speed_c4, speed_c5 : float
-        Next touchdown speed model: m/s, m/s/V, 1, m/s/V², 1/V, s/m.
+        The updated period model did not rise with V and s (or the update was singular):
+        both models were put back to the prior, and the logged coefficients are the prior's.
+    period_c0 : float
+        Period model's constant coefficient, in s.
+    period_c1 : float
+        Period model's coefficient of V, in s/V.
+    period_c2 : float
+        Period model's coefficient of s, in s/(m/s).
+    period_c3 : float
+        Period model's coefficient of V², in s/V².
+    period_c4 : float
+        Period model's coefficient of V s, in s/(V m/s).
+    period_c5 : float
+        Period model's coefficient of s², in s/(m/s)².
+    speed_c0 : float
+        Next-touchdown-speed model's constant coefficient, in m/s.
+    speed_c1 : float
+        Next-touchdown-speed model's coefficient of V, in m/s/V.
+    speed_c2 : float
+        Next-touchdown-speed model's coefficient of s, dimensionless.
+    speed_c3 : float
+        Next-touchdown-speed model's coefficient of V², in m/s/V².
+    speed_c4 : float
+        Next-touchdown-speed model's coefficient of V s, in 1/V.
+    speed_c5 : float
+        Next-touchdown-speed model's coefficient of s², in s/m.
     """
 
     hop: int
@@ -222,10 +285,10 @@ class EventRecord:
     t_s : float
         Board time of the event.
     kind : str
-        ``phase``, ``fault``, ``operator``, ``scenario``, ``overrun``, ``warning`` or
-        ``info``.
+        Category of the event: `phase`, `fault`, `operator`, `scenario`, `overrun`,
+        `warning` or `info`.
     text : str
-        One line saying what.
+        One line of text saying what happened.
     """
 
     t_s: float

@@ -46,10 +46,10 @@ class Recording:
         self.backend.write(command)
 
 
-def run_loop(tmp_path, hurt, *, ticks=3000, stall_s=0.5, **writer_options):
+def run_loop(tmp_path, hurt, *, ticks=3000, stall_s=0.5, name="run.mcap", **writer_options):
     """Lockstep sim run of ``ticks`` with ``hurt(writer)`` called after tick KILL_AT;
     ``(result, commands, the tick hurt at, writer)`` (the writer closed)."""
-    writer = LogWriter(tmp_path / "run.mcap", {}, run_topics(sim=True), stall_s=stall_s,
+    writer = LogWriter(tmp_path / name, {}, run_topics(sim=True), stall_s=stall_s,
                        **writer_options)
     seen = []
 
@@ -141,7 +141,7 @@ def test_a_real_time_overflow_is_a_fault_unless_drops_are_allowed(tmp_path):
     assert result.fault.startswith("log ring overflowed:")
     assert commands[-1] == ValveCommand.safe()
     result, _, _, _ = run_loop(tmp_path, stop, ticks=1500, fault_on_drop=False, stall_s=10.0,
-                               **realtime_like)
+                               name="drops.mcap", **realtime_like)
     assert result.fault is None and result.ticks == 1500  # drops allowed: it goes on
 
 

@@ -18,10 +18,12 @@ import textwrap
 import time
 from multiprocessing import shared_memory
 
+import jsonschema
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 from mcap.reader import make_reader
+from viewer_rules import check_schema
 
 from drivers.base import RawSample
 from hopper_rt.errors import HopperError
@@ -50,11 +52,6 @@ from hopper_rt.records import (
     TimingRecord,
 )
 
-try:
-    import jsonschema
-except ImportError:  # the venv may not have it: the hand-written checks below still run
-    jsonschema = None
-
 TICKS = 2000
 T0_NS = 5_000_000_000
 TICK_NS = 1_000_000
@@ -69,33 +66,31 @@ def _values(rec) -> tuple:
 
 
 def _expected_json(rec) -> dict:
-    """What a record must read back as through plain JSON (NaN -> null, str cut)."""
+    """What a record must read back as through plain JSON (non-finite floats left out,
+    str cut)."""
     out = {}
     for f in dataclasses.fields(rec):
         v = getattr(rec, f.name)
         if isinstance(v, float) and not math.isfinite(v):
-            v = None
-        elif isinstance(v, str):
+            continue
+        if isinstance(v, str):
             v = decode_str(encode_str(v))
         out[f.name] = v
     return out
 
 
 def _check_against_schema(message: dict, schema: dict) -> None:
-    """Required keys, no others, JSON types as the schema says (by hand)."""
+    """Required keys present, no others, JSON types as the schema says (by hand)."""
     props = schema["properties"]
-    assert set(message) == set(schema["required"]) == set(props)
+    assert set(schema["required"]) <= set(message) <= set(props)
     for key, value in message.items():
-        kinds = props[key]["type"]
-        kinds = kinds if isinstance(kinds, list) else [kinds]
         ok = {
             "integer": isinstance(value, int) and not isinstance(value, bool),
             "number": isinstance(value, int | float) and not isinstance(value, bool),
             "boolean": isinstance(value, bool),
             "string": isinstance(value, str),
-            "null": value is None,
         }
-        assert any(ok[k] for k in kinds), (key, value, kinds)
+        assert ok[props[key]["type"]], (key, value, props[key]["type"])
 
 
 def _one_line(err: BaseException) -> str:
@@ -118,20 +113,20 @@ def test_every_topic_has_a_layout_and_a_valid_json_schema():
         assert layout.fields == tuple(fields)
         assert layout.fmt.startswith("<")
         schema = topic.json_schema()
-        assert schema["$schema"] == "https://json-schema.org/draft/2020-12/schema"
+        check_schema(schema, topic.name)  # the viewers' rules (tests/viewer_rules.py)
         assert schema["type"] == "object" and schema["title"] == cls.__name__
-        assert schema["required"] == fields and list(schema["properties"]) == fields
+        assert list(schema["properties"]) == fields
+        assert schema["required"] == [n for n, k in zip(fields, layout.kinds, strict=True)
+                                      if k != "float"]
         assert schema["additionalProperties"] is False
         for name, kind in zip(fields, layout.kinds, strict=True):
             prop = schema["properties"][name]
-            assert prop["description"], name
             assert prop["type"] == {"int": "integer", "bool": "boolean", "str": "string",
-                                    "float": ["number", "null"]}[kind]
+                                    "float": "number"}[kind]
             unit = unit_of(name)
             if unit:
                 assert f"Unit: {unit}." in prop["description"]
-        if jsonschema is not None:
-            jsonschema.Draft202012Validator.check_schema(schema)
+        jsonschema.Draft7Validator.check_schema(schema)
 
 
 def test_units_come_from_the_field_names():
@@ -361,9 +356,9 @@ def test_round_trip_counts_values_times_and_metadata(written):
         metadata = {m.name: m.metadata for m in reader.iter_metadata()}
     for topic, items in expected.items():
         if topic != "/loop/tick":
-            assert got[topic] == items, topic  # floats exactly, NaN as null, text cut
+            assert got[topic] == items, topic  # floats exactly, NaN left out, text cut
     hop0 = got["/hop"][0][1]
-    assert hop0["error_s"] is None
+    assert "error_s" not in hop0
     assert max(len(m["text"].encode()) for _, m in got["/events"]) <= STR_BYTES
     loop = [m for _, m in got["/loop"]]
     assert [m["ticks"] for m in loop] == [1000, 1000]
@@ -384,8 +379,7 @@ def test_every_message_validates_against_its_channel_schema(written):
             schema_doc = json.loads(schema.data)
             data = json.loads(message.data)
             _check_against_schema(data, schema_doc)
-            if jsonschema is not None:
-                jsonschema.validate(data, schema_doc)
+            jsonschema.validate(data, schema_doc)
 
 
 def test_read_messages_gives_dicts_with_nan_back(written):

@@ -100,27 +100,35 @@ class LinkRecord:
     t_s : float
         Board time of the last sample.
     samples : int
-        SAMPLEs handed to the controller.
+        Number of SAMPLEs handed to the controller.
     bad_frames : int
-        Frames the decoder dropped (CRC, COBS, length, version, type, value).
+        Number of frames the decoder dropped, for any reason (CRC, COBS, length, version,
+        type, value).
     bad_crc : int
-        Of those, CRC mismatches.
+        Number of dropped frames that failed the CRC check.
     lost_frames : int
-        Frames missing according to the sequence numbers.
+        Number of frames missing according to the sequence numbers.
     seq_gaps : int
-        SAMPLEs that followed a gap.
+        Number of SAMPLEs that arrived right after a gap in the sequence numbers.
     stale : int
-        SAMPLEs superseded by a newer one before the controller took them.
+        Number of SAMPLEs superseded by a newer one before the controller took them.
     cmd_stale : int
-        SAMPLEs in which the board said no COMMAND had arrived since the previous one.
+        Number of SAMPLEs in which the board said no COMMAND had arrived since the
+        previous one.
     link_resets : int
-        Board session restarts seen.
+        Number of board session restarts seen.
     errors : int
-        ERROR frames received.
-    rtt_p50_us, rtt_p99_us, rtt_max_us : float
-        COMMAND round trip (sent -> first SAMPLE echoing it) in the window, µs.
+        Number of ERROR frames received from the board.
+    rtt_p50_us : float
+        Median COMMAND round trip (sent to the first SAMPLE echoing it) in the window
+        (NaN: none).
+    rtt_p99_us : float
+        99th percentile of the COMMAND round trips in the window (NaN: none).
+    rtt_max_us : float
+        Longest COMMAND round trip in the window (NaN: none).
     age_max_us : float
-        Largest SAMPLE age in the window, µs (see the module docstring).
+        Largest age of a SAMPLE when the controller got it, in the window (see the module
+        docstring).
     """
 
     t_s: float

@@ -37,30 +37,47 @@ class SimTruth:
     ----------
     t_s : float
         Sim time.
-    hip_height_m, hip_speed_m_s : float
-        Height of the hip joint above the ground surface and its vertical speed.
+    hip_height_m : float
+        True height of the hip joint above the ground surface at rest (world z).
+    hip_speed_m_s : float
+        True vertical speed of the hip joint (positive up).
     hip_x_m : float
-        Horizontal position of the hip joint.
+        Horizontal position of the hip joint (world x).
     foot_height_m : float
         Height of the bottom of the foot above the ground surface (negative: pressed in).
     foot_force_n : float
         Normal contact force on the foot.
-    foot_x_m, foot_speed_x_m_s : float
-        Horizontal position of the foot's centre, and the horizontal speed of its lowest
-        point, the contact point (the sphere rolls as the shank turns): on the belt in
-        stance, this speed less the belt's is the slip.
-    beam_rad, hip_rad, knee_rad : float
-        Beam angle and the two relative joint angles.
+    foot_x_m : float
+        Horizontal position of the foot sphere's centre (world x).
+    foot_speed_x_m_s : float
+        Horizontal speed of the foot's lowest point, the contact point (the sphere rolls
+        as the shank turns): on the belt in stance, this speed less the belt's is the slip.
+    beam_rad : float
+        True beam angle from level.
+    hip_rad : float
+        True hip joint angle θ1, the thigh relative to the hip body.
+    knee_rad : float
+        True knee joint angle θ2, the shank relative to the thigh.
     foot_spring_m : float
-        Foot spring compression.
-    hip_cyl_m, knee_cyl_m : float
-        Rod extension of each cylinder from fully retracted.
-    hip_a_pa, hip_b_pa, knee_a_pa, knee_b_pa : float
-        Chamber pressures (gauge): A extends the cylinder, B retracts it.
-    ground_stiffness_n_m, ground_damping_n_s_m : float
-        The ground in force.
+        Compression of the compliant foot pad's spring.
+    hip_cyl_m : float
+        Rod extension of the hip cylinder from fully retracted.
+    knee_cyl_m : float
+        Rod extension of the knee cylinder from fully retracted.
+    hip_a_pa : float
+        Hip cylinder chamber A (cap side, extends it) gauge pressure.
+    hip_b_pa : float
+        Hip cylinder chamber B (rod side, retracts it) gauge pressure.
+    knee_a_pa : float
+        Knee cylinder chamber A (cap side, extends it) gauge pressure.
+    knee_b_pa : float
+        Knee cylinder chamber B (rod side, retracts it) gauge pressure.
+    ground_stiffness_n_m : float
+        Stiffness of the current ground.
+    ground_damping_n_s_m : float
+        Damping of the current ground.
     ground : str
-        Its name: ``hard``, ``soft`` or ``custom``.
+        Name of the current ground: `hard`, `soft` or `custom`.
     belt_speed_m_s : float
         Treadmill belt speed (positive: the surface moves towards +x).
     """

@@ -44,8 +44,11 @@ rad/s, ``_v`` volts, ``_v_per_s`` V/s, ``_n`` newtons, ``_n_m`` N/m, ``_n_s_m`` 
 ``description`` says it. Types: ``int`` -> JSON integer (64-bit), ``float`` -> JSON number
 written with the shortest exact decimal (a reader gets back the same double), ``bool`` ->
 JSON boolean, ``str`` -> JSON string of at most 240 bytes of UTF-8 (longer text is cut at a
-character boundary). JSON has no NaN: non-finite floats are written as ``null``, so float
-properties have type ``["number", "null"]`` (``/hop`` ``error_s`` of hop 0 is one).
+character boundary). JSON has no NaN: a non-finite float is left out of its message, so
+float properties are not ``required`` (``/hop`` ``error_s`` of hop 0 is one); readers here
+give NaN for it. Each property has ONE JSON type (what Foxglove's and Lichtblick's schema
+parser accepts), a ``title`` and its own ``description``; ``/state`` ``phase`` lists its values
+(FLIGHT, STANCE) as ``oneOf`` of ``const`` and ``title``. Schemas declare draft-07.
 
 The loop logs one ``TimingRecord`` per tick on the internal topic ``/loop/tick``; it is
 not in the file: the writer turns it into one ``/loop`` row per second of log time (the
@@ -78,13 +81,13 @@ kill.
 Chunking, compression, crash safety
 -----------------------------------
 
-Messages go in chunks of about 256 KiB at most (before compression), compressed with zstd
-if ``zstandard`` is installed, else lz4, else not at all; chunks carry the CRC32 of their
-content and are followed by their message indexes. The writer closes the open chunk and
-flushes the file to the OS at least every 0.2 s (``flush_interval_s``), so a SIGKILL of the
-loop and the writer together loses at most that plus what the ring buffer held, normally
-a few milliseconds: about 0.2 s in all. If only the loop dies, the
-writer drains the ring and finishes the file normally. On close the file gets its summary
+Messages go in chunks of about 64 KiB (``[log] chunk_size_bytes``, before compression),
+compressed with zstd if ``zstandard`` is installed, else lz4, else not at all; chunks carry
+the CRC32 of their content and are followed by their message indexes. The writer closes the
+open chunk and flushes the file to the OS at least every 0.2 s (``flush_interval_s``), so a
+SIGKILL of the loop and the writer together loses at most that plus what the ring buffer
+held, normally a few milliseconds: about 0.2 s in all. If only the loop dies, the writer
+drains the ring and finishes the file normally. On close the file gets its summary
 (schemas, channels, statistics, chunk and metadata indexes): a complete, indexed MCAP.
 
 Recovery

@@ -4,8 +4,8 @@ A log is untrusted input: an 18 kB file whose zstd frame declares 860 MB decompr
 860 MB in ``mcap``'s own reader (``zstandard.decompress`` allocates what the frame says,
 whatever bound it is given). Here every chunk is decompressed by streaming, at most
 :data:`MAX_CHUNK_BYTES` (and at most what the chunk record declares), then CRC-checked.
-This writer's chunks are about 256 KiB; the bound leaves room for other tools' (the mcap CLI
-writes 4 MiB chunks by default).
+A run's chunks are about 64 KiB (``[log] chunk_size_bytes``); the bound leaves room for
+other tools' (the mcap CLI writes 4 MiB chunks by default).
 """
 
 from __future__ import annotations

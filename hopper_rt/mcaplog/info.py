@@ -213,24 +213,29 @@ class LogMessages:
 
 
 class _Decoder:
-    """JSON -> dict; ``null`` back to NaN in the float fields (``["number", "null"]``)."""
+    """JSON -> dict, non-finite floats back to NaN: a float field left out of the message
+    (``"type": "number"``, not required), or ``null`` (``["number", "null"]``, logs
+    written before that rule)."""
 
     def __init__(self, schema: Schema | None):
         self.nan_fields: list[str] = []
         if schema is not None and schema.encoding == "jsonschema":
             try:
-                props = orjson.loads(schema.data).get("properties", {})
-            except (orjson.JSONDecodeError, AttributeError):
-                props = {}
+                doc = orjson.loads(schema.data)
+                props = doc.get("properties", {})
+                required = set(doc.get("required", ()))
+            except (orjson.JSONDecodeError, AttributeError, TypeError):
+                props, required = {}, set()
             for name, prop in props.items():
                 kind = prop.get("type") if isinstance(prop, dict) else None
-                if isinstance(kind, list) and "number" in kind and "null" in kind:
+                if ((kind == "number" and name not in required)
+                        or (isinstance(kind, list) and "number" in kind and "null" in kind)):
                     self.nan_fields.append(name)
 
     def __call__(self, data: bytes) -> dict:
         message = orjson.loads(data)
         for name in self.nan_fields:
-            if name in message and message[name] is None:
+            if message.get(name) is None:
                 message[name] = math.nan
         return message
 

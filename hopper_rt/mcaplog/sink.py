@@ -24,6 +24,7 @@ import struct
 import sys
 import time
 from dataclasses import dataclass
+from math import isfinite
 
 import orjson
 from mcap.writer import CompressionType, Writer
@@ -95,7 +96,11 @@ class Sink:
         self.job = job
         self.ring = ring
         try:
-            self.file = open(job.path, "wb")  # noqa: SIM115 - closed in finish()
+            # Exclusively: a second run given the same path must not overwrite the first.
+            self.file = open(job.path, "xb")  # noqa: SIM115 - closed in finish()
+        except FileExistsError:
+            raise LogError(f"{job.path}: exists; a run never overwrites a log (another run "
+                           "writes or wrote it): choose another --log or move it") from None
         except OSError as err:
             raise LogError(f"cannot write the log {job.path}: {err.strerror}") from err
         self.mcap = Writer(self.file, chunk_size=job.chunk_size,
@@ -104,6 +109,8 @@ class Sink:
         n = len(job.topics)
         self.names = [layout.fields for _, layout, _ in job.topics]
         self.strs = [layout.str_indices for _, layout, _ in job.topics]
+        self.floats = [tuple(i for i, k in enumerate(layout.kinds) if k == "float")
+                       for _, layout, _ in job.topics]
         self.unpack = [struct.Struct(layout.fmt).unpack_from for _, layout, _ in job.topics]
         self.channel: list[int | None] = [None] * n
         self.counts = [0] * n
@@ -149,6 +156,9 @@ class Sink:
         message = dict(zip(names, values, strict=True))
         for i in self.strs[topic_id]:
             message[names[i]] = decode_str(values[i])
+        for i in self.floats[topic_id]:
+            if not isfinite(values[i]):  # JSON has no NaN: left out (the schema says so)
+                del message[names[i]]
         if log_time_ns < 0:  # MCAP times are unsigned
             log_time_ns = 0
             self.clamped_times += 1
@@ -207,6 +217,9 @@ class Sink:
             "ended": ended,
             "error": error,
         }
+        # The last chunk first: a file cut right after the closing metadata then holds
+        # every message that metadata counts.
+        self.mcap.flush()
         self.mcap.add_metadata(END_METADATA, {
             "ended": ended,
             "messages": str(sum(messages.values())),

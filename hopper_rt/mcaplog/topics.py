@@ -8,14 +8,20 @@ ring buffer, the file and its schema at once:
   :mod:`struct`, ``int`` -> ``q`` (int64), ``float`` -> ``d`` (float64), ``bool`` -> ``?``,
   ``str`` -> a fixed 240-byte UTF-8 field (:data:`STR_BYTES`), cut at a character boundary
   and NUL-padded;
-- the JSON Schema (draft 2020-12) of the topic's MCAP channel: an object whose properties
-  are the fields, all required, no others; ``title`` the record's class name; each
-  property's ``description`` is the record docstring's text for it plus the unit read from
-  the field name's suffix (:func:`unit_of`).
+- the JSON Schema (draft-07, which every common validator compiles by default) of the
+  topic's MCAP channel, shaped for what viewers parse (Foxglove, Lichtblick, PlotJuggler):
+  an object whose properties are the fields, no others, each of ONE JSON type
+  (``integer``, ``number``, ``boolean``, ``string``); ``title`` the record's class name;
+  each property a ``title`` (the field name with its unit) and a ``description``: the
+  record docstring's text for that field plus the unit read from the field name's suffix
+  (:func:`unit_of`). An ``int`` field with named values (``phase``: FLIGHT, STANCE; the
+  dataclass field's ``metadata={"enum": {0: "FLIGHT", ...}}``) lists them as ``oneOf`` of
+  ``const`` and ``title``.
 
-Floats may be NaN (``HopRecord.error_s`` of hop 0): JSON has no NaN, so non-finite floats
-are written as ``null`` and their schema type is ``["number", "null"]``;
-:func:`~hopper_rt.mcaplog.info.read_messages` turns them back into NaN.
+Floats may be NaN (``HopRecord.error_s`` of hop 0): JSON has no NaN, so a non-finite float
+is left out of its message, and float fields are not ``required``;
+:func:`~hopper_rt.mcaplog.info.read_messages` turns an absent float back into NaN (and the
+``null`` of logs written before this rule).
 
 The record types are imported lazily where they pull in heavy modules: ``/sim/truth``'s
 :class:`~drivers.sim.backend.SimTruth` lives next to MuJoCo, which neither the loop on the
@@ -47,12 +53,12 @@ from hopper_rt.records import (
 )
 
 STR_BYTES = 240  #: bytes of a ``str`` field in the binary layout (UTF-8, NUL-padded)
-JSON_SCHEMA_DIALECT = "https://json-schema.org/draft/2020-12/schema"
+JSON_SCHEMA_DIALECT = "http://json-schema.org/draft-07/schema#"
 
 _STRUCT_CODES = {int: "q", float: "d", bool: "?", str: f"{STR_BYTES}s"}
 _KINDS = {int: "int", float: "float", bool: "bool", str: "str"}
-_JSON_TYPES = {"int": "integer", "float": ["number", "null"], "bool": "boolean",
-               "str": "string"}
+_JSON_TYPES = {"int": "integer", "float": "number", "bool": "boolean", "str": "string"}
+_SPHINX_ROLE = re.compile(r":[a-z]+:`~?(?:[\w.]*\.)?([^`]+)`")
 
 # Field-name suffix -> unit, longest first (the project's convention: units in the names).
 _UNIT_SUFFIXES = (
@@ -91,11 +97,18 @@ class LoopStatsRecord:
         Overruns counted during the window.
     overruns_total : int
         Overruns counted since the start.
-    lateness_p50_us, lateness_p99_us, lateness_max_us : float
-        Median, 99th percentile and maximum of the ticks' lateness (start of the tick's
-        work after its deadline).
-    compute_p50_us, compute_p99_us, compute_max_us : float
-        The same for the ticks' compute time (read, control, write, log hand-off).
+    lateness_p50_us : float
+        Median lateness of the window's ticks (start of a tick's work after its deadline).
+    lateness_p99_us : float
+        99th percentile of the window's tick lateness.
+    lateness_max_us : float
+        Largest tick lateness of the window.
+    compute_p50_us : float
+        Median compute time of the window's ticks (read, control, write, log hand-off).
+    compute_p99_us : float
+        99th percentile of the window's tick compute time.
+    compute_max_us : float
+        Longest tick compute time of the window.
     dropped : int
         Log records the ring buffer dropped (full) during the window.
     dropped_total : int
@@ -225,13 +238,16 @@ def layout_of(cls: type) -> Layout:
         kinds.append(_KINDS[tp])
         codes.append(_STRUCT_CODES[tp])
     fmt = "<" + "".join(codes)
-    schema = json_schema_of(cls.__name__, cls.__doc__ or "", names, kinds)
+    enums = {f.name: dict(f.metadata["enum"]) for f in dataclasses.fields(cls)
+             if "enum" in f.metadata}
+    schema = json_schema_of(cls.__name__, cls.__doc__ or "", names, kinds, enums)
     return Layout(cls.__name__, tuple(names), tuple(kinds), fmt, struct.calcsize(fmt),
                   orjson.dumps(schema))
 
 
-def json_schema_of(title: str, doc: str, names: list[str], kinds: list[str]) -> dict:
-    """The JSON Schema (draft 2020-12) of a record with these fields.
+def json_schema_of(title: str, doc: str, names: list[str], kinds: list[str],
+                   enums: dict[str, dict[int, str]] | None = None) -> dict:
+    """The JSON Schema (draft-07) of a record with these fields (rules: module docstring).
 
     Parameters
     ----------
@@ -242,8 +258,11 @@ def json_schema_of(title: str, doc: str, names: list[str], kinds: list[str]) -> 
         ``Attributes`` entries the fields' descriptions.
     names, kinds : list of str
         Field names and kinds (``"int"``, ``"float"``, ``"bool"``, ``"str"``).
+    enums : dict, optional
+        Field name -> {value: name} for ``int`` fields with named values.
     """
-    docs = {k: v.replace("``", "`") for k, v in _attribute_docs(doc).items()}
+    enums = enums or {}
+    docs = {k: _plain(v) for k, v in _attribute_docs(doc).items()}
     properties = {}
     for name, kind in zip(names, kinds, strict=True):
         text = docs.get(name, "").rstrip(".")
@@ -252,21 +271,32 @@ def json_schema_of(title: str, doc: str, names: list[str], kinds: list[str]) -> 
         if unit:
             parts.append(f"Unit: {unit}.")
         if kind == "float":
-            parts.append("null stands for NaN or an infinity (JSON has neither).")
+            parts.append("Absent when not finite (NaN or an infinity: JSON has neither).")
         elif kind == "str":
             parts.append(f"At most {STR_BYTES} bytes of UTF-8.")
-        properties[name] = {"type": _JSON_TYPES[kind],
-                            "description": " ".join(p for p in parts if p)}
-    summary = " ".join(inspect.cleandoc(doc).split("\n\n")[0].split()).replace("``", "`")
+        prop = {"title": f"{name} ({unit})" if unit else name,
+                "type": _JSON_TYPES[kind],
+                "description": " ".join(p for p in parts if p)}
+        if name in enums:
+            prop["oneOf"] = [{"const": value, "title": label}
+                             for value, label in sorted(enums[name].items())]
+        properties[name] = prop
+    summary = _plain(" ".join(inspect.cleandoc(doc).split("\n\n")[0].split()))
     return {
         "$schema": JSON_SCHEMA_DIALECT,
         "title": title,
         "description": summary,
         "type": "object",
         "properties": properties,
-        "required": list(names),
+        "required": [n for n, k in zip(names, kinds, strict=True) if k != "float"],
         "additionalProperties": False,
     }
+
+
+def _plain(text: str) -> str:
+    """Docstring text without reST markup: ``:class:`~a.B``` -> B, double backticks ->
+    single."""
+    return _SPHINX_ROLE.sub(r"\1", text).replace("``", "`")
 
 
 _ENTRY = re.compile(r"^(?P<names>[A-Za-z_][\w, ]*?)\s*:\s*\S")
