@@ -7,7 +7,6 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-import orjson
 from mcap.writer import Writer
 
 from hopper_rt import __version__
@@ -17,6 +16,7 @@ from hopper_rt.mcaplog.chunks import indexed_messages
 from hopper_rt.mcaplog.errors import one_line
 from hopper_rt.mcaplog.scan import Scan, open_log, read_summary, scan_messages
 from hopper_rt.mcaplog.sink import compression_type
+from hopper_rt.mcaplog.topics import record_json
 from hopper_rt.records import CommandRecord, HopRecord
 from replay.engine import ReplayReport
 
@@ -77,7 +77,7 @@ def _write(fh, src: str, metadata: dict, report: ReplayReport) -> int:
         nonlocal k, seq, count
         while k < len(replayed) and (t is None or replayed[k][0] < t):
             time_ns, kind, _, rec = replayed[k]
-            writer.add_message(cmd_ch if kind == 0 else hop_ch, time_ns, orjson.dumps(rec),
+            writer.add_message(cmd_ch if kind == 0 else hop_ch, time_ns, record_json(rec),
                                time_ns, seq)
             k += 1
             seq += 1

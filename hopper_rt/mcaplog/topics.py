@@ -34,6 +34,7 @@ import dataclasses
 import functools
 import importlib
 import inspect
+import math
 import re
 import struct
 import typing
@@ -359,6 +360,16 @@ def run_topics(*, sim: bool = False, link: bool = False) -> tuple[Topic, ...]:
     ``/loop/link`` only when ``link``."""
     return tuple(t for t in TOPICS
                  if (sim or t is not SIM_TRUTH) and (link or t is not LINK))
+
+
+def record_json(record) -> bytes:
+    """A record dataclass as its channel's JSON message: non-finite floats left out, as
+    the schema says (the writer process does the same on its own fast path)."""
+    message = {f.name: getattr(record, f.name) for f in dataclasses.fields(record)}
+    for name, value in list(message.items()):
+        if isinstance(value, float) and not math.isfinite(value):
+            del message[name]
+    return orjson.dumps(message)
 
 
 def encode_str(text: str) -> bytes:

@@ -1,0 +1,44 @@
+"""Every log the project writes follows the viewers' schema rules and every message
+validates (issue 13, (1); the rules: tests/viewer_rules.py): the shipped sample log, a
+recovered log and a replay output (a run's own log: tests/test_run.py)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from viewer_rules import check_log
+
+from hopper_rt.config import load_config
+from hopper_rt.mcaplog import recover
+from hopper_rt.run import RunOptions, execute
+from replay import replay
+from replay.output import write_replay_log
+
+SAMPLE = Path(__file__).resolve().parents[1] / "logs" / "sample.mcap"
+
+
+def test_the_sample_log_follows_the_rules():
+    counts = check_log(SAMPLE)
+    assert counts["/state"] == 2500 and counts["/hop"] >= 5
+
+
+def test_a_recovered_log_follows_the_rules(tmp_path):
+    log = tmp_path / "run.mcap"
+    execute(load_config(), RunOptions(driver="sim", fast=True, hops=3, demand="0.47",
+                                      log_path=log, print_hops=False))
+    data = log.read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[: len(data) * 2 // 3])  # killed: no summary, a chunk cut short
+    out = tmp_path / "recovered.mcap"
+    report = recover(cut, out)
+    assert report.total > 0 and not report.input_complete
+    counts = check_log(out)
+    assert sum(counts.values()) == report.total
+
+
+def test_a_replay_output_follows_the_rules(tmp_path):
+    out = tmp_path / "replayed.mcap"
+    report = replay(SAMPLE, keep_records=True)
+    write_replay_log(report, out)
+    counts = check_log(out)
+    assert counts["/replay/command"] == counts["/command"] == 2500
