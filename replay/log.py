@@ -262,6 +262,8 @@ def open_run_log(path: str | os.PathLike, config_override: Path | str | None = N
     """
     name = os.fspath(path)
     info = log_info(name)  # LogError: missing, not MCAP, ...
+    if info.damaged:  # a replay with a hole in it would not be the run
+        raise LogError(f"{info.problem}; replay the recovered file, knowing the hole")
     run = info.metadata.get(RUN_METADATA)
     if run is None:
         raise LogError(f"{name}: not a hopper-rt log (no hopper-rt metadata)")

@@ -57,3 +57,73 @@ def test_a_cut_right_after_the_closing_metadata_keeps_every_message_it_counts(tm
     assert not info.complete
     counted = int(info.metadata[END_METADATA]["messages"])
     assert sum(info.topics.values()) == counted == 3000
+
+
+def _flip_inside_a_chunk(src, dst, which: int = 3):
+    """Copy ``src`` with one byte flipped near the end of its ``which``-th chunk's data
+    (the record's framing intact); returns that chunk's index entry and the chunk count."""
+    from hopper_rt.mcaplog.scan import open_log, read_summary
+
+    with open_log(src) as f:
+        _, summary = read_summary(f)
+    indexes = sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset)
+    hit = indexes[which - 1]
+    data = bytearray(src.read_bytes())
+    data[hit.chunk_start_offset + hit.chunk_length - 10] ^= 0x40
+    dst.write_bytes(bytes(data))
+    return hit, len(indexes)
+
+
+@pytest.fixture
+def damaged(tmp_path):
+    """A complete 3000-event log with one byte flipped inside chunk 3 (of about 20)."""
+    good = tmp_path / "good.mcap"
+    _short_log(good)
+    bad = tmp_path / "bad.mcap"
+    hit, n = _flip_inside_a_chunk(good, bad)
+    assert n >= 6
+    return good, bad, hit, n
+
+
+def test_log_info_finds_a_damaged_chunk_by_number_and_time(damaged):
+    """Before, `log info` said "complete" (it read the index only)."""
+    _, bad, hit, _ = damaged
+    info = log_info(bad)
+    (chunk,) = info.damaged
+    assert chunk.number == 3 and chunk.offset == hit.chunk_start_offset
+    assert (chunk.start_ns, chunk.end_ns) == (hit.message_start_time, hit.message_end_time)
+    assert "chunk 3 (log time" in info.problem and "\n" not in info.problem
+
+
+def test_recover_skips_the_damaged_chunk_and_keeps_every_intact_one_after_it(damaged,
+                                                                             tmp_path):
+    """Before, recover stopped at the damaged chunk and dropped everything after it."""
+    from hopper_rt.mcaplog import read_messages, recover
+
+    good, bad, hit, _ = damaged
+    report = recover(bad, tmp_path / "fixed.mcap")
+    assert [d.number for d in report.skipped] == [3]
+    assert "skipped 1 damaged chunk(s): chunk 3" in report.problem
+    kept = [t for _, t, _ in read_messages(tmp_path / "fixed.mcap", ["/events"])]
+    everything = [t for _, t, _ in read_messages(good, ["/events"])]
+    lost = [t for t in everything if hit.message_start_time <= t <= hit.message_end_time]
+    assert kept == [t for t in everything if t not in lost] and 0 < len(lost) < 1000
+    assert kept[-1] == everything[-1]  # the chunks after the damage are all there
+
+
+def test_plot_and_replay_of_a_damaged_log_give_one_line(tmp_path):
+    """Before, `plot` printed a traceback."""
+    from click.testing import CliRunner
+
+    from hopper_rt.cli import cli
+
+    good = tmp_path / "run.mcap"
+    execute(CFG, RunOptions(driver="sim", fast=True, hops=3, demand="0.47", log_path=good,
+                            print_hops=False))
+    bad = tmp_path / "bad-run.mcap"
+    _flip_inside_a_chunk(good, bad)
+    for args in (["plot", str(bad), "-o", str(tmp_path / "p.png")], ["replay", str(bad)]):
+        result = CliRunner().invoke(cli, args)
+        assert result.exit_code != 0 and "Traceback" not in result.output, result.output
+        errors = [line for line in result.output.splitlines() if line.startswith("Error:")]
+        assert len(errors) == 1 and "chunk" in errors[0], result.output

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 
@@ -29,9 +30,12 @@ def info(log: Path, as_json: bool) -> None:
             "path": li.path, "complete": li.complete, "problem": li.problem,
             "topics": li.topics, "duration_s": li.duration_s, "hops": li.hops,
             "faults": [text for _, text in li.faults], "metadata": li.metadata,
-            "bytes": li.bytes}, indent=1))
+            "bytes": li.bytes,
+            "damaged_chunks": [dataclasses.asdict(d) for d in li.damaged]}, indent=1))
         return
     state = "complete" if li.complete else f"CUT SHORT ({li.problem})"
+    if li.damaged:
+        state += f", {len(li.damaged)} DAMAGED chunk(s)"
     click.echo(f"{li.path}: {state}, {li.bytes / 1e6:.2f} MB, {li.duration_s:.2f} s, "
                f"{li.hops} hops")
     click.echo(f"made by hopper-rt {meta.get('version', '?')}, driver {meta.get('driver', '?')}"
@@ -42,7 +46,9 @@ def info(log: Path, as_json: bool) -> None:
         click.echo(f"  {topic:<{width}}  {count:>8}")
     for _, text in li.faults:
         click.echo(f"  fault: {text}")
-    if not li.complete:
+    for chunk in li.damaged:
+        click.echo(f"  damaged: {chunk.describe()}")
+    if not li.complete or li.damaged:
         click.echo(f"  repair with: hopper-rt log recover {log} -o FIXED.mcap")
 
 
@@ -59,7 +65,10 @@ def recover_cmd(log: Path, output: Path) -> None:
     r = recover(log, output)
     kept = sum(r.messages.values())
     span = (r.end_ns - r.start_ns) * 1e-9 if r.start_ns is not None else 0.0
-    what = "was already complete" if r.input_complete else f"was cut short: {r.problem}"
+    if r.input_complete:
+        what = "was already complete" + (f", but {r.problem}" if r.problem else "")
+    else:
+        what = f"was cut short: {r.problem}"
     click.echo(f"{log} {what}")
     click.echo(f"wrote {output}: {kept} messages over {span:.2f} s, "
                f"{len(r.metadata)} metadata records")

@@ -23,7 +23,7 @@ from mcap.summary import Summary
 
 from hopper_rt.mcaplog.errors import LogError
 
-__all__ = ["MAX_CHUNK_BYTES", "chunk_records", "indexed_messages"]
+__all__ = ["MAX_CHUNK_BYTES", "chunk_records", "indexed_messages", "verify_chunks"]
 
 #: The largest decompressed chunk read, bytes.
 MAX_CHUNK_BYTES = 64 << 20
@@ -119,11 +119,14 @@ def _records(data: bytes, where: str) -> list[McapRecord]:
 
 
 def indexed_messages(f: BinaryIO, summary: Summary, topics: Iterable[str] | None = None,
-                     *, name: str = "the log"
+                     *, name: str = "the log", skip_offsets: set[int] | frozenset = frozenset()
                      ) -> Iterator[tuple[Schema | None, Channel, Message]]:
     """``(schema, channel, message)`` of a complete, indexed file, chunk by chunk in file
     order (this writer's file order is log-time order), each chunk through
     :func:`chunk_records`: memory stays at one chunk whatever the file's size.
+
+    ``skip_offsets``: chunks (by byte offset) to leave out, e.g. those
+    :func:`verify_chunks` found damaged.
 
     Raises
     ------
@@ -134,7 +137,8 @@ def indexed_messages(f: BinaryIO, summary: Summary, topics: Iterable[str] | None
     channels = summary.channels
     ids = None if wanted is None else {c.id for c in channels.values() if c.topic in wanted}
     for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
-        if ids is not None and not ids.intersection(index.message_index_offsets):
+        if index.chunk_start_offset in skip_offsets or (
+                ids is not None and not ids.intersection(index.message_index_offsets)):
             continue
         where = f"{name}: the chunk at byte {index.chunk_start_offset}"
         for record in chunk_records(_read_chunk(f, index.chunk_start_offset, where),
@@ -163,3 +167,22 @@ def _read_chunk(f: BinaryIO, offset: int, where: str) -> Chunk:
         return Chunk.read(ReadDataStream(io.BytesIO(body)))
     except Exception as err:
         raise LogError(f"{where} is damaged ({type(err).__name__}: {err})") from None
+
+
+def verify_chunks(f: BinaryIO, summary: Summary, *, name: str = "the log") -> list:
+    """Every chunk of an indexed file decompressed and CRC-checked (each through
+    :func:`chunk_records`, one at a time); the damaged ones as
+    :class:`~hopper_rt.mcaplog.scan.DamagedChunk`, numbered in file order from 1."""
+    from hopper_rt.mcaplog.scan import DamagedChunk
+
+    damaged = []
+    indexes = sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset)
+    for number, index in enumerate(indexes, 1):
+        where = f"{name}: the chunk at byte {index.chunk_start_offset}"
+        try:
+            chunk_records(_read_chunk(f, index.chunk_start_offset, where), where=where)
+        except LogError as err:
+            damaged.append(DamagedChunk(number, index.chunk_start_offset,
+                                        index.message_start_time, index.message_end_time,
+                                        str(err).removeprefix(f"{where} ")))
+    return damaged

@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 import orjson
 from mcap.records import Channel, Message, Metadata, Schema
 
-from hopper_rt.mcaplog.chunks import indexed_messages
-from hopper_rt.mcaplog.errors import LogError, TruncatedLogError
-from hopper_rt.mcaplog.scan import Scan, open_log, read_summary, scan_messages
+from hopper_rt.mcaplog.chunks import indexed_messages, verify_chunks
+from hopper_rt.mcaplog.errors import LogError, TruncatedLogError, one_line
+from hopper_rt.mcaplog.scan import DamagedChunk, Scan, open_log, read_summary, scan_messages
 from hopper_rt.mcaplog.sink import END_METADATA
 from hopper_rt.mcaplog.topics import EVENTS, HOP
 
@@ -47,6 +47,10 @@ class LogInfo:
         The metadata records by name.
     bytes : int
         File size.
+    damaged : tuple of DamagedChunk
+        Chunks whose content is damaged (CRC, compression): every chunk is checked. A cut
+        file's :attr:`topics` leave their messages out; a complete file's count them (they
+        come from its statistics).
     """
 
     path: str
@@ -59,6 +63,7 @@ class LogInfo:
     faults: list[tuple[int, str]] = field(default_factory=list)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     bytes: int = 0
+    damaged: tuple[DamagedChunk, ...] = ()
 
     @property
     def duration_s(self) -> float:
@@ -111,6 +116,7 @@ def log_info(path: str | os.PathLike) -> LogInfo:
         found = read_summary(f)
         if found is not None:
             reader, summary = found
+            damaged = tuple(verify_chunks(f, summary, name=name))
             stats = summary.statistics
             topics: dict[str, int] = {}
             for cid, channel in summary.channels.items():
@@ -119,14 +125,16 @@ def log_info(path: str | os.PathLike) -> LogInfo:
             metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
             faults = []
             if EVENTS.name in topics:
-                for _, _, message in indexed_messages(f, summary, [EVENTS.name], name=name):
+                skip = {d.offset for d in damaged}
+                for _, _, message in indexed_messages(f, summary, [EVENTS.name], name=name,
+                                                      skip_offsets=skip):
                     _add_fault(faults, message)
             has = stats.message_count > 0
-            return LogInfo(name, True, None, topics,
+            return LogInfo(name, True, _damage_problem(name, damaged), topics,
                            stats.message_start_time if has else None,
                            stats.message_end_time if has else None,
-                           topics.get(HOP.name, 0), faults, metadata, size)
-    scan = Scan(name)
+                           topics.get(HOP.name, 0), faults, metadata, size, damaged)
+    scan = Scan(name, skip_damaged=True)
     topics, metadata, faults, channels = {}, {}, [], {}
     start = end = None
     for record in scan.records():
@@ -145,8 +153,18 @@ def log_info(path: str | os.PathLike) -> LogInfo:
             topics.setdefault(record.topic, 0)
         elif isinstance(record, Metadata):
             metadata[record.name] = dict(record.metadata)
-    return LogInfo(name, scan.complete, scan.problem, topics, start, end,
-                   topics.get(HOP.name, 0), faults, metadata, scan.size)
+    damaged = tuple(scan.damaged)
+    problem = "; ".join(p for p in (scan.problem, _damage_problem(name, damaged)) if p) or None
+    return LogInfo(name, scan.complete, problem, topics, start, end,
+                   topics.get(HOP.name, 0), faults, metadata, scan.size, damaged)
+
+
+def _damage_problem(name: str, damaged: tuple[DamagedChunk, ...]) -> str | None:
+    if not damaged:
+        return None
+    more = f" (and {len(damaged) - 1} more)" if len(damaged) > 1 else ""
+    return one_line(f"{name}: {len(damaged)} damaged chunk(s), their messages lost: "
+                    f"{damaged[0].describe()}{more}; `hopper-rt log recover` keeps the rest")
 
 
 def _add_fault(faults: list, message: Message) -> None:

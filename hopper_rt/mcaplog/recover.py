@@ -1,7 +1,9 @@
 """Rewrite a log cut short (a killed run) into a complete, indexed MCAP file.
 
-The input is read in file order up to the first record that is cut short or damaged
-(:class:`~hopper_rt.mcaplog.scan.Scan`); every complete chunk's messages are kept with
+The input is read in file order up to the first record that is cut short or whose framing
+is damaged (:class:`~hopper_rt.mcaplog.scan.Scan`); a chunk whose record is whole but whose
+content is damaged (CRC, compression) is skipped and named, and the intact chunks after it
+are kept. Every intact chunk's messages are kept with
 their schemas, channels, times and sequence numbers, and every metadata record and
 attachment before the break. The output gets its summary and indexes, plus one metadata
 record ``hopper-rt.recovered`` saying what was done. A complete input is copied the same
@@ -18,7 +20,7 @@ from mcap.writer import Writer
 
 from hopper_rt.atomic import atomic_output
 from hopper_rt.mcaplog.errors import LogError, one_line
-from hopper_rt.mcaplog.scan import Scan
+from hopper_rt.mcaplog.scan import DamagedChunk, Scan
 from hopper_rt.mcaplog.sink import compression_type
 from hopper_rt.mcaplog.writer import DEFAULT_CHUNK_SIZE
 
@@ -44,7 +46,10 @@ class RecoverReport:
     metadata : tuple of str
         Names of the metadata records kept.
     bytes_in, bytes_kept : int
-        Input size and the part of it that was read intact.
+        Input size and the part of it that was read (damaged chunks skipped included).
+    skipped : tuple of DamagedChunk
+        Chunks whose record was whole but whose content was damaged: left out, and every
+        intact chunk after them kept.
     """
 
     path_in: str
@@ -57,6 +62,7 @@ class RecoverReport:
     metadata: tuple[str, ...] = ()
     bytes_in: int = 0
     bytes_kept: int = 0
+    skipped: tuple[DamagedChunk, ...] = ()
 
     @property
     def total(self) -> int:
@@ -88,7 +94,7 @@ def recover(path_in: str | os.PathLike, path_out: str | os.PathLike, *,
     if os.path.abspath(src) == os.path.abspath(dst) or (
             os.path.exists(dst) and os.path.samefile(src, dst)):
         raise LogError(f"{dst}: recover needs an output file other than its input")
-    scan = Scan(src)
+    scan = Scan(src, skip_damaged=True)
     records = scan.records()
     first = next(records, None)  # LogError here: not an MCAP log at all
     try:
@@ -151,6 +157,11 @@ def _copy(scan: Scan, first, records, out, src: str, dst: str, chunk_size: int,
     for record in records:
         take(record)
     problem = scan.problem
+    skipped = tuple(scan.damaged)
+    if skipped:
+        what = "; ".join(d.describe() for d in skipped)
+        problem = one_line(f"{problem + '; ' if problem else ''}skipped {len(skipped)} "
+                           f"damaged chunk(s): {what}")
     if orphans and problem is None:
         problem = one_line(f"{src}: {orphans} messages on channels never defined were left out")
     writer.add_metadata(RECOVERED_METADATA, {
@@ -159,7 +170,8 @@ def _copy(scan: Scan, first, records, out, src: str, dst: str, chunk_size: int,
         "problem": problem or "",
         "messages": str(sum(counts.values())),
         "bytes_kept": f"{scan.good_bytes} of {scan.size}",
+        "skipped_chunks": ",".join(str(d.number) for d in skipped),
     })
     writer.finish()
     return RecoverReport(src, dst, scan.complete, problem, counts, start, end, tuple(names),
-                         scan.size, scan.good_bytes)
+                         scan.size, scan.good_bytes, skipped)

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
+from dataclasses import dataclass
 from typing import BinaryIO
 
 from mcap.exceptions import EndOfFile
@@ -94,6 +95,35 @@ def read_summary(f: BinaryIO) -> tuple[McapReader, Summary] | None:
     return reader, summary
 
 
+@dataclass(frozen=True)
+class DamagedChunk:
+    """A chunk whose record is whole but whose content is not (CRC, compression, a bad
+    record inside): its messages are lost, the chunks around it are not.
+
+    Attributes
+    ----------
+    number : int
+        The chunk's place in the file, from 1.
+    offset : int
+        Its byte offset.
+    start_ns, end_ns : int
+        The log-time range its record (or index) declares for its messages.
+    why : str
+        What is wrong, one line.
+    """
+
+    number: int
+    offset: int
+    start_ns: int
+    end_ns: int
+    why: str
+
+    def describe(self) -> str:
+        """``chunk 12 (log time 3.201-3.399 s): ...``"""
+        return (f"chunk {self.number} (log time {self.start_ns * 1e-9:.3f}-"
+                f"{self.end_ns * 1e-9:.3f} s, byte {self.offset}): {self.why}")
+
+
 class Scan:
     """The records of a log in file order, up to the first damaged one.
 
@@ -106,10 +136,15 @@ class Scan:
     ----------
     path : str or os.PathLike
         The log.
+    skip_damaged : bool
+        A chunk whose record is whole but whose content is damaged is skipped and noted
+        in :attr:`damaged` (recover, info), instead of ending the scan there (read).
     """
 
-    def __init__(self, path: str | os.PathLike):
+    def __init__(self, path: str | os.PathLike, *, skip_damaged: bool = False):
         self.path = os.fspath(path)
+        self.skip_damaged = skip_damaged
+        self.damaged: list[DamagedChunk] = []
         self.complete = False
         self.problem: str | None = None
         self.good_bytes = 0  # the end of the last complete record read
@@ -145,13 +180,19 @@ class Scan:
                                f"({type(err).__name__}: {err})")
                 return
             if isinstance(record, Chunk):
+                self.chunks += 1
                 try:
                     inner = chunk_records(record, where=f"the chunk at byte {pos} of "
                                                         f"{self.size}")
                 except LogError as err:
-                    self._stop(str(err))
-                    return
-                self.chunks += 1
+                    if not self.skip_damaged:
+                        self._stop(str(err))
+                        return
+                    self.damaged.append(DamagedChunk(
+                        self.chunks, pos, record.message_start_time,
+                        record.message_end_time, str(err)))
+                    self.good_bytes = f.tell()
+                    continue
                 self.good_bytes = f.tell()
                 yield from inner
                 continue
