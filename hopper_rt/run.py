@@ -165,7 +165,10 @@ class _Scenario:
 
     def __call__(self, out: TickOutput, t_ns: int) -> None:
         if self.truth is not None:
-            self.writer.log("/sim/truth", t_ns, self.truth())
+            # Sampled after the tick's step: stamped with its own sim time (a period after
+            # the tick's sample), so a viewer lines it up with /state where it belongs.
+            truth = self.truth()
+            self.writer.log("/sim/truth", round(truth.t_s * 1e9), truth)
         # An event for hop n applies in the flight before touchdown n (after touchdown
         # n - 1), so the ground does not change under a loaded foot.
         while (self.pending and self.controller.hops >= self.pending[0].hop

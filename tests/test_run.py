@@ -184,7 +184,9 @@ def test_times_increase(cli_run):
     # One sample per 1 ms tick, stamped with the board's clock in ns.
     raw = times["/sensors/raw"]
     assert raw == [k * 1_000_000 for k in range(len(raw))]
-    assert times["/state"] == times["/command"] == times["/sim/truth"] == raw
+    assert times["/state"] == times["/command"] == raw
+    # The sim's truth is sampled after the tick's step and stamped with its own time.
+    assert times["/sim/truth"] == [t + 1_000_000 for t in raw]
     assert set(times["/hop"]) <= set(raw) and times["/loop"][-1] == raw[-1]
 
 
@@ -608,3 +610,13 @@ def test_the_run_metadata_anchors_the_log_in_wall_time_and_names_its_code(tmp_pa
                           capture_output=True, text=True, check=False)
     if here.returncode == 0:  # a checkout: the commit is known and is this one
         assert run["git_commit"].split("+")[0] == here.stdout.strip()
+
+
+def test_the_sim_truth_is_stamped_with_its_own_time(cli_run):
+    """Issue 13: /sim/truth.t_s was 1 ms ahead of its log time on every message."""
+    _, log = cli_run
+    from hopper_rt.mcaplog import read_messages
+
+    stamps = [(t, msg["t_s"]) for _, t, msg in read_messages(log, ["/sim/truth"])]
+    assert len(stamps) > 1000
+    assert all(t == round(t_s * 1e9) for t, t_s in stamps)
