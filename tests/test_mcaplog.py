@@ -42,7 +42,13 @@ from hopper_rt.mcaplog import (
 from hopper_rt.mcaplog import ring as ring_module
 from hopper_rt.mcaplog.loopstats import LoopStats, percentile
 from hopper_rt.mcaplog.ring import Ring, slot_size_for
-from hopper_rt.mcaplog.topics import STR_BYTES, decode_str, encode_str, unit_of
+from hopper_rt.mcaplog.topics import (
+    STR_BYTES,
+    decode_str,
+    encode_str,
+    event_log_message,
+    unit_of,
+)
 from hopper_rt.records import (
     CommandRecord,
     EventRecord,
@@ -89,6 +95,7 @@ def _check_against_schema(message: dict, schema: dict) -> None:
             "number": isinstance(value, int | float) and not isinstance(value, bool),
             "boolean": isinstance(value, bool),
             "string": isinstance(value, str),
+            "object": isinstance(value, dict),
         }
         assert ok[props[key]["type"]], (key, value, props[key]["type"])
 
@@ -114,6 +121,10 @@ def test_every_topic_has_a_layout_and_a_valid_json_schema():
         assert layout.fmt.startswith("<")
         schema = topic.json_schema()
         check_schema(schema, topic.name)  # the viewers' rules (tests/viewer_rules.py)
+        jsonschema.Draft7Validator.check_schema(schema)
+        if topic.shape is not None:  # /events: foxglove.Log, tested below
+            assert schema["title"] == topic.shape
+            continue
         assert schema["type"] == "object" and schema["title"] == cls.__name__
         assert list(schema["properties"]) == fields
         assert schema["required"] == [n for n, k in zip(fields, layout.kinds, strict=True)
@@ -127,6 +138,25 @@ def test_every_topic_has_a_layout_and_a_valid_json_schema():
             if unit:
                 assert f"Unit: {unit}." in prop["description"]
         jsonschema.Draft7Validator.check_schema(schema)
+
+
+def test_events_are_foxglove_log_messages():
+    """Issue 13 (2): /events as foxglove.Log (timestamp, level, message, name), t_s kept;
+    before, the Log panel could not show them."""
+    from hopper_rt.mcaplog.topics import EVENTS, event_log_message
+
+    schema = EVENTS.json_schema()
+    assert schema["title"] == "foxglove.Log"
+    message = event_log_message(3_250_000_001, 3.25, "fault", "serial link: lost")
+    assert message == {"timestamp": {"sec": 3, "nsec": 250_000_001}, "level": 4,
+                       "message": "serial link: lost", "name": "fault", "file": "",
+                       "line": 0, "t_s": 3.25}
+    jsonschema.validate(message, schema)
+    assert event_log_message(0, math.nan, "phase", "x")["level"] == 1  # DEBUG
+    assert "t_s" not in event_log_message(0, math.nan, "phase", "x")
+    levels = {o["title"]: o["const"] for o in schema["properties"]["level"]["oneOf"]}
+    assert levels == {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4,
+                      "FATAL": 5}
 
 
 def test_units_come_from_the_field_names():
@@ -330,7 +360,10 @@ def test_round_trip_counts_values_times_and_metadata(written):
     expected: dict[str, list] = {}
     for t, recs in ticks:
         for topic, rec in recs:
-            expected.setdefault(topic, []).append((t, _expected_json(rec)))
+            want = _expected_json(rec)
+            if topic == "/events":  # written as foxglove.Log
+                want = event_log_message(t, rec.t_s, rec.kind, want["text"])
+            expected.setdefault(topic, []).append((t, want))
     assert stats.dropped == 0 and stats.ended == "closed" and stats.ticks == TICKS
     want_counts = {k: len(v) for k, v in expected.items() if k != "/loop/tick"}
     want_counts["/loop"] = 2
@@ -359,7 +392,7 @@ def test_round_trip_counts_values_times_and_metadata(written):
             assert got[topic] == items, topic  # floats exactly, NaN left out, text cut
     hop0 = got["/hop"][0][1]
     assert "error_s" not in hop0
-    assert max(len(m["text"].encode()) for _, m in got["/events"]) <= STR_BYTES
+    assert max(len(m["message"].encode()) for _, m in got["/events"]) <= STR_BYTES
     loop = [m for _, m in got["/loop"]]
     assert [m["ticks"] for m in loop] == [1000, 1000]
     lateness = [rec.lateness_s for _, recs in ticks[:1000] for topic, rec in recs

@@ -286,9 +286,11 @@ def test_scenario_events_switch_the_ground_before_their_hops(tmp_path):
     for (t_ns, _), n in zip(scenario, (12, 24), strict=True):
         assert touchdown_ns[n - 1] < t_ns < touchdown_ns[n]
         assert phase[t_ns] == 0 and t_ns == liftoff_ns[n - 1]
-    # The truth of the event's tick was logged before the switch: the next tick is on the
-    # new ground, and it stays there until the next event.
-    soft_from, hard_from = scenario[0][0], scenario[1][0]
+    # The truth of the event's tick (stamped a period later: it is sampled after the
+    # step) was logged before the switch: the next is on the new ground, and it stays
+    # there until the next event.
+    period = 1_000_000
+    soft_from, hard_from = scenario[0][0] + period, scenario[1][0] + period
     for t_ns, ground, stiffness in truth:
         expected = "soft" if soft_from < t_ns <= hard_from else "hard"
         assert ground == expected, t_ns

@@ -18,7 +18,7 @@ from hopper_rt.mcaplog.chunks import indexed_messages, verify_chunks
 from hopper_rt.mcaplog.errors import LogError, TruncatedLogError, one_line
 from hopper_rt.mcaplog.scan import DamagedChunk, Scan, open_log, read_summary, scan_messages
 from hopper_rt.mcaplog.sink import END_METADATA
-from hopper_rt.mcaplog.topics import EVENTS, HOP
+from hopper_rt.mcaplog.topics import EVENTS, FOXGLOVE_LOG, HOP
 
 RUN_METADATA = "hopper-rt"  #: metadata record with the run's version, driver and seed
 
@@ -172,8 +172,9 @@ def _add_fault(faults: list, message: Message) -> None:
         event = orjson.loads(message.data)
     except orjson.JSONDecodeError:
         return
-    if event.get("kind") == "fault":
-        faults.append((message.log_time, str(event.get("text", ""))))
+    kind = event.get("kind", event.get("name"))  # this project's, or foxglove.Log's
+    if kind == "fault":
+        faults.append((message.log_time, str(event.get("text", event.get("message", "")))))
 
 
 class LogMessages:
@@ -237,6 +238,8 @@ class _Decoder:
 
     def __init__(self, schema: Schema | None):
         self.nan_fields: list[str] = []
+        # /events as foxglove.Log: readers here get its kind and text by those names too.
+        self.as_event = schema is not None and schema.name == FOXGLOVE_LOG
         if schema is not None and schema.encoding == "jsonschema":
             try:
                 doc = orjson.loads(schema.data)
@@ -255,6 +258,8 @@ class _Decoder:
         for name in self.nan_fields:
             if message.get(name) is None:
                 message[name] = math.nan
+        if self.as_event:
+            message["kind"], message["text"] = message.get("name", ""), message.get("message", "")
         return message
 
 

@@ -24,7 +24,7 @@ import struct
 import sys
 import time
 from dataclasses import dataclass
-from math import isfinite
+from math import isfinite, nan
 
 import orjson
 from mcap.writer import CompressionType, Writer
@@ -32,7 +32,14 @@ from mcap.writer import CompressionType, Writer
 from hopper_rt.mcaplog.errors import LogError, one_line
 from hopper_rt.mcaplog.loopstats import LoopStats
 from hopper_rt.mcaplog.ring import SLOT_HEADER_BYTES, Ring
-from hopper_rt.mcaplog.topics import LOOP, LOOP_TICK, Layout, decode_str
+from hopper_rt.mcaplog.topics import (
+    FOXGLOVE_LOG,
+    LOOP,
+    LOOP_TICK,
+    Layout,
+    decode_str,
+    event_log_message,
+)
 
 END_METADATA = "hopper-rt.log"  #: name of the metadata record the writer adds at the end
 HOP_TOPIC = "/hop"
@@ -125,6 +132,9 @@ class Sink:
         self.tick_id = ids.get(LOOP_TICK.name, -1)
         self.loop_id = ids.get(LOOP.name, -1)
         self.hop_id = ids.get(HOP_TOPIC, -1) if job.print_hops else -1
+        # Topics whose records go out as foxglove.Log (/events).
+        self.as_log = {tid for tid, (_, layout, _) in enumerate(job.topics)
+                       if layout.title == FOXGLOVE_LOG}
         self.loop_stats = LoopStats(ring.dropped_total)
         self.loop_rows = 0
         self.ticks = 0
@@ -162,6 +172,9 @@ class Sink:
         if log_time_ns < 0:  # MCAP times are unsigned
             log_time_ns = 0
             self.clamped_times += 1
+        if topic_id in self.as_log:
+            message = event_log_message(log_time_ns, message.get("t_s", nan),
+                                        message["kind"], message["text"])
         self.mcap.add_message(channel_id=self.channel[topic_id], log_time=log_time_ns,
                               data=orjson.dumps(message), publish_time=log_time_ns,
                               sequence=sequence & 0xFFFFFFFF)

@@ -163,6 +163,64 @@ class Layout:
         return tuple(i for i, k in enumerate(self.kinds) if k == "str")
 
 
+FOXGLOVE_LOG = "foxglove.Log"  #: the schema name Foxglove's Log panel shows
+#: foxglove.Log levels, and the level of each event kind (others: INFO).
+LOG_LEVELS = {"UNKNOWN": 0, "DEBUG": 1, "INFO": 2, "WARNING": 3, "ERROR": 4, "FATAL": 5}
+EVENT_LEVELS = {"phase": 1, "warning": 3, "operator": 3, "overrun": 3, "fault": 4}
+
+
+def event_log_message(log_time_ns: int, t_s: float, kind: str, text: str) -> dict:
+    """An ``/events`` record as a ``foxglove.Log`` message: ``timestamp`` = its log time,
+    ``level`` from its kind, ``name`` = the kind, ``message`` = the text; ``t_s`` (board
+    time) kept, left out when not finite like every float."""
+    message = {"timestamp": {"sec": log_time_ns // 1_000_000_000,
+                             "nsec": log_time_ns % 1_000_000_000},
+               "level": EVENT_LEVELS.get(kind, 2), "message": text, "name": kind,
+               "file": "", "line": 0}
+    if math.isfinite(t_s):
+        message["t_s"] = t_s
+    return message
+
+
+def foxglove_log_schema() -> dict:
+    """The JSON Schema of ``/events`` messages: ``foxglove.Log`` and ``t_s``."""
+    def text(title: str, description: str, kind: str = "string") -> dict:
+        return {"title": title, "type": kind, "description": description}
+
+    levels = [{"const": v, "title": k} for k, v in LOG_LEVELS.items()]
+    return {
+        "$schema": JSON_SCHEMA_DIALECT,
+        "title": FOXGLOVE_LOG,
+        "description": "Something that happened during the run (foxglove.Log).",
+        "type": "object",
+        "properties": {
+            "timestamp": {
+                "title": "timestamp", "type": "object",
+                "description": "The event's log time (board time since the first tick).",
+                "properties": {
+                    "sec": text("sec (s)", "Whole seconds. Unit: s.", "integer"),
+                    "nsec": text("nsec (ns)", "Nanoseconds past sec. Unit: ns.", "integer"),
+                },
+                "required": ["sec", "nsec"], "additionalProperties": False,
+            },
+            "level": {**text("level", "Severity: DEBUG for phase changes, WARNING for "
+                                      "warnings, operator stops and overruns, ERROR for "
+                                      "faults, INFO otherwise.", "integer"),
+                      "oneOf": levels},
+            "message": text("message", "One line of text saying what happened. At most "
+                                       f"{STR_BYTES} bytes of UTF-8."),
+            "name": text("name", "The event's kind: phase, fault, operator, scenario, "
+                                 "overrun, warning or info."),
+            "file": text("file", "Source file (always empty)."),
+            "line": text("line", "Source line (always 0).", "integer"),
+            "t_s": text("t_s (s)", "Board time of the event. Unit: s. Absent when not "
+                                   "finite.", "number"),
+        },
+        "required": ["timestamp", "level", "message", "name", "file", "line"],
+        "additionalProperties": False,
+    }
+
+
 @dataclass(frozen=True, slots=True)
 class Topic:
     """One log topic: its name and the record dataclass its messages hold.
@@ -181,6 +239,9 @@ class Topic:
     internal : bool
         Handed to the writer process but not written to the file (``/loop/tick``: the
         writer turns it into the 1 Hz ``/loop`` statistics).
+    shape : str or None
+        A well-known message shape the writer gives the records instead of their own
+        (``"foxglove.Log"`` for ``/events``); the ring carries the record as it is.
     """
 
     name: str
@@ -188,6 +249,7 @@ class Topic:
     rate: str = "tick"
     optional: bool = False
     internal: bool = False
+    shape: str | None = None
 
     @property
     def record_class(self) -> type:
@@ -198,8 +260,13 @@ class Topic:
 
     @property
     def layout(self) -> Layout:
-        """The derived binary layout and JSON Schema (see the module docstring)."""
-        return layout_of(self.record_class)
+        """The derived binary layout and JSON Schema (see the module docstring); a
+        shaped topic has the shape's schema."""
+        layout = layout_of(self.record_class)
+        if self.shape == FOXGLOVE_LOG:
+            layout = dataclasses.replace(layout, title=FOXGLOVE_LOG,
+                                         schema=orjson.dumps(foxglove_log_schema()))
+        return layout
 
     def json_schema(self) -> dict:
         """The JSON Schema of the topic's messages."""
@@ -344,7 +411,7 @@ COMMAND = Topic("/command", CommandRecord)
 LOOP = Topic("/loop", LoopStatsRecord, rate="1 Hz")
 LOOP_TICK = Topic("/loop/tick", TimingRecord, internal=True)
 HOP = Topic("/hop", HopRecord, rate="hop")
-EVENTS = Topic("/events", EventRecord, rate="event")
+EVENTS = Topic("/events", EventRecord, rate="event", shape=FOXGLOVE_LOG)
 MODEL = Topic("/controller/model", ModelRecord, rate="hop")
 SIM_TRUTH = Topic("/sim/truth", "drivers.sim.backend:SimTruth", optional=True)
 LINK = Topic("/loop/link", "drivers.serial.health:LinkRecord", rate="1 Hz", optional=True)
