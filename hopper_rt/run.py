@@ -56,6 +56,8 @@ class RunOptions:
     driver_options: dict = field(default_factory=dict)
     warn: Callable[[str], None] | None = None
     calibration: dict = field(default_factory=dict)
+    live: tuple[str, int] | None = None  # serve the run live (Foxglove WebSocket) here
+    say: Callable[[str], None] | None = None  # informational lines (the live view's URL)
 
 
 @dataclass
@@ -216,8 +218,11 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                        chunk_size=cfg.log.chunk_size_bytes,
                        flush_interval_s=cfg.log.flush_interval_s, print_hops=opts.print_hops,
                        wait_when_full=opts.fast, stall_s=cfg.log.writer_stall_s,
-                       fault_on_drop=cfg.log.on_overflow == "fault")
+                       fault_on_drop=cfg.log.on_overflow == "fault", live=opts.live)
     writer.start()
+    if opts.live is not None and opts.say is not None:
+        opts.say(f"live view: ws://{opts.live[0]}:{writer.live_port} (Foxglove: Open "
+                 "connection, Foxglove WebSocket)")
     try:
         backend.__enter__()  # configure and activate (it closes itself if that fails)
         try:

@@ -3,8 +3,11 @@
 Runs ``hopper-rt run --driver sim`` in real time at the configured rate (default 1 kHz)
 for ``BENCH_LOOP_S`` seconds with everything on (sim, controller, logging), keeping every
 tick's lateness (start after its deadline) and compute time; then, in the same process,
-a bare loop with the same sleep-then-spin wait and no work, for the same time. Reports
-p50/p99/max of each and the ratio of the p99 latenesses.
+a bare loop with the same sleep-then-spin wait and no work, for the same time; then the
+run again with ``--live`` and a slow viewer attached (another process that subscribes to
+every channel and reads a frame every 10 ms). Reports p50/p99/max of each, the ratio of the
+p99 latenesses (ours / bare) and of the live run's p99 over ours (the live view's cost to
+the loop: the aim is at most 1.5).
 """
 
 from __future__ import annotations
@@ -61,6 +64,7 @@ def bench_loop(repeat: int) -> BenchResult:
             print_hops=False, keep_timings=True))
     loop = summary.loop
     bare += bare_loop(period, spin, half)
+    live = _live_run(cfg)
     ours_late, ours_compute, bare_late = (_pct(list(loop.lateness_ns)),
                                           _pct(list(loop.compute_ns)), _pct(bare))
     figures = {f"lateness_{k}": v for k, v in ours_late.items()}
@@ -70,6 +74,21 @@ def bench_loop(repeat: int) -> BenchResult:
     figures["overruns"] = float(loop.overruns)
     figures["ticks"] = float(loop.ticks)
     figures["hops"] = float(summary.hops)
+    live_notes = []
+    if isinstance(live, str):
+        live_notes.append(f"--live not measured: {live}")
+    else:
+        live_summary, frames = live
+        live_late = _pct(list(live_summary.loop.lateness_ns))
+        figures |= {f"live_lateness_{k}": v for k, v in live_late.items()}
+        figures["live_p99_lateness_ratio"] = live_late["p99_us"] / ours_late["p99_us"]
+        figures["live_overruns"] = float(live_summary.loop.overruns)
+        figures["live_viewer_frames"] = float(frames)
+        live_notes.append(
+            "live: the same run with --live and a slow viewer in another process "
+            "(hopper_rt/bench/slow_viewer.py: subscribed to every channel, reads a frame "
+            "every 10 ms); live_p99_lateness_ratio = its p99 lateness over the run without"
+            + (f"; fault: {live_summary.fault}" if live_summary.fault else ""))
     return BenchResult(
         name="loop",
         figures=figures,
@@ -81,8 +100,38 @@ def bench_loop(repeat: int) -> BenchResult:
             "real-time privileges: " + ("; ".join(loop.warnings) if loop.warnings
                                         else "SCHED_FIFO and mlockall granted"),
             f"fault: {summary.fault}" if summary.fault else "ran to the end",
+            *live_notes,
         ],
     )
+
+
+def _live_run(cfg):
+    """The benchmark's run again with ``--live`` and a slow viewer attached; (summary,
+    frames the viewer read), or why it could not be measured."""
+    import importlib.util
+    import subprocess
+    import sys
+
+    from hopper_rt.run import RunOptions, execute
+
+    if importlib.util.find_spec("websockets") is None:
+        return "the slow viewer needs `websockets` (pip install '.[test]')"
+    viewers: list[subprocess.Popen] = []
+
+    def attach(text: str) -> None:  # called with the URL once the server listens
+        viewers.append(subprocess.Popen(
+            [sys.executable, "-m", "hopper_rt.bench.slow_viewer", text.split()[2]],
+            stdout=subprocess.PIPE, text=True))
+
+    with tempfile.TemporaryDirectory() as tmp:
+        summary = execute(cfg, RunOptions(
+            driver="sim", duration_s=BENCH_LOOP_S, log_path=Path(tmp) / "live.mcap",
+            print_hops=False, keep_timings=True, live=("127.0.0.1", 0), say=attach))
+    frames = 0
+    for viewer in viewers:
+        out, _ = viewer.communicate(timeout=60)
+        frames += int(out.split()[-1]) if out.split() else 0
+    return summary, frames
 
 
 __all__ = ["bare_loop", "bench_loop", "request_realtime"]

@@ -14,6 +14,7 @@ from drivers import backend_names
 from hopper_rt.cli.config_cmd import config_option
 from hopper_rt.config import load_config
 from hopper_rt.demand import parse_event
+from hopper_rt.errors import HopperError
 
 
 def _events(ctx, param, values):
@@ -101,9 +102,13 @@ def _link_line(link: dict) -> str:
               help="Hop law: model (the default, controller.hop.law) identifies the rig "
                    "online and meets demands within a hop; paper is Fig. 11's feed-forward "
                    "+ PI.")
+@click.option("--live", "live", default=None, metavar="[HOST:]PORT",
+              help="Also serve the run live over the Foxglove WebSocket protocol (the log's "
+                   "channels; HOST defaults to 127.0.0.1, PORT 0 picks a free one). Open it "
+                   "in Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT.")
 @config_option
 def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events, seed, log_path,
-        as_json, calibration_path, law, config_path) -> None:
+        as_json, calibration_path, law, live, config_path) -> None:
     """Run the two-state hopping controller at 1 kHz against a backend.
 
     With no option: about 20 s of random demands (0.38-0.57 s) on the simulated rig in
@@ -138,11 +143,20 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
         raise click.UsageError("--fast runs on sim time: only with --driver sim")
     if port is not None and driver != "serial":
         raise click.UsageError("--port is for --driver serial")
+    if live is not None:
+        from hopper_rt.mcaplog.live import parse_live_address
+
+        try:
+            live = parse_live_address(live)
+        except HopperError as err:
+            raise click.BadParameter(str(err).removeprefix(f"--live {live!r}: "),
+                                     param_hint="'--live'") from None
     opts = RunOptions(
         driver=driver, fast=fast, hops=hops, duration_s=duration_s, demand=demand,
         ground=ground, treadmill_speed_m_s=treadmill, seed=seed, log_path=log_path,
         events=events, print_hops=not as_json, warn=warn, calibration=calibration_meta,
-        driver_options={"port": port} if port else {},
+        driver_options={"port": port} if port else {}, live=live,
+        say=lambda text: click.echo(text, err=as_json),
     )
     if not as_json:
         lookup = f"calibration {calibration}" if calibration else "lookup: Eq. 20"

@@ -68,6 +68,7 @@ class WriterJob:
     print_hops: bool
     parent_pid: int  # the LogWriter's process (for diagnostics)
     library: str
+    live: tuple[str, int] | None = None  # serve the channels live here (host, port)
 
 
 def compression_type(name: str) -> CompressionType:
@@ -102,6 +103,16 @@ class Sink:
     def __init__(self, job: WriterJob, ring: Ring):
         self.job = job
         self.ring = ring
+        # The live server first: if it cannot start, no log file is left behind.
+        self.live = self.live_index = None
+        if job.live is not None:
+            from hopper_rt.mcaplog.live import LiveServer
+
+            shown = [(tid, name, layout) for tid, (name, layout, internal)
+                     in enumerate(job.topics) if not internal]
+            self.live = LiveServer(*job.live, [(name, layout.title, layout.schema)
+                                               for _, name, layout in shown])
+            self.live_index = {tid: i for i, (tid, _, _) in enumerate(shown)}
         try:
             # Exclusively: a second run given the same path must not overwrite the first.
             self.file = open(job.path, "xb")  # noqa: SIM115 - closed in finish()
@@ -175,10 +186,13 @@ class Sink:
         if topic_id in self.as_log:
             message = event_log_message(log_time_ns, message.get("t_s", nan),
                                         message["kind"], message["text"])
+        data = orjson.dumps(message)
         self.mcap.add_message(channel_id=self.channel[topic_id], log_time=log_time_ns,
-                              data=orjson.dumps(message), publish_time=log_time_ns,
+                              data=data, publish_time=log_time_ns,
                               sequence=sequence & 0xFFFFFFFF)
         self.counts[topic_id] += 1
+        if self.live is not None:
+            self.live.log(self.live_index[topic_id], data, log_time_ns)
 
     def _write_loop_row(self, row: tuple[int, tuple]) -> None:
         if self.loop_id >= 0:
@@ -247,6 +261,8 @@ class Sink:
         with contextlib.suppress(OSError):
             os.fsync(self.file.fileno())
         self.file.close()
+        if self.live is not None:  # after the file: a viewer never holds up the record
+            self.live.close()
         stats["bytes"] = os.path.getsize(self.job.path)
         return stats
 
@@ -295,7 +311,7 @@ def writer_main(job: WriterJob, conn) -> None:
         conn.send(("error", one_line(text)))
         ring.close()
         return
-    conn.send(("ready", None))
+    conn.send(("ready", {"live_port": None if sink.live is None else sink.live.port}))
     ended, error = "closed", None
     try:
         ended = _run(job, ring, sink, conn, flags)

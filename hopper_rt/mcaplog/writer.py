@@ -128,6 +128,10 @@ class LogWriter:
     fault_on_drop : bool
         A record dropped from a full ring is a fault of the run (:attr:`fault_on_drop`,
         read by the loop); False lets a run go on with a gap in its record.
+    live : (str, int), optional
+        Also serve every channel live over the Foxglove WebSocket protocol at (host, port),
+        from the writer process (:mod:`~hopper_rt.mcaplog.live`); :attr:`live_port` is the
+        port once started.
     """
 
     def __init__(self, path: str | os.PathLike, metadata: Mapping | None = None,
@@ -136,7 +140,7 @@ class LogWriter:
                  compression: str = "auto", ring_slots: int = DEFAULT_RING_SLOTS,
                  print_hops: bool = False, fsync: bool = False, start_method: str = "spawn",
                  wait_when_full: bool = False, stall_s: float = 0.5,
-                 fault_on_drop: bool = False):
+                 fault_on_drop: bool = False, live: tuple[str, int] | None = None):
         self.path = os.path.abspath(os.fspath(path))
         self.metadata = _check_metadata(metadata or {}, self.path)
         self.topics = tuple(run_topics() if topics is None else topics)
@@ -156,6 +160,9 @@ class LogWriter:
         self.fsync = fsync
         self.start_method = start_method
         self.wait_when_full, self.stall_s = wait_when_full, float(stall_s)
+        self.live = live
+        #: The live view's port once started (``live`` given; port 0 picks a free one).
+        self.live_port: int | None = None
         self.fault_on_drop = fault_on_drop and not wait_when_full
         self._progress = (-1, 0.0)  # (records consumed, monotonic time it was seen)
         self._layouts = [t.layout for t in self.topics]  # LogError for a bad record type
@@ -195,7 +202,7 @@ class LogWriter:
             metadata=self.metadata, chunk_size=self.chunk_size,
             compression=self.compression, flush_interval_s=self.flush_interval_s,
             fsync=self.fsync, print_hops=self.print_hops, parent_pid=os.getpid(),
-            library=f"hopper-rt {__version__}",
+            library=f"hopper-rt {__version__}", live=self.live,
         )
         parent_conn, child_conn = ctx.Pipe(duplex=True)
         process = ctx.Process(target=writer_main, args=(job, child_conn),
@@ -218,6 +225,7 @@ class LogWriter:
             ring.close(unlink=True)
             raise LogError(one_line(why))
         self._ring, self._process, self._conn = ring, process, parent_conn
+        self.live_port = (reply[1] or {}).get("live_port")
         atexit.register(self._at_exit)
         return self
 
