@@ -42,3 +42,21 @@ def test_a_replay_output_follows_the_rules(tmp_path):
     write_replay_log(report, out)
     counts = check_log(out)
     assert counts["/replay/command"] == counts["/command"] == 2500
+
+
+def test_the_shipped_foxglove_layout_is_current_and_plots_real_fields():
+    """docs/foxglove-layout.json is what hopper_rt.mcaplog.layout builds, and every path
+    it plots is a field of its topic's schema."""
+    import json
+
+    from hopper_rt.mcaplog.layout import PLOTTED, foxglove_layout
+    from hopper_rt.mcaplog.topics import TOPICS
+
+    shipped = json.loads((SAMPLE.parents[1] / "docs" / "foxglove-layout.json").read_text())
+    assert shipped == foxglove_layout()
+    text = json.dumps(shipped)
+    schemas = {t.name: t.json_schema() for t in TOPICS}
+    for topic, name in PLOTTED:
+        assert name in schemas[topic]["properties"], (topic, name)
+        assert f'"{topic}.{name}"' in text
+    assert '"/events"' in text  # the log panel

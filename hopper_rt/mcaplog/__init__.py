@@ -58,7 +58,12 @@ Times and sequence numbers
 --------------------------
 
 ``log_time`` and ``publish_time`` are the same: the nanosecond time stamp the loop gave
-the record: the board time of the tick's sample, in ns (sim time on the sim). A message's
+the record: the board time of the tick's sample, in ns (sim time on the sim;
+``/sim/truth``, sampled after the tick's step, carries its own time, a period later). Records
+have no separate ``timestamp`` field (besides ``/events``' foxglove.Log one): the log time is
+theirs, viewers plot against it, and it stays monotonic; the wall clock is one metadata
+value away (``hopper-rt`` ``start_unix_ns``: Unix time of the run's set-up, just before
+log time 0). A message's
 ``sequence`` is the record's position in the loop's hand-off stream over all topics,
 ``/loop/tick`` included (modulo 2**32), so it orders records of different topics logged
 with the same time; ``/loop`` rows count from 0. Records the ring had to drop are counted
@@ -67,7 +72,8 @@ in ``/loop`` (``dropped``) and at the end (``hopper-rt.log``).
 Metadata
 --------
 
-- ``hopper-rt``: ``version``, ``driver``, ``seed`` (and whatever else the run adds);
+- ``hopper-rt``: ``start_unix_ns`` (the wall-clock anchor), ``host``, ``version``,
+  ``git_commit``, ``driver``, ``seed`` (and whatever else the run adds);
 - ``config``: ``toml``, the resolved configuration; calibration results likewise;
 - ``hopper-rt.log``, written last: ``ended`` (``closed``, ``terminated``,
   ``parent-died``, ``error``), ``messages``, ``ticks``, ``dropped``,
