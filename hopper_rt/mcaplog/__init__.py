@@ -4,7 +4,7 @@ Log format
 ==========
 
 Every run writes one MCAP file (profile ``""``): JSON messages (message encoding
-``json``) with a JSON Schema (schema encoding ``jsonschema``, draft 2020-12) on every
+``json``) with a JSON Schema (schema encoding ``jsonschema``, draft-07) on every
 channel, the form Foxglove, PlotJuggler and the ``mcap`` CLI take without a plugin.
 
 Topics
@@ -25,16 +25,18 @@ topic                     rate     schema (record)     holds
 ``/hop``                  hop      ``HopRecord``       hop index, touchdown time, period,
                                                        demand, error, ``v_c`` and its terms,
                                                        gains, saturation
-``/events``               event    ``EventRecord``     ``kind`` (phase, fault, operator,
-                                                       scenario, overrun, warning, info) and
-                                                       one line of ``text``
+``/events``               event    ``foxglove.Log``    ``timestamp`` (its log time),
+                                                       ``level`` (from the kind), ``name``
+                                                       (the kind: phase, fault, operator,
+                                                       scenario, overrun, warning, info),
+                                                       ``message`` (one line), ``t_s``
 ``/sim/truth``            tick     ``SimTruth``        sim only: true heights, speeds, foot
                                                        force, joint angles, cylinder
                                                        extensions, chamber pressures,
                                                        ground, belt speed
 ========================  =======  ==================  ====================================
 
-The fields of each message are exactly the fields of its record dataclass
+The fields of each message (but ``/events``) are exactly the fields of its record dataclass
 (:mod:`hopper_rt.records`, :class:`drivers.base.RawSample`,
 :class:`drivers.sim.backend.SimTruth`, :class:`~hopper_rt.mcaplog.topics.LoopStatsRecord`)
 with the same names; the unit is the name's suffix (``_s`` seconds, ``_us``
