@@ -426,3 +426,57 @@ def test_bad_options_are_one_line_usage_errors(args, message):
     result = CliRunner().invoke(calibrate, args)
     assert result.exit_code == 2
     assert message in result.output
+
+
+def _cli(*args, cwd, env_extra):
+    import os
+    import subprocess
+    import sys
+
+    env = {**os.environ, **env_extra}
+    return subprocess.run([sys.executable, "-m", "hopper_rt", *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=300)
+
+
+def test_calibrate_writes_where_run_finds_it_from_any_folder(tmp_path):
+    """Issue 14: after `pip install .`, `run` looked in site-packages and `calibrate -o`
+    wrote ./calibration.toml: the calibration was never used. Now both use the user's
+    config folder (platformdirs; XDG_CONFIG_HOME here), whatever the working folder."""
+    xdg = {"XDG_CONFIG_HOME": str(tmp_path / "xdg")}
+    (tmp_path / "a").mkdir()
+    (tmp_path / "b").mkdir()
+    made = _cli("calibrate", "--points", "3.5,5", "--speeds", "none", "--max-hops", "40",
+                "--jobs", "2", "--seed", "2", "--no-transient", cwd=tmp_path / "a",
+                env_extra=xdg)
+    want = tmp_path / "xdg" / "hopper-rt" / "calibration.toml"
+    assert made.returncode == 0, made.stderr
+    assert want.is_file() and f"wrote {want}" in made.stdout
+    used = _cli("run", "--fast", "--hops", "1", "--log", str(tmp_path / "b" / "r.mcap"),
+                cwd=tmp_path / "b", env_extra=xdg)
+    assert used.returncode == 0, used.stderr
+    assert f"calibration {want}" in used.stdout.splitlines()[0]
+
+
+def test_a_project_folder_calibration_comes_first(tmp_path, monkeypatch):
+    from hopper_rt.calibration.file import calibration_folders
+
+    monkeypatch.setenv("XDG_CONFIG_HOME", str(tmp_path / "xdg"))
+    monkeypatch.chdir(tmp_path)
+    assert calibration_folders()[:2] == [tmp_path / "configs", tmp_path / "xdg" / "hopper-rt"]
+    (tmp_path / "xdg" / "hopper-rt").mkdir(parents=True)
+    (tmp_path / "xdg" / "hopper-rt" / "calibration.toml").write_text("")
+    assert find_calibration() == tmp_path / "xdg" / "hopper-rt" / "calibration.toml"
+    (tmp_path / "configs").mkdir()
+    (tmp_path / "configs" / "calibration.toml").write_text("")
+    assert find_calibration() == tmp_path / "configs" / "calibration.toml"
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--plot", "fig.txt"], "fig.txt: must end in .png"),
+    (["-o", "/proc/nope/cal.toml"], "cannot make its folder"),
+])
+def test_bad_outputs_are_refused_before_the_work(args, message):
+    """Before, `calibrate --plot x.txt` failed with a traceback after the whole run."""
+    result = CliRunner().invoke(calibrate, ["--points", "3.5,5", "--speeds", "none", *args])
+    assert result.exit_code == 2 and message in result.output, result.output
+    assert "steady" not in result.output  # nothing ran

@@ -104,8 +104,9 @@ def test_run_exits_0_with_a_hop_table_and_a_summary_line(cli_run):
     assert proc.returncode == 0, proc.stderr
     assert proc.stderr == ""
     lines = proc.stdout.splitlines()
-    assert lines[0] == ("hopper-rt run: driver sim, lockstep, demand random:0.38:0.57, "
-                        "model law (prior: the config), lookup: Eq. 20")
+    assert lines[0].startswith("hopper-rt run: driver sim, lockstep, demand random:0.38:0.57, "
+                               "model law (prior: the config), lookup: Eq. 20 (no "
+                               "calibration in ")
     assert lines[1].split() == ["hop", "period", "s", "demand", "s", "error", "ms", "V_c", "V",
                                 "saturated"]
     rows = [line.split() for line in lines[2:-1]]

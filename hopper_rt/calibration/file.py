@@ -378,14 +378,41 @@ def apply_calibration(cfg: Config, path: Path | str,
         cfg.controller, lookup=new, model=prior))
 
 
+def user_calibration_dir() -> Path:
+    """Where ``calibrate`` writes by default and ``run`` looks: the per-user config folder
+    (``platformdirs``: ``$XDG_CONFIG_HOME/hopper-rt``, else ``~/.config/hopper-rt`` on
+    Linux), the same for a checkout and an installed copy."""
+    import platformdirs
+
+    return platformdirs.user_config_path("hopper-rt")
+
+
+def calibration_folders() -> list[Path]:
+    """Where ``run`` looks for a calibration, first to last: the working folder's
+    ``configs/`` (a project's own), the user's folder (:func:`user_calibration_dir`), the
+    package's config folder (a checkout's ``configs/``)."""
+    folders: list[Path] = []
+    for folder in (Path.cwd() / "configs", user_calibration_dir(), default_config_dir()):
+        if folder.resolve() not in [f.resolve() for f in folders]:
+            folders.append(folder)
+    return folders
+
+
+def calibration_name(ground: str | None = None) -> str:
+    """``calibration-<ground>.toml`` for a ground, else ``calibration.toml``."""
+    return f"calibration-{ground}.toml" if ground else "calibration.toml"
+
+
 def find_calibration(ground: str | None = None, config_dir: Path | None = None) -> Path | None:
-    """The calibration ``run`` uses without ``--calibration``: in the config folder
-    (``configs/``), ``calibration-<ground>.toml`` when ``ground`` is given and it exists,
-    else ``calibration.toml``; None when there is neither. (The config loader skips
-    files named ``calibration*``, so they never load as defaults.)"""
-    folder = Path(config_dir) if config_dir is not None else default_config_dir()
-    names = ([f"calibration-{ground}.toml"] if ground else []) + ["calibration.toml"]
-    for name in names:
-        if (folder / name).is_file():
-            return folder / name
+    """The calibration ``run`` uses without ``--calibration``: in each folder of
+    :func:`calibration_folders` (or only ``config_dir``), ``calibration-<ground>.toml`` when
+    ``ground`` is given and it exists, else ``calibration.toml``; None when there is none.
+    (The config loader skips files named ``calibration*``, so they never load as
+    defaults.)"""
+    folders = [Path(config_dir)] if config_dir is not None else calibration_folders()
+    names = ([calibration_name(ground)] if ground else []) + [calibration_name()]
+    for folder in folders:
+        for name in names:
+            if (folder / name).is_file():
+                return folder / name
     return None

@@ -174,10 +174,12 @@ def _summary(result, out: Path, plot: Path | None) -> str:
 @click.option("--ground", type=click.Choice(["hard", "soft"]), default=None,
               help="Ground (sim: set; rig: recorded). Default: sim.ground.initial.")
 @click.option("-o", "--output", "output", type=click.Path(dir_okay=False, path_type=Path),
-              default=Path("calibration.toml"), show_default=True,
-              help="Calibration TOML to write.")
+              default=None,
+              help="Calibration TOML to write. Default: calibration.toml (with --ground, "
+                   "calibration-GROUND.toml) in the user's config folder "
+                   "(~/.config/hopper-rt on Linux), where `hopper-rt run` finds it.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, metavar="PNG",
+              default=None, metavar="PNG", callback=lambda ctx, p, v: _png(v, "--plot"),
               help="Also draw Figs. 12 and 16 of the calibration to this PNG.")
 @click.option("--jobs", type=click.IntRange(1, 64), default=None,
               help="Worker processes for the points (sim only). Default: the CPUs on the "
@@ -233,10 +235,20 @@ def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, pl
                jobs, max_hops, fit_all, seed, log_dir, config_path, *, transient=True,
                transient_hops=None) -> None:
     from hopper_rt.calibration import procedure as proc
-    from hopper_rt.calibration.file import calibration_document, write_calibration
+    from hopper_rt.calibration.file import (
+        calibration_document,
+        calibration_name,
+        user_calibration_dir,
+        write_calibration,
+    )
     from hopper_rt.config import load_config
 
     cfg = load_config(config_path)
+    if output is None:
+        output = user_calibration_dir() / calibration_name(ground)
+    _check_writable(output, "-o")
+    if plot_path is not None:
+        _check_writable(plot_path, "--plot")
     defaults = proc.CalibrationSettings()
     points = points if points is not None else defaults.points_v
     settings = proc.CalibrationSettings(
@@ -277,3 +289,25 @@ def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, pl
 
         plot_calibration(lookup, meta, plot_path)
     click.echo(_summary(result, output, plot_path))
+
+
+def _png(path: Path | None, option: str) -> Path | None:
+    """A figure path must end in .png: matplotlib would otherwise pick another format, or
+    fail, after all the work."""
+    if path is not None and path.suffix.lower() != ".png":
+        raise click.BadParameter(f"{path}: must end in .png", param_hint=f"'{option}'")
+    return path
+
+
+def _check_writable(path: Path, option: str) -> None:
+    """Before the work: the output's folder exists (or is made) and can be written."""
+    import os
+
+    folder = path.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise click.BadParameter(f"{path}: cannot make its folder {folder}: "
+                                 f"{err.strerror or err}", param_hint=f"'{option}'") from None
+    if path.is_dir() or not os.access(folder, os.W_OK):
+        raise click.BadParameter(f"{path}: cannot be written here", param_hint=f"'{option}'")

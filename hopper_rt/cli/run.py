@@ -159,7 +159,13 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
         say=lambda text: click.echo(text, err=as_json),
     )
     if not as_json:
-        lookup = f"calibration {calibration}" if calibration else "lookup: Eq. 20"
+        if calibration:
+            lookup = f"calibration {calibration}"
+        else:
+            from hopper_rt.calibration.file import calibration_folders
+
+            looked = ", ".join(_home(f) for f in calibration_folders())
+            lookup = f"lookup: Eq. 20 (no calibration in {looked})"
         law_text = f"{cfg.controller.hop.law} law"
         if cfg.controller.hop.law == "model" and not calibration:
             fitted = bool(cfg.controller.model.prior_period_coefficients)
@@ -178,3 +184,11 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
         click.echo(f"hopper-rt: {reason}; {summary.safe_state}; log: {summary.log_path}",
                    err=True)
         sys.exit(summary.exit_code)
+
+
+def _home(path: Path) -> str:
+    """``path`` with the home folder as ``~`` (shorter in the header line)."""
+    try:
+        return "~/" + str(path.relative_to(Path.home()))
+    except ValueError:
+        return str(path)
