@@ -27,6 +27,7 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BACKENDS",
+    "RIG_BACKENDS",
     "Backend",
     "DriverError",
     "LifecycleError",
@@ -44,6 +45,10 @@ BACKENDS: dict[str, str] = {
     "sim": "drivers.sim.backend:SimBackend",
 }
 """Backend name -> ``"module:Class"``; the module is imported on first use."""
+
+#: The backends a user drives from the command line; ``mock`` (scripted samples, recorded
+#: commands) is the tests' virtual backend, registered for them but not offered as a rig.
+RIG_BACKENDS: tuple[str, ...] = ("sim", "serial")
 
 
 def backend_names() -> list[str]:

@@ -73,9 +73,13 @@ def parse_demand(spec: str, *, seed: int, hops: int, step_hops: int, random_hold
     """
     where = f"--demand {spec!r}"
     if spec.startswith("steps:"):
-        values = tuple(_period(v, where) for v in spec[6:].split(",") if v.strip())
-        if not values:
+        parts = spec[6:].split(",")
+        if not spec[6:].replace(",", "").strip():
             raise DemandError(f"{where}: give at least one period after 'steps:'")
+        if any(not p.strip() for p in parts):  # "0.4,,0.5": a typo, not a wish
+            raise DemandError(f"{where}: an empty period between commas; write "
+                              "steps:P1,P2,... (seconds)")
+        values = tuple(_period(v, where) for v in parts)
         return DemandSchedule(values, step_hops, start_hops, spec)
     if spec.startswith("random:"):
         parts = spec[7:].split(":")

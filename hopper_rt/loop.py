@@ -58,7 +58,9 @@ class BackendStuck(BaseException):
 HEALTH_PERIOD_S = 0.02
 
 #: Signals that stop a run: name -> exit status the command returns (128 + number).
-STOP_SIGNALS = {signal.SIGINT: 130, signal.SIGTERM: 143}
+#: The signals that stop a run in the safe state, and the run's exit status for each
+#: (128 + the signal, the shell's convention): Ctrl-C, kill, a closed terminal.
+STOP_SIGNALS = {signal.SIGINT: 130, signal.SIGTERM: 143, signal.SIGHUP: 129}
 
 
 @dataclass

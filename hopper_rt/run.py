@@ -239,6 +239,12 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                                after_tick=scenario, keep_timings=opts.keep_timings)
             result = loop.run(max_ticks=max_ticks, max_hops=max_hops, warn=opts.warn)
             sim_time = backend.latest().board_time_us * 1e-6 if result.ticks else 0.0
+            for event in scenario.pending:  # the run ended first: say so, never silently
+                text = (f"--at {event.hop}:{event.key}={event.value} never applied: the "
+                        f"run ended after hop {max(result.hops - 1, 0)}")
+                result.warnings.append(text)
+                if opts.warn is not None:
+                    opts.warn(text)
         finally:
             close_error = _close(backend)
         if close_error is not None:  # e.g. a pulled cable: the board's watchdog acts

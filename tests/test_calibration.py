@@ -417,7 +417,7 @@ def test_the_command_line_writes_the_file_and_the_plot(tmp_path):
 
 
 @pytest.mark.parametrize("args, message", [
-    (["--driver", "mock", "--jobs", "2"], "parallel points need --driver sim"),
+    (["--driver", "serial", "--jobs", "2"], "parallel points need --driver sim"),
     (["--points", "3,11"], "DAC"),
     (["--periods", "0.5:0.4"], "MIN < MAX"),
     (["--points", "a,b"], "numbers"),

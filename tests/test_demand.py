@@ -49,8 +49,11 @@ def test_steps_hold_each_value_for_step_hops_and_keep_the_last():
     assert s.hops() == 12
 
 
-def test_steps_ignore_empty_items_and_spaces():
-    assert demand("steps:0.40, 0.50,,").values == (0.40, 0.50)
+def test_steps_take_spaces_but_refuse_empty_items():
+    """Issue 14: "steps:0.4,,0.5" was taken as two steps; an empty item is a typo."""
+    assert demand("steps:0.40, 0.50").values == (0.40, 0.50)
+    with pytest.raises(DemandError, match="an empty period between commas"):
+        demand("steps:0.40, 0.50,,")
 
 
 def test_start_hops_hold_the_first_value_before_the_schedule_starts():

@@ -265,7 +265,7 @@ def test_a_stop_signal_ends_the_run_with_the_safe_command(sig):
         commands = list(mock.commands)
     name = signal.Signals(sig).name
     assert result.signal == sig and result.fault == f"stopped by {name}"
-    assert STOP_SIGNALS[sig] == 128 + sig and STOP_SIGNALS[result.signal] in (130, 143)
+    assert STOP_SIGNALS[sig] == 128 + sig and STOP_SIGNALS[result.signal] in (130, 143, 129)
     # Seen at the top of the next tick, before its read: ticks 0..7 ran, then the safe one.
     assert result.ticks == sent_at + 1
     assert mock.calls.count("read") == sent_at + 1

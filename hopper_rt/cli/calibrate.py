@@ -10,8 +10,9 @@ from pathlib import Path
 
 import click
 
-from drivers import backend_names
+from drivers import RIG_BACKENDS
 from hopper_rt.cli.config_cmd import config_option
+from hopper_rt.cli.paths import check_writable, png_path
 from hopper_rt.errors import HopperError
 
 
@@ -157,7 +158,7 @@ def _summary(result, out: Path, plot: Path | None) -> str:
 
 
 @click.command(short_help="Measure and fit the steady-state lookup and the speed offset.")
-@click.option("--driver", type=click.Choice(backend_names()), default="sim", show_default=True,
+@click.option("--driver", type=click.Choice(RIG_BACKENDS), default="sim", show_default=True,
               help="Backend: the simulated rig (lockstep, parallel points) or a rig (real "
                    "time, one point at a time).")
 @click.option("--points", callback=_points, default=None, metavar="V1,V2,...|LO:HI:STEP",
@@ -179,7 +180,7 @@ def _summary(result, out: Path, plot: Path | None) -> str:
                    "calibration-GROUND.toml) in the user's config folder "
                    "(~/.config/hopper-rt on Linux), where `hopper-rt run` finds it.")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path),
-              default=None, metavar="PNG", callback=lambda ctx, p, v: _png(v, "--plot"),
+              default=None, metavar="PNG", callback=lambda ctx, p, v: png_path(v, "--plot"),
               help="Also draw Figs. 12 and 16 of the calibration to this PNG.")
 @click.option("--jobs", type=click.IntRange(1, 64), default=None,
               help="Worker processes for the points (sim only). Default: the CPUs on the "
@@ -246,9 +247,9 @@ def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, pl
     cfg = load_config(config_path)
     if output is None:
         output = user_calibration_dir() / calibration_name(ground)
-    _check_writable(output, "-o")
+    check_writable(output, "-o")
     if plot_path is not None:
-        _check_writable(plot_path, "--plot")
+        check_writable(plot_path, "--plot")
     defaults = proc.CalibrationSettings()
     points = points if points is not None else defaults.points_v
     settings = proc.CalibrationSettings(
@@ -290,24 +291,3 @@ def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, pl
         plot_calibration(lookup, meta, plot_path)
     click.echo(_summary(result, output, plot_path))
 
-
-def _png(path: Path | None, option: str) -> Path | None:
-    """A figure path must end in .png: matplotlib would otherwise pick another format, or
-    fail, after all the work."""
-    if path is not None and path.suffix.lower() != ".png":
-        raise click.BadParameter(f"{path}: must end in .png", param_hint=f"'{option}'")
-    return path
-
-
-def _check_writable(path: Path, option: str) -> None:
-    """Before the work: the output's folder exists (or is made) and can be written."""
-    import os
-
-    folder = path.parent
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise click.BadParameter(f"{path}: cannot make its folder {folder}: "
-                                 f"{err.strerror or err}", param_hint=f"'{option}'") from None
-    if path.is_dir() or not os.access(folder, os.W_OK):
-        raise click.BadParameter(f"{path}: cannot be written here", param_hint=f"'{option}'")

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import click
 
+from hopper_rt.cli.paths import check_writable, png_path
+
 
 def _window(ctx, param, value: str) -> tuple[float, float]:
     try:
@@ -20,6 +22,7 @@ def _window(ctx, param, value: str) -> tuple[float, float]:
 @click.command(short_help="Plot a run: hop periods and V_c, valve commands in a window.")
 @click.argument("log", type=click.Path(exists=True, dir_okay=False, path_type=Path))
 @click.option("-o", "--output", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              callback=lambda ctx, p, v: png_path(v, "-o"),
               help="PNG to write. Default: LOG with .png.")
 @click.option("--window", default="5:7", show_default=True, callback=_window,
               metavar="START:END", help="Seconds from the log's start for the lower panel.")
@@ -29,5 +32,6 @@ def plot(log: Path, output: Path | None, window: tuple[float, float]) -> None:
     from hopper_rt.plots import plot_run
 
     out = output or log.with_suffix(".png")
+    check_writable(out, "-o")
     hops = plot_run(log, out, window)
     click.echo(f"wrote {out} ({hops} hops)")

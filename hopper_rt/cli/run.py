@@ -10,11 +10,12 @@ from pathlib import Path
 
 import click
 
-from drivers import backend_names
+from drivers import RIG_BACKENDS
 from hopper_rt.cli.config_cmd import config_option
 from hopper_rt.config import load_config
 from hopper_rt.demand import parse_event
 from hopper_rt.errors import HopperError
+from hopper_rt.stdout import print_or_discard
 
 
 def _events(ctx, param, values):
@@ -62,9 +63,8 @@ def _link_line(link: dict) -> str:
 
 
 @click.command(short_help="Hop the leg to demanded periods (sim or rig), logging to MCAP.")
-@click.option("--driver", type=click.Choice(backend_names()), default="sim", show_default=True,
-              help="Backend by name: sim, the simulated rig; serial, the I/O board (--port); "
-                   "mock, scripted samples (tests).")
+@click.option("--driver", type=click.Choice(RIG_BACKENDS), default="sim", show_default=True,
+              help="Backend by name: sim, the simulated rig; serial, the I/O board (--port).")
 @click.option("--port", default=None, metavar="DEVICE_OR_URL",
               help="Serial driver: the board's device (/dev/ttyUSB0, an emulator's pty) or a "
                    "pyserial URL (socket://host:port, spy://DEVICE). Default: serial.port.")
@@ -114,7 +114,7 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
     With no option: about 20 s of random demands (0.38-0.57 s) on the simulated rig in
     real time. Prints a table row per hop, then a summary; the log opens in Foxglove and
     replays with `hopper-rt replay`. Exit status: 0 done, 1 fault (valves nulled and
-    disarmed), 130 Ctrl-C, 143 SIGTERM (both a controlled stop).
+    disarmed), 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP (each a controlled stop).
 
     The default hop law is `model`: it predicts each hop's period from V_c and the
     touchdown speed, learns that model as it hops, and solves it for the demand (looking
@@ -139,6 +139,13 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
         calibration_meta = {"file": str(calibration),
                             **{k: str(v) for k, v in read_calibration(calibration)[1].items()
                                if not isinstance(v, list | dict)}}
+    if hops is not None and duration_s is not None:
+        raise click.UsageError("--hops and --duration both given: the run stops at one of "
+                               "them; choose one")
+    late = [e for e in events if hops is not None and e.hop > hops]
+    if late:
+        raise click.UsageError(f"--at {late[0].hop}:{late[0].key}={late[0].value}: hop "
+                               f"{late[0].hop} is past the run's last (--hops {hops})")
     if fast and driver != "sim":
         raise click.UsageError("--fast runs on sim time: only with --driver sim")
     if port is not None and driver != "serial":
@@ -170,15 +177,17 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
         if cfg.controller.hop.law == "model" and not calibration:
             fitted = bool(cfg.controller.model.prior_period_coefficients)
             law_text += f" (prior: {'the config' if fitted else 'from the lookup'})"
-        click.echo(f"hopper-rt run: driver {driver}, {'lockstep' if fast else 'real time'}, "
-                   f"demand {demand or cfg.run.demand}, {law_text}, {lookup}")
+        print_or_discard(click.echo, f"hopper-rt run: driver {driver}, "
+                         f"{'lockstep' if fast else 'real time'}, demand "
+                         f"{demand or cfg.run.demand}, {law_text}, {lookup}")
     summary = execute(cfg, opts)
+    # The run is done whoever reads stdout: a reader gone (`| head`) only loses the text.
     if as_json:
-        click.echo(json.dumps(summary.as_dict(), indent=1))
+        print_or_discard(click.echo, json.dumps(summary.as_dict(), indent=1))
     else:
-        click.echo(_summary_line(summary))
+        print_or_discard(click.echo, _summary_line(summary))
         if summary.link:
-            click.echo(_link_line(summary.link))
+            print_or_discard(click.echo, _link_line(summary.link))
     if summary.exit_code:
         reason = summary.fault or "stopped"
         click.echo(f"hopper-rt: {reason}; {summary.safe_state}; log: {summary.log_path}",

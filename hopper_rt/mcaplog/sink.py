@@ -40,6 +40,7 @@ from hopper_rt.mcaplog.topics import (
     decode_str,
     event_log_message,
 )
+from hopper_rt.stdout import print_or_discard
 
 END_METADATA = "hopper-rt.log"  #: name of the metadata record the writer adds at the end
 HOP_TOPIC = "/hop"
@@ -201,13 +202,17 @@ class Sink:
 
     def print_hop(self, hop: dict) -> None:
         """One ``/hop`` as a table row on stdout (the header before the first)."""
+        rows = []
         if not self._hop_header:
-            print(f"{'hop':>6} {'period s':>9} {'demand s':>9} {'error ms':>9} {'V_c V':>7} "
-                  f"{'saturated':>9}", flush=False)
+            rows.append(f"{'hop':>6} {'period s':>9} {'demand s':>9} {'error ms':>9} "
+                        f"{'V_c V':>7} {'saturated':>9}")
             self._hop_header = True
-        print(f"{hop['hop']:>6d} {hop['period_s']:>9.4f} {hop['demand_s']:>9.4f} "
-              f"{hop['error_s'] * 1e3:>9.2f} {hop['v_c']:>7.3f} "
-              f"{'yes' if hop['saturated'] else 'no':>9}", flush=True)
+        rows.append(f"{hop['hop']:>6d} {hop['period_s']:>9.4f} {hop['demand_s']:>9.4f} "
+                    f"{hop['error_s'] * 1e3:>9.2f} {hop['v_c']:>7.3f} "
+                    f"{'yes' if hop['saturated'] else 'no':>9}")
+        # A reader that went away (`run | head`) ends the table, never the log.
+        if not print_or_discard(print, "\n".join(rows), flush=True):
+            self.hop_id = -1
 
     # over time ------------------------------------------------------------------------
     def flush(self) -> None:
@@ -246,7 +251,7 @@ class Sink:
         }
         # The last chunk first: a file cut right after the closing metadata then holds
         # every message that metadata counts.
-        self.mcap.flush()
+        self.flush()
         self.mcap.add_metadata(END_METADATA, {
             "ended": ended,
             "messages": str(sum(messages.values())),
@@ -278,11 +283,13 @@ class _Flags:
 def _settle(flags: _Flags) -> None:
     """Signals and scheduling of the writer process.
 
-    Ctrl-C reaches the whole foreground process group: the writer ignores SIGINT and lets
-    the loop decide (it closes the log). SIGTERM drains and finishes the file. A real-time
-    policy inherited from the loop is dropped: the writer must never compete with it.
+    Ctrl-C (and a closed terminal's SIGHUP) reaches the whole foreground process group: the
+    writer ignores SIGINT and SIGHUP and lets the loop decide (it closes the log). SIGTERM
+    drains and finishes the file. A real-time policy inherited from the loop is dropped:
+    the writer must never compete with it.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)  # a closed terminal: the loop decides too
 
     def on_term(signum, frame):
         flags.terminate = True

@@ -1,0 +1,30 @@
+"""Checks of output paths, made before the work that fills them (one line each)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import click
+
+__all__ = ["check_writable", "png_path"]
+
+
+def png_path(path: Path | None, option: str) -> Path | None:
+    """A figure path must end in .png: matplotlib would otherwise pick another format, or
+    fail, after all the work."""
+    if path is not None and path.suffix.lower() != ".png":
+        raise click.BadParameter(f"{path}: must end in .png", param_hint=f"'{option}'")
+    return path
+
+
+def check_writable(path: Path, option: str) -> None:
+    """The output's folder exists (or is made now) and can be written."""
+    folder = path.parent
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise click.BadParameter(f"{path}: cannot make its folder {folder}: "
+                                 f"{err.strerror or err}", param_hint=f"'{option}'") from None
+    if path.is_dir() or not os.access(folder, os.W_OK):
+        raise click.BadParameter(f"{path}: cannot be written here", param_hint=f"'{option}'")

@@ -1,0 +1,91 @@
+"""What a new user trips over on the command line (issue 14): each a clear one-line error,
+or a run that carries on; none a traceback."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from click.testing import CliRunner
+
+from hopper_rt.cli import cli
+from hopper_rt.mcaplog import log_info
+
+SAMPLE = Path(__file__).resolve().parents[1] / "logs" / "sample.mcap"
+
+
+def _error_line(result) -> str:
+    assert result.exit_code == 2, result.output
+    assert "Traceback" not in result.output
+    (line,) = [x for x in result.output.splitlines() if x.startswith("Error:")]
+    return line
+
+
+def test_the_mock_driver_is_not_offered_as_a_rig():
+    """Before, `run --help` listed mock first, and `--driver mock` faulted in 20 ms."""
+    assert "mock" not in CliRunner().invoke(cli, ["run", "--help"]).output
+    assert "'mock' is not one of 'sim', 'serial'" in _error_line(
+        CliRunner().invoke(cli, ["run", "--driver", "mock"]))
+
+
+@pytest.mark.parametrize(("args", "message"), [
+    (["--demand", "steps:0.4,,0.5"], "an empty period between commas"),
+    (["--hops", "3", "--duration", "1"], "--hops and --duration both given"),
+    (["--fast", "--hops", "3", "--at", "5:ground=soft"], "hop 5 is past the run's last"),
+])
+def test_run_options_that_contradict_themselves_are_one_line(args, message):
+    assert message in _error_line(CliRunner().invoke(cli, ["run", *args]))
+
+
+def test_an_event_past_the_end_of_a_timed_run_is_a_warning(tmp_path):
+    result = CliRunner().invoke(cli, ["run", "--fast", "--duration", "2", "--at",
+                                      "50:ground=soft", "--log", str(tmp_path / "r.mcap"),
+                                      "--json"])
+    assert result.exit_code == 0, result.output
+    assert "--at 50:ground=soft never applied" in result.output
+
+
+@pytest.mark.parametrize(("out", "message"), [
+    ("plot.txt", "must end in .png"), ("/proc/none/plot.png", "cannot make its folder"),
+])
+def test_plot_refuses_a_bad_output_in_one_line(out, message):
+    """Before, a non-PNG suffix or a missing folder gave a matplotlib traceback."""
+    line = _error_line(CliRunner().invoke(cli, ["plot", str(SAMPLE), "-o", out]))
+    assert message in line
+
+
+def _hopper(*args, cwd):
+    return subprocess.Popen([sys.executable, "-m", "hopper_rt", *args], cwd=cwd,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def test_a_run_whose_stdout_reader_goes_away_carries_on(tmp_path):
+    """`run ... | head -2`: before, the writer died of BrokenPipeError and the run
+    faulted. Now the table stops; the run and its log do not."""
+    log = tmp_path / "r.mcap"
+    proc = _hopper("run", "--fast", "--hops", "20", "--log", str(log), cwd=tmp_path)
+    proc.stdout.readline()
+    proc.stdout.readline()
+    proc.stdout.close()  # what `head -2` does after its two lines
+    assert proc.wait(timeout=120) == 0, proc.stderr.read()
+    info = log_info(log)
+    assert info.complete and info.hops == 21
+
+
+def test_sighup_stops_a_run_in_the_safe_state_with_129(tmp_path):
+    """A closed terminal: before, SIGHUP ended the run without the safe-state line (and
+    killed the log writer)."""
+    log = tmp_path / "r.mcap"
+    proc = _hopper("run", "--duration", "30", "--log", str(log), cwd=tmp_path)
+    proc.stdout.readline()  # the header: the run is set up
+    proc.stdout.readline()  # the table's header: hop 0 came, the loop runs
+    os.kill(proc.pid, signal.SIGHUP)
+    code = proc.wait(timeout=120)
+    err = proc.stderr.read()
+    assert code == 129, err
+    assert "hopper-rt: stopped by SIGHUP; valves nulled and disarmed" in err, err
+    assert log_info(log).complete
