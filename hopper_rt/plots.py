@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections import deque
 from pathlib import Path
 
 import matplotlib
@@ -12,28 +13,52 @@ import matplotlib.pyplot as plt
 
 from hopper_rt.mcaplog import read_messages
 
+#: When the asked window holds no tick (a short run), the log's last this-many seconds.
+FALLBACK_WINDOW_S = 2.0
+
 
 def load_run(path: Path, window_s: tuple[float, float] | None) -> dict:
-    """The ``/hop`` records, and ``/state``/``/command`` within ``window_s`` (seconds from
-    the first message)."""
-    hops, ticks, t0 = [], [], None
-    msgs = read_messages(path, ["/hop", "/state", "/command"])
+    """The ``/hop`` records, ``/state``/``/command`` within ``window_s`` (seconds from the
+    first message; a window past the log's end becomes its last ``FALLBACK_WINDOW_S``,
+    and ``window_s`` in the result says which), and the ground changes (``/events``
+    ``scenario``: hop, text)."""
+    hops, ticks, grounds, t0, t = [], [], [], None, 0.0
+    recent: deque = deque()  # the last FALLBACK_WINDOW_S of ticks, in case
+    msgs = read_messages(path, ["/hop", "/state", "/command", "/events"])
     for topic, t_ns, msg in msgs:
         t0 = t_ns if t0 is None else t0
         t = (t_ns - t0) * 1e-9
         if topic == "/hop":
             hops.append(msg)
-        elif window_s is not None and window_s[0] <= t <= window_s[1]:
-            ticks.append((topic, t, msg))
-    return {"hops": hops, "ticks": ticks, "complete": msgs.complete}
+        elif topic == "/events":
+            if msg["kind"] == "scenario":
+                grounds.append(msg["text"])
+        elif window_s is not None:
+            if window_s[0] <= t <= window_s[1]:
+                ticks.append((topic, t, msg))
+            elif not ticks:
+                recent.append((topic, t, msg))
+                while recent and recent[0][1] < t - FALLBACK_WINDOW_S:
+                    recent.popleft()
+    if window_s is not None and not ticks and recent:
+        ticks, window_s = list(recent), (recent[0][1], t)
+    return {"hops": hops, "ticks": ticks, "complete": msgs.complete, "window_s": window_s,
+            "end_s": t, "scenario": grounds}
 
 
-def plot_run(path: Path, out: Path, window_s: tuple[float, float]) -> int:
-    """Draw the run at ``path`` to ``out`` (PNG); returns the number of hops drawn."""
+def plot_run(path: Path, out: Path, window_s: tuple[float, float]) -> tuple[int, str | None]:
+    """Draw the run at ``path`` to ``out`` (PNG); returns the number of hops drawn and a
+    note when the window was moved (a run shorter than the window's start)."""
     data = load_run(path, window_s)
+    note = None
+    if data["window_s"] != window_s:
+        lo, hi = data["window_s"]
+        note = (f"the window {window_s[0]:g}:{window_s[1]:g} s is past the log's end "
+                f"({data['end_s']:.2f} s): showing {lo:.2f}:{hi:.2f} s")
     hops = [h for h in data["hops"] if h["period_s"] == h["period_s"]]
     fig, (ax_t, ax_v, ax_w) = plt.subplots(
         3, 1, figsize=(8.0, 8.5), gridspec_kw={"height_ratios": [2, 1, 2]})
+    ax_v.sharex(ax_t)  # hop k is the same x in both panels
     n = [h["hop"] - 1 for h in hops]  # each record scores the hop before it
     ax_t.step(n, [h["demand_s"] for h in hops], where="mid", color="k", lw=1.2,
               label="demanded")
@@ -41,21 +66,28 @@ def plot_run(path: Path, out: Path, window_s: tuple[float, float]) -> int:
     sat = [h for h, prev in zip(hops[1:], hops, strict=False) if prev["saturated"]]
     ax_t.plot([h["hop"] - 1 for h in sat], [h["period_s"] for h in sat], "o", mfc="none",
               color="tab:orange", ms=9, label="V_c saturated")
+    ax_t.set_xlabel("hop")
     ax_t.set_ylabel("hop period (s)")
     ax_t.set_title(f"{path.name}: demanded and achieved hop periods", fontsize=9)
-    ax_t.legend(fontsize=8)
-    ax_t.grid(alpha=0.3)
     ax_v.step([h["hop"] for h in hops], [h["v_c"] for h in hops], where="post")
     ax_v.plot([h["hop"] for h in hops if h["saturated"]],
               [h["v_c"] for h in hops if h["saturated"]], "o", color="tab:orange")
     ax_v.set_xlabel("hop")
     ax_v.set_ylabel("V_c (V)")
+    for text in data["scenario"]:  # "hop 12: ground = soft": from that hop on
+        hop = int(text.split(":")[0].split()[1])
+        for ax in (ax_t, ax_v):
+            ax.axvline(hop - 0.5, color="tab:green", lw=0.8, ls="--")
+        ax_t.annotate(text.split(": ", 1)[1], (hop - 0.5, 1.0), xycoords=("data", "axes fraction"),
+                      fontsize=7, color="tab:green", va="top", rotation=90)
+    ax_t.legend(fontsize=8)
+    ax_t.grid(alpha=0.3)
     ax_v.grid(alpha=0.3)
-    _window(ax_w, data["ticks"], window_s)
+    _window(ax_w, data["ticks"], data["window_s"])
     fig.tight_layout()
     fig.savefig(out, dpi=110)
     plt.close(fig)
-    return len(hops)
+    return len(hops), note
 
 
 def _window(ax, ticks: list, window_s: tuple[float, float]) -> None:

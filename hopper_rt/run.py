@@ -239,6 +239,14 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                                after_tick=scenario, keep_timings=opts.keep_timings)
             result = loop.run(max_ticks=max_ticks, max_hops=max_hops, warn=opts.warn)
             sim_time = backend.latest().board_time_us * 1e-6 if result.ticks else 0.0
+            clipped = sum(h.demand_clipped for h in result.hop_records)
+            if clipped:  # the lookup's envelope held them back: the user should know
+                lo, hi = controller.envelope
+                text = (f"{clipped} hop demand(s) clipped to the controller's envelope "
+                        f"{lo:.3f}-{hi:.3f} s")
+                result.warnings.append(text)
+                if opts.warn is not None:
+                    opts.warn(text)
             for event in scenario.pending:  # the run ended first: say so, never silently
                 text = (f"--at {event.hop}:{event.key}={event.value} never applied: the "
                         f"run ended after hop {max(result.hops - 1, 0)}")

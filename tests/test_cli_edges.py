@@ -89,3 +89,15 @@ def test_sighup_stops_a_run_in_the_safe_state_with_129(tmp_path):
     assert code == 129, err
     assert "hopper-rt: stopped by SIGHUP; valves nulled and disarmed" in err, err
     assert log_info(log).complete
+
+
+def test_plot_of_a_run_shorter_than_its_window_says_what_it_shows(tmp_path):
+    """Before, the default window 5:7 s of a 2.5 s log was drawn empty, silently."""
+    result = CliRunner().invoke(cli, ["plot", str(SAMPLE), "-o", str(tmp_path / "p.png")])
+    assert result.exit_code == 0, result.output
+    assert "the window 5:7 s is past the log's end (2.50 s): showing 0.50:2.50 s" in (
+        result.stderr)
+    from hopper_rt.plots import load_run
+
+    data = load_run(SAMPLE, (5.0, 7.0))
+    assert data["window_s"] == pytest.approx((0.5, 2.5), abs=2e-3) and data["ticks"]

@@ -456,15 +456,19 @@ def test_forkserver_writer_keeps_running_between_bursts(tmp_path):
 
 def test_print_hops_prints_a_table_row_per_hop(tmp_path, capfd):
     log = LogWriter(tmp_path / "hops.mcap", {}, print_hops=True).start()
-    for hop in range(3):
-        log.log("/hop", T0_NS + hop, HopRecord(hop, 0.0, 0.52, 0.5, -0.02, 0.5, 2.25, 2.0,
-                                               0.1, 0.1, 0.05, 12.0, 3.0, hop == 2, False))
+    for hop in range(4):
+        log.log("/hop", T0_NS + hop, HopRecord(hop, 0.0, 0.52 + hop / 100, 0.5, -0.02 - hop / 100,
+                                               0.5, 2.25 + hop, 2.0, 0.1, 0.1, 0.05, 12.0,
+                                               3.0, hop == 1, False))
     log.close()
     lines = capfd.readouterr().out.splitlines()
-    assert lines[0].split() == ["hop", "period", "s", "demand", "s", "error", "ms", "V_c", "V",
+    assert lines[0].split() == ["hop", "demand", "s", "period", "s", "error", "ms", "V_c", "V",
                                 "saturated"]
-    assert lines[1].split() == ["0", "0.5200", "0.5000", "-20.00", "2.250", "no"]
-    assert lines[3].split()[-1] == "yes" and len(lines) == 4
+    assert lines[1].strip().startswith("(a row per hop")
+    # Row k: hop k's V_c and saturation (its own /hop), its period and error (the next).
+    assert lines[2].split() == ["0", "0.5000", "0.5300", "-30.00", "2.250", "no"]
+    assert lines[3].split() == ["1", "0.5000", "0.5400", "-40.00", "3.250", "yes"]
+    assert len(lines) == 5  # hop 3 has not ended
 
 
 # --- cut files, recovery, bad input -------------------------------------------------

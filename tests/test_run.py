@@ -107,20 +107,26 @@ def test_run_exits_0_with_a_hop_table_and_a_summary_line(cli_run):
     assert lines[0].startswith("hopper-rt run: driver sim, lockstep, demand random:0.38:0.57, "
                                "model law (prior: the config), lookup: Eq. 20 (no "
                                "calibration in ")
-    assert lines[1].split() == ["hop", "period", "s", "demand", "s", "error", "ms", "V_c", "V",
+    assert lines[1].split() == ["hop", "demand", "s", "period", "s", "error", "ms", "V_c", "V",
                                 "saturated"]
-    rows = [line.split() for line in lines[2:-1]]
-    assert [int(r[0]) for r in rows] == list(range(31))  # hop 0 (no period) and 30 hops
+    assert lines[2].strip().startswith("(a row per hop, touchdown to touchdown")
+    rows = [line.split() for line in lines[3:-1]]
+    # Issue 14: each row is one hop (as the log and plot number it): the demand it was
+    # given and the period it hopped (from the next /hop record), the V_c of its own.
+    assert [int(r[0]) for r in rows] == list(range(30))  # 30 whole hops
     hops = hop_records(log)
-    for row, h in zip(rows, hops, strict=True):
-        assert row[1] == ("nan" if math.isnan(h.period_s) else f"{h.period_s:.4f}")
-        assert float(row[4]) == pytest.approx(h.v_c, abs=5e-4)
-        assert row[5] == ("yes" if h.saturated else "no")
+    for row, began, ended in zip(rows, hops, hops[1:], strict=False):
+        assert int(row[0]) == began.hop
+        assert float(row[1]) == pytest.approx(ended.demand_s, abs=5e-5)
+        assert float(row[2]) == pytest.approx(ended.period_s, abs=5e-5)
+        assert float(row[4]) == pytest.approx(began.v_c, abs=5e-4)
+        assert row[5] == ("yes" if began.saturated else "no")
     summary = lines[-1]
-    pattern = (r"30 hops in [\d.]+ s \(lockstep, model law\): RMS period error [\d.]+ ms "
-               r"\(unsaturated [\d.]+ ms, max [\d.]+ ms\), \d+ saturated hops, \d+/\d+ demand "
-               r"steps met within one hop( \(\d+ judged out of one hop's reach, \d+/\d+ of "
-               r"them met by the preview\))?, 0 overruns; log: (.+)")
+    pattern = (r"30 hops in [\d.]+ s \(lockstep, model law\): over the \d+ scored hops \(from "
+               r"hop 5\) RMS period error [\d.]+ ms \(unsaturated [\d.]+ ms, max [\d.]+ ms\), "
+               r"\d+ saturated, \d+/\d+ demand steps met within one hop \(\|error\| <= 10 ms\)"
+               r"( \(\d+ judged out of one hop's reach, \d+/\d+ of them met by the "
+               r"preview\))?, 0 overruns; log: (.+)")
     match = re.fullmatch(pattern, summary)
     assert match and match.group(2) == str(log)
     t = tracking(hops)
@@ -443,18 +449,19 @@ def test_sigkill_loses_under_half_a_second_and_the_log_recovers(tmp_path):
     #     after that tick's work). Overruns re-align the deadlines and make the run fall
     #     behind the wall clock (start-up overruns: 0.2-0.35 s measured), so this bound is
     #     loose.
-    # (2) The same argument from a later anchor: the touchdown td of the last hop printed
-    #     in the table on stdout (at monotonic time w, just after it happened) that is in
-    #     the recovered file: at most td + (killed_at - w), plus the row's print latency
-    #     (the writer polls its ring every 2 ms; we allow 10 ms).
+    # (2) The same argument from a later anchor: the touchdown td that ended the last hop
+    #     printed in the table on stdout (row k is printed at touchdown k + 1, at monotonic
+    #     time w, just after it happened) and is in the recovered file: at most
+    #     td + (killed_at - w), plus the row's print latency (the writer polls its ring
+    #     every 2 ms; we allow 10 ms).
     # The smaller is still an upper bound, so lost_s over-estimates what the kill lost.
     first = [m["text"] for _, _, m in read_messages(fixed, ["/events"])
              if m["kind"] == "info" and m["text"].startswith("first tick at unix time ")]
     assert len(first) == 1
     reached_by_clock_s = killed_unix - float(first[0].split()[5])
     touchdown = {m["hop"]: m["touchdown_s"] for _, _, m in read_messages(fixed, ["/hop"])}
-    arrival, hop = max((r for r in rows if r[1] in touchdown), key=lambda r: r[0])
-    reached_by_rows_s = touchdown[hop] + (killed_at - arrival) + 0.010
+    arrival, hop = max((r for r in rows if r[1] + 1 in touchdown), key=lambda r: r[0])
+    reached_by_rows_s = touchdown[hop + 1] + (killed_at - arrival) + 0.010
     reached_s = min(reached_by_clock_s, reached_by_rows_s)
     lost_s = reached_s - kept_end * 1e-9
     print(f"SIGKILL: log time reached <= {reached_by_clock_s:.3f} s (wall clock since the "

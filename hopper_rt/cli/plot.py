@@ -33,5 +33,7 @@ def plot(log: Path, output: Path | None, window: tuple[float, float]) -> None:
 
     out = output or log.with_suffix(".png")
     check_writable(out, "-o")
-    hops = plot_run(log, out, window)
+    hops, note = plot_run(log, out, window)
+    if note:
+        click.echo(f"hopper-rt: note: {note}", err=True)
     click.echo(f"wrote {out} ({hops} hops)")

@@ -37,18 +37,28 @@ def _belt(ctx, param, value):
 
 
 def _summary_line(s) -> str:
+    """The run's last line; each figure says what it counts (scored hops, the step
+    tolerance), and a run too short to score says so instead of printing n/a."""
+    from hopper_rt.run import SCORED_FROM_HOP, STEP_TOLERANCE_S
+
     t = s.tracking
+
     def ms(x: float) -> str:
         return f"{x * 1e3:.1f} ms" if x == x else "n/a"
 
-    steps = f"{t.steps_within_one_hop}/{t.steps} demand steps met within one hop"
+    head = f"{s.hops} hops in {s.sim_time_s:.1f} s ({s.clock}, {s.law} law)"
+    tail = f"{s.overruns} overruns; log: {s.log_path}"
+    if t.hops == 0:
+        return (f"{head}: no hop scored (hops are scored from hop {SCORED_FROM_HOP}, after "
+                f"the start-up hops), {tail}")
+    steps = (f"{t.steps_within_one_hop}/{t.steps} demand steps met within one hop "
+             f"(|error| <= {STEP_TOLERANCE_S * 1e3:g} ms)")
     if t.steps_prepared:
         steps += (f" ({t.steps_infeasible} judged out of one hop's reach, "
                   f"{t.steps_prepared_met}/{t.steps_prepared} of them met by the preview)")
-    return (f"{s.hops} hops in {s.sim_time_s:.1f} s ({s.clock}, {s.law} law): RMS period "
+    return (f"{head}: over the {t.hops} scored hops (from hop {SCORED_FROM_HOP}) RMS period "
             f"error {ms(t.rms_error_s)} (unsaturated {ms(t.rms_error_unsaturated_s)}, max "
-            f"{ms(t.max_error_s)}), {t.saturated_hops} saturated hops, {steps}, "
-            f"{s.overruns} overruns; log: {s.log_path}")
+            f"{ms(t.max_error_s)}), {t.saturated_hops} saturated, {steps}, {tail}")
 
 
 def _link_line(link: dict) -> str:

@@ -154,7 +154,7 @@ class Sink:
         for name, data in job.metadata.items():
             self.mcap.add_metadata(name, data)
         self.file.flush()
-        self._hop_header = False
+        self._last_hop: dict | None = None  # the table's hop that has begun
 
     # per record ---------------------------------------------------------------------------
     def handle(self, topic_id: int, stamp: int, log_time_ns: int, slot: bytes) -> None:
@@ -201,15 +201,22 @@ class Sink:
             self.loop_rows += 1
 
     def print_hop(self, hop: dict) -> None:
-        """One ``/hop`` as a table row on stdout (the header before the first)."""
+        """A table row on stdout for the hop that ended at this ``/hop`` record (the header
+        and its legend before the first): each row is ONE hop, touchdown to touchdown,
+        numbered as the log's ``/hop`` and ``hopper-rt plot`` number it: the demand it was
+        given, the period it hopped, the error, and the ``V_c`` it got at its touchdown."""
         rows = []
-        if not self._hop_header:
-            rows.append(f"{'hop':>6} {'period s':>9} {'demand s':>9} {'error ms':>9} "
-                        f"{'V_c V':>7} {'saturated':>9}")
-            self._hop_header = True
-        rows.append(f"{hop['hop']:>6d} {hop['period_s']:>9.4f} {hop['demand_s']:>9.4f} "
-                    f"{hop['error_s'] * 1e3:>9.2f} {hop['v_c']:>7.3f} "
-                    f"{'yes' if hop['saturated'] else 'no':>9}")
+        began, self._last_hop = self._last_hop, hop
+        if began is None:
+            rows += [f"{'hop':>6} {'demand s':>9} {'period s':>9} {'error ms':>9} "
+                     f"{'V_c V':>7} {'saturated':>9}",
+                     "       (a row per hop, touchdown to touchdown; error = demand - "
+                     "period; V_c: its stance command)"]
+        else:
+            clipped = " clipped" if began["demand_clipped"] else ""
+            rows.append(f"{began['hop']:>6d} {hop['demand_s']:>9.4f} {hop['period_s']:>9.4f} "
+                        f"{hop['error_s'] * 1e3:>9.2f} {began['v_c']:>7.3f} "
+                        f"{'yes' if began['saturated'] else 'no':>9}{clipped}")
         # A reader that went away (`run | head`) ends the table, never the log.
         if not print_or_discard(print, "\n".join(rows), flush=True):
             self.hop_id = -1
