@@ -31,6 +31,7 @@ from hopper_rt.control.phase import LIFTOFF, TOUCHDOWN, PhaseDetector
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.estimator import StateEstimator
 from hopper_rt.records import (
+    FLIGHT,
     STANCE,
     CommandRecord,
     EventRecord,
@@ -123,6 +124,8 @@ class HopperController:
         self.freeze_watch = FreezeWatch(cfg.safety)
         self._applied = (0.0, 0.0)  # valve volts in effect since the last sample
         self._last_t_s = -math.inf  # the last sample's board time
+        self._flight_since_s: float | None = None  # the last lift-off, or the first sample
+        self._flight_timeout_s = cfg.safety.flight_timeout_s
         self.estimator = StateEstimator(cfg.rig, cfg.estimator, dt,
                                         cfg.rig.scaling.accel.g_m_s2)
         p = cfg.controller.phase
@@ -161,6 +164,9 @@ class HopperController:
             return self._safe(fault, None)
         event = self.phase.update(s.t_s, s.accel_m_s2)
         phase = self.phase.phase
+        fault = self._not_hopping(s.t_s, event, phase)
+        if fault is not None:
+            return self._safe(fault, None)
         state = self.estimator.update(s, phase)
         fault = self.safety.check_state(state.foot_height_m)
         if fault is not None:
@@ -190,6 +196,17 @@ class HopperController:
         record = CommandRecord(hip_v, knee_v, True, self.v_c, joint.hip_ref_rad,
                                joint.knee_ref_rad, clamped)
         return TickOutput(command, state, record, hop, events, None, model)
+
+    def _not_hopping(self, t_s: float, event, phase: int) -> str | None:
+        """No touchdown ``flight_timeout_s`` after the last lift-off (or the start)."""
+        if self._flight_since_s is None or event == LIFTOFF:
+            self._flight_since_s = t_s
+        if (phase != FLIGHT or not self._flight_timeout_s
+                or t_s - self._flight_since_s <= self._flight_timeout_s):
+            return None
+        return (f"no touchdown for {t_s - self._flight_since_s:.1f} s (limit "
+                f"{self._flight_timeout_s:g} s, safety.flight_timeout_s): the leg is not "
+                "hopping (resting, held or lifted?)")
 
     def _time_to_touchdown(self, state: StateRecord) -> float:
         """Ballistic prediction: when the foot, held at the home pose, meets the ground

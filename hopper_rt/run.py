@@ -164,8 +164,11 @@ class _Scenario:
         self.backend, self.controller, self.writer = backend, controller, writer
         self.pending = sorted(events, key=lambda e: e.hop)
         self.truth = backend.truth if log_truth and hasattr(backend, "truth") else None
+        self.first_t_ns: int | None = None  # the run's first sample, board time
 
     def __call__(self, out: TickOutput, t_ns: int) -> None:
+        if self.first_t_ns is None:
+            self.first_t_ns = t_ns
         if self.truth is not None:
             # Sampled after the tick's step: stamped with its own sim time (a period after
             # the tick's sample), so a viewer lines it up with /state where it belongs.
@@ -239,6 +242,9 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                                after_tick=scenario, keep_timings=opts.keep_timings)
             result = loop.run(max_ticks=max_ticks, max_hops=max_hops, warn=opts.warn)
             sim_time = backend.latest().board_time_us * 1e-6 if result.ticks else 0.0
+            # The run's duration counts from its own first sample: a real board's clock
+            # does not restart for a new session.
+            scenario_start_s = 0.0 if scenario.first_t_ns is None else scenario.first_t_ns * 1e-9
             clipped = sum(h.demand_clipped for h in result.hop_records)
             if clipped:  # the lookup's envelope held them back: the user should know
                 lo, hi = controller.envelope
@@ -283,7 +289,7 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     return RunSummary(
         driver=opts.driver, clock="lockstep" if opts.fast else "realtime",
         log_path=str(path), ticks=result.ticks, hops=max(result.hops - 1, 0),
-        sim_time_s=sim_time, overruns=result.overruns,
+        sim_time_s=sim_time - scenario_start_s, overruns=result.overruns,
         tracking=tracking(result.hop_records, SCORED_FROM_HOP, STEP_TOLERANCE_S),
         fault=result.fault, exit_code=exit_code, dropped_records=stats.dropped,
         warnings=result.warnings, timing_us=timing, loop=result, link=link,

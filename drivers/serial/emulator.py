@@ -187,10 +187,12 @@ class BoardEmulator:
         # The rig behind the board has the board's DACs: the valve amplifiers see the
         # volts this board outputs, not the ones the host believes it commands.
         board_scaling = replace(config.rig.scaling, dac=dac)
-        board_config = replace(config, rig=replace(config.rig, scaling=board_scaling))
-        self.sim = SimBackend(board_config) if sim is None else sim
+        self._board_config = replace(config, rig=replace(config.rig, scaling=board_scaling))
+        self._own_sim = sim is None
+        self.sim = SimBackend(self._board_config) if sim is None else sim
         self.sim.configure()
         self.sim.activate()
+        self._streamed = False  # a session has ticked: the next HELLO starts afresh
         self.scaling = Scaling(board_scaling)
         half_turn = self.sim.config.rig.scaling.encoder.counts_per_rev // 2
         self.faults = (faults if isinstance(faults, FaultInjector)
@@ -362,6 +364,8 @@ class BoardEmulator:
 
     def _on_hello(self, msg: Hello) -> None:
         self._apply(ValveCommand.safe(), "host")
+        if self._streamed and self._own_sim:
+            self._new_rig()
         self.seq = 0
         self.cmd_seq_echo = 0
         self.last_cmd_time_us = None
@@ -388,7 +392,18 @@ class BoardEmulator:
         self.sample_period_us = period
         self._hello_ack()
 
+    def _new_rig(self) -> None:
+        """A session after one that ran starts from the rig's initial state: the leg
+        re-homed and dropped as at power-up, board time from 0 (the emulated board powers
+        its rig anew; a real board's clock runs on, which the host allows for)."""
+        self.sim.close()
+        self.sim = SimBackend(self._board_config)
+        self.sim.configure()
+        self.sim.activate()
+        self._streamed = False
+
     def _on_command(self, seq: int, msg: Command) -> None:
+        self._streamed = True
         if self._next_tick is None:  # the first of the session: start streaming
             self._next_tick = time.monotonic() + self.sample_period_us * 1e-6
         self.cmd_seq_echo = seq

@@ -533,6 +533,9 @@ class SafetyConfig:
     encoder_freeze_s: float = number(
         "encoder count unchanged this long while its valve is driven: frozen (0: no check)",
         unit="s", ge=0, le=1)
+    flight_timeout_s: float = number(
+        "no touchdown this long after the last lift-off or the start: not hopping "
+        "(0: no check)", unit="s", ge=0, le=60)
     encoder_freeze_min_v: float = number("valve command that must move its joint", unit="V",
                                          gt=0, le=10)
 

@@ -1,0 +1,45 @@
+"""Serial sessions that work every time (issue 14): two `run --driver serial` in a row
+against one free-running emulator (its own process, as `hopper-rt emulate` is) both hop
+and report their own durations; a leg that never touches down is a fault with a reason."""
+
+from __future__ import annotations
+
+import pytest
+
+pytest.importorskip("serial")
+
+from hopper_rt.bench.faults import emulator_config, emulator_process
+from hopper_rt.config import load_config
+from hopper_rt.mcaplog import log_info
+from hopper_rt.run import RunOptions, execute
+
+
+def test_two_sessions_in_a_row_against_one_emulator_both_hop(tmp_path):
+    """Before: the second session hopped 0 times in 30 s (the emulated leg lay where the
+    first left it, and nothing said so), and its summary counted board time from the
+    first session ("10 hops in 13.2 s" for a 4.7 s log)."""
+    cfg = emulator_config()  # the emulator's looser link timing: a busy VM is not a fault
+    with emulator_process(cfg, tmp_path) as link:
+        summaries = [execute(cfg, RunOptions(
+            driver="serial", duration_s=3.0, demand="0.472", print_hops=False,
+            log_path=tmp_path / f"session{i}.mcap", driver_options={"port": str(link)}))
+            for i in (1, 2)]
+    for i, summary in enumerate(summaries, 1):
+        assert summary.exit_code == 0, (i, summary.fault)
+        assert summary.hops >= 4, (i, summary.hops)
+        info = log_info(tmp_path / f"session{i}.mcap")
+        assert summary.sim_time_s == pytest.approx(info.duration_s, abs=0.05), i
+        assert summary.sim_time_s == pytest.approx(3.0, abs=0.1), i
+
+
+def test_no_touchdown_for_too_long_is_a_fault_with_its_reason(tmp_path):
+    """The same rule catches a leg that is not hopping (here: a limit shorter than the
+    start-up drop's flight)."""
+    path = tmp_path / "short.toml"
+    path.write_text("[safety]\nflight_timeout_s = 0.05\n")
+    summary = execute(load_config(path), RunOptions(
+        driver="sim", fast=True, hops=3, demand="0.47", print_hops=False,
+        log_path=tmp_path / "r.mcap"))
+    assert summary.exit_code == 1
+    assert summary.fault.startswith("no touchdown for 0.1 s (limit 0.05 s, "
+                                    "safety.flight_timeout_s): the leg is not hopping")
