@@ -101,3 +101,19 @@ def test_plot_of_a_run_shorter_than_its_window_says_what_it_shows(tmp_path):
 
     data = load_run(SAMPLE, (5.0, 7.0))
     assert data["window_s"] == pytest.approx((0.5, 2.5), abs=2e-3) and data["ticks"]
+
+
+def test_a_built_in_profile_by_name_from_any_folder(tmp_path, monkeypatch):
+    """Before, the emulator profile resolved only from the repository's root as
+    `--config configs/profiles/emulator.toml`; now `--profile emulator` anywhere, and
+    `--config` goes on top."""
+    monkeypatch.chdir(tmp_path)
+    shown = CliRunner().invoke(cli, ["config", "show", "--profile", "emulator"])
+    assert shown.exit_code == 0 and "link_timeout_s = 0.25" in shown.output
+    mine = tmp_path / "mine.toml"
+    mine.write_text("[serial]\nlink_timeout_s = 0.5\n")
+    both = CliRunner().invoke(cli, ["config", "show", "--profile", "emulator", "--config",
+                                    str(mine)])
+    assert "link_timeout_s = 0.5" in both.output and "stale_age_s = 0.05" in both.output
+    assert "no such profile; built in: emulator" in _error_line(
+        CliRunner().invoke(cli, ["run", "--profile", "nope"]))

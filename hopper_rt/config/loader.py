@@ -117,8 +117,9 @@ def _build(cls: type, table: Any, key: str, sources: Sources) -> Any:
     return obj
 
 
-def load_config(override: Path | str | None = None) -> Config:
-    """Resolve the configuration: the defaults, then ``override`` on top.
+def load_config(override: Path | str | tuple | list | None = None) -> Config:
+    """Resolve the configuration: the defaults, then ``override`` on top (one file, or
+    several applied in order: a profile, then the user's file).
 
     Raises
     ------
@@ -129,8 +130,10 @@ def load_config(override: Path | str | None = None) -> Config:
     sources: Sources = {}
     for path in default_files():
         _merge(merged, read_toml(path), str(path), sources)
-    if override is not None:
-        _merge(merged, read_toml(Path(override)), str(override), sources)
+    overrides = [] if override is None else (
+        list(override) if isinstance(override, tuple | list) else [override])
+    for path in overrides:
+        _merge(merged, read_toml(Path(path)), str(path), sources)
     names = {f.name for f in fields(Config)}
     for name in merged:
         if name not in names:
