@@ -236,6 +236,10 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                     f"{board.firmware_version & 0xFF}, protocol v{board.protocol_version}, "
                     f"sample period {board.sample_period_us} us on {backend.url}; "
                     f"low latency: {backend.low_latency}")))
+                if backend.timing_note:  # said once, on the terminal and in the log
+                    writer.log("/events", 0, EventRecord(0.0, "info", backend.timing_note))
+                    if opts.say is not None:
+                        opts.say(backend.timing_note)
             scenario = _Scenario(backend, controller, writer, opts.events,
                                  cfg.log.truth and opts.driver == "sim")
             loop = ControlLoop(backend, controller, cfg.loop, writer, realtime=not opts.fast,

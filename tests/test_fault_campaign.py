@@ -28,8 +28,12 @@ def _config():
     # The emulator profile, and a stale age as long as its link timeout: a scheduler pause
     # of this VM (tens of ms, now and then more) must not be taken for the injected fault.
     cfg = emulator_config()
-    link = dataclasses.replace(cfg.serial, stale_age_s=cfg.serial.link_timeout_s)
-    return dataclasses.replace(cfg, serial=link)
+    link = dataclasses.replace(cfg.serial, stale_age_s=cfg.serial.link_timeout_s,
+                               emulator_timing=False)  # these limits, not the profile's
+    # Nor a burst of loop overruns (a busy machine's, not the fault's): the tests are of
+    # the fault path, and the overrun rule has its own.
+    loop = dataclasses.replace(cfg.loop, overrun_burst=1000)
+    return dataclasses.replace(cfg, serial=link, loop=loop)
 
 
 def _run(kind, spec, tmp_path):

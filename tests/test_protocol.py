@@ -49,7 +49,7 @@ i32 = st.integers(-(2**31), 2**31 - 1)
 
 messages = st.one_of(
     st.builds(Hello, u8),
-    st.builds(HelloAck, u8, u32, u16, u32, u16, u8),
+    st.builds(HelloAck, u8, u32, u16, u32, u16, u8, u8),
     st.builds(Sample, u32, u16, i32, i32, u16, i16, u16),
     st.builds(Command, i16, i16, st.integers(0, 1)),
     st.builds(Configure, u32, u32),
@@ -147,7 +147,7 @@ def test_every_message_round_trips(msg, seq):
     ("msg", "wire_len"),
     [
         (Hello(), 9),
-        (HelloAck(2, 7, 0x0102, 1000, 10_000, 16), 22),
+        (HelloAck(2, 7, 0x0102, 1000, 10_000, 16, 1), 23),
         (Command(0, 0, 0), 13),
         (Configure(), 16),
         (FaultReset(), 8),

@@ -480,3 +480,22 @@ def test_a_version_1_board_is_named_not_timed_out(board, monkeypatch):
     with pytest.raises(DriverError, match=r"protocol version mismatch: .* speaks v1, this "
                                           rf"host v{PROTOCOL_VERSION}"):
         _active(handshake_timeout_s=0.05, hello_attempts=2)
+
+
+def test_a_hello_ack_repeated_for_a_repeated_hello_is_not_taken_for_configures(board,
+                                                                                monkeypatch):
+    """A slow board (the emulator rebuilding its rig for a new session) answers a HELLO
+    the host already repeated: its second HELLO_ACK (sequence 0) came where the answer to
+    CONFIGURE was awaited, and the real answer then looked like a board restart."""
+    real = board.send
+
+    def send(msg, *, seq=None):
+        if isinstance(msg, HelloAck) and seq is None and board.seq == 0:
+            real(msg, seq=0)  # the answer to a HELLO, twice: the host had sent two
+            board.seq = 0
+        return real(msg, seq=seq)
+
+    monkeypatch.setattr(board, "send", send)
+    backend = _active()
+    raw = backend.read()  # no "restarted its session": the duplicate was skipped
+    assert raw.board_time_us == 1000

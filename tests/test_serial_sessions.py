@@ -4,6 +4,8 @@ and report their own durations; a leg that never touches down is a fault with a 
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 
 pytest.importorskip("serial")
@@ -19,6 +21,7 @@ def test_two_sessions_in_a_row_against_one_emulator_both_hop(tmp_path):
     first left it, and nothing said so), and its summary counted board time from the
     first session ("10 hops in 13.2 s" for a 4.7 s log)."""
     cfg = emulator_config()  # the emulator's looser link timing: a busy VM is not a fault
+    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, overrun_burst=1000))
     with emulator_process(cfg, tmp_path) as link:
         summaries = [execute(cfg, RunOptions(
             driver="serial", duration_s=3.0, demand="0.472", print_hops=False,
@@ -43,3 +46,37 @@ def test_no_touchdown_for_too_long_is_a_fault_with_its_reason(tmp_path):
     assert summary.exit_code == 1
     assert summary.fault.startswith("no touchdown for 0.1 s (limit 0.05 s, "
                                     "safety.flight_timeout_s): the leg is not hopping")
+
+
+def test_against_the_emulator_the_host_takes_its_link_timing_and_says_so(tmp_path):
+    """HELLO_ACK says what answers: against the emulator the host uses the emulator
+    profile's link timing (before: the rig's 4 ms stale age faulted the README's recipe on
+    a busy machine), unless serial.emulator_timing = false; the caller's own settings win."""
+    from drivers.serial.backend import SerialBackend
+    from drivers.serial.emulator import BoardEmulator, open_pty
+    from hopper_rt.config.loader import default_config_dir, read_toml
+
+    profile = read_toml(default_config_dir() / "profiles" / "emulator.toml")["serial"]
+    master, name, slave_fd = open_pty()
+    try:
+        board = BoardEmulator(load_config(), master)
+        with board.run_in_thread():
+            backend = SerialBackend(load_config(), port=name, link_timeout_s=0.4)
+            backend.configure()
+            backend.close()
+            kept = SerialBackend(dataclasses.replace(load_config(), serial=dataclasses.replace(
+                load_config().serial, emulator_timing=False)), port=name)
+            kept.configure()
+            kept.close()
+    finally:
+        master.close()
+        import os
+
+        os.close(slave_fd)
+    assert backend.link.stale_age_s == profile["stale_age_s"]
+    assert backend.link.watchdog_timeout_s == profile["watchdog_timeout_s"]
+    assert backend.link.link_timeout_s == 0.4  # the caller's
+    assert board.watchdog_timeout_us == round(0.02 * 1e6)  # the last session's (the rig's)
+    assert "is the emulator: link timing of the emulator profile" in backend.timing_note
+    assert kept.link.stale_age_s == load_config().serial.stale_age_s
+    assert kept.timing_note is None

@@ -48,6 +48,7 @@ from drivers.serial.health import BoardClock, DamageCounter, LinkMonitor, LinkRe
 from drivers.serial.protocol import (
     BOARD_TO_HOST,
     PROTOCOL_VERSION,
+    BoardKind,
     Command,
     Configure,
     Error,
@@ -93,6 +94,9 @@ class SerialBackend(Backend):
         except TypeError as err:
             raise DriverError(f"serial: unknown option: {err}") from None
         self.config, self.link = config, link
+        self._overrides = dict(overrides)  # the caller's: they win over a profile too
+        #: One line when the link timing was changed for an emulator (else None).
+        self.timing_note: str | None = None
         self.url = link.port
         self.sample_period_us = round(1e6 / config.loop.rate_hz)
         self.scaling = Scaling(config.rig.scaling)
@@ -222,9 +226,9 @@ class SerialBackend(Backend):
         self._port.reset_input_buffer()
         self._port.write(b"\x00")
         self.board = self._handshake()
+        link = self._timing_for(self.board)
         self._send(Configure(round(link.watchdog_timeout_s * 1e6), self.sample_period_us))
-        frame, _ = self._wait({MsgType.HELLO_ACK, MsgType.ERROR}, "answer to CONFIGURE",
-                              link.handshake_timeout_s)
+        frame = self._configure_answer(link.handshake_timeout_s)
         if frame.type == MsgType.ERROR:
             err = self._note_error(frame)
             raise DriverError(f"serial: the board refused CONFIGURE "
@@ -250,6 +254,35 @@ class SerialBackend(Backend):
         raise DriverError(
             f"serial: no HELLO_ACK from the board on {self.url} after "
             f"{link.hello_attempts} HELLO(s), {link.handshake_timeout_s * 1e3:g} ms each")
+
+    def _configure_answer(self, timeout_s: float) -> Frame:
+        """The HELLO_ACK (or ERROR) answering CONFIGURE. A HELLO_ACK with sequence number
+        0 answers a HELLO (the board restarts its count at each): one for a HELLO repeated
+        while a slow board was still answering the first, skipped."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            frame, _ = self._wait({MsgType.HELLO_ACK, MsgType.ERROR}, "answer to CONFIGURE",
+                                  max(deadline - time.monotonic(), 0.0))
+            if not (frame.type == MsgType.HELLO_ACK and frame.seq == 0):
+                return frame
+
+    def _timing_for(self, board: HelloAck):
+        """The link limits for this board: an emulator (which shares this machine's
+        scheduler) gets the emulator profile's, unless ``serial.emulator_timing`` is off or
+        the caller set them; the health rules follow."""
+        if board.board_kind != BoardKind.EMULATOR or not self.link.emulator_timing:
+            return self.link
+        from hopper_rt.config.loader import default_config_dir, read_toml
+
+        profile = read_toml(default_config_dir() / "profiles" / "emulator.toml")["serial"]
+        link = dataclasses.replace(self.link, **{**profile, **self._overrides})
+        self.link, self._monitor = link, LinkMonitor(link)
+        self.timing_note = (
+            f"the board on {self.url} is the emulator: link timing of the emulator profile "
+            f"(link timeout {link.link_timeout_s * 1e3:g} ms, stale age "
+            f"{link.stale_age_s * 1e3:g} ms, board watchdog {link.watchdog_timeout_s * 1e3:g} "
+            "ms; serial.emulator_timing = false keeps the config's)")
+        return link
 
     def _check_board(self, frame: Frame) -> HelloAck:
         """Every HELLO_ACK: the protocol version (read from the first byte alone: the rest

@@ -51,6 +51,7 @@ from drivers.serial.protocol import (
     PROTOCOL_VERSION,
     REFERENCE_DAC_BITS,
     REFERENCE_DAC_FULL_SCALE_V,
+    BoardKind,
     Command,
     Configure,
     Error,
@@ -278,7 +279,7 @@ class BoardEmulator:
     def _hello_ack(self) -> None:
         self._send(HelloAck(self.protocol_version, self.board_id, self.firmware_version,
                             self.sample_period_us, round(self.dac.range_v * 1e3),
-                            self.dac.bits))
+                            self.dac.bits, BoardKind.EMULATOR))
 
     # receiving --------------------------------------------------------------------------
     def step(self, *, clock: bool = True) -> int:

@@ -47,6 +47,7 @@ __all__ = [
     "PROTOCOL_VERSION",
     "REFERENCE_DAC_BITS",
     "REFERENCE_DAC_FULL_SCALE_V",
+    "BoardKind",
     "Command",
     "Configure",
     "Counters",
@@ -453,18 +454,26 @@ class HelloAck(_Message):
     """
 
     TYPE: ClassVar[MsgType] = MsgType.HELLO_ACK
-    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIHIHB")
+    STRUCT: ClassVar[struct.Struct] = struct.Struct("<BIHIHBB")
     protocol_version: int
     board_id: int
     firmware_version: int  # major << 8 | minor
     sample_period_us: int
     dac_full_scale_mv: int  # ± output at full scale, mV
     dac_bits: int  # codes span ±2**(dac_bits-1); at most 16 (i16 in COMMAND)
+    board_kind: int = 0  # BoardKind: the rig's I/O board, or the emulator
 
     @property
     def dac_range_v(self) -> float:
         """The board's DAC output range, ±volts."""
         return self.dac_full_scale_mv * 1e-3
+
+
+class BoardKind(IntEnum):
+    """HELLO_ACK ``board_kind`` (u8): what answers on the link."""
+
+    RIG = 0  # the rig's I/O board
+    EMULATOR = 1  # hopper-rt emulate: a sim behind a pseudo-terminal, on the host's machine
 
 
 @dataclass(frozen=True, slots=True)

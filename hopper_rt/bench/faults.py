@@ -43,6 +43,7 @@ parameters scale with the limits in force, so each fault is well past the limit 
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import multiprocessing
 import os
 import re
@@ -309,6 +310,9 @@ def bench_faults(repeat: int) -> BenchResult:
     if PROFILE not in ("rig", "emulator"):
         raise HopperError(f"HOPPER_BENCH_FAULTS_PROFILE={PROFILE!r}: rig or emulator")
     cfg = emulator_config() if PROFILE == "emulator" else load_config()
+    # The limits chosen here hold against the emulator too (not its profile's).
+    cfg = dataclasses.replace(cfg, serial=dataclasses.replace(cfg.serial,
+                                                              emulator_timing=False))
     rows, spurious = [], []
     rng = np.random.default_rng(SEED + 1)
     with tempfile.TemporaryDirectory(prefix="hopper-faults-") as tmp:

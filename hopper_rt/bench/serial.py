@@ -16,6 +16,7 @@ named in the notes, and run again.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import statistics
@@ -52,6 +53,9 @@ def bench_serial(repeat: int) -> BenchResult:
     from hopper_rt.run import RunOptions, execute
 
     cfg = emulator_config() if PROFILE == "emulator" else load_config()
+    # The limits chosen here hold against the emulator too (not its profile's).
+    cfg = dataclasses.replace(cfg, serial=dataclasses.replace(cfg.serial,
+                                                              emulator_timing=False))
     figures: dict[str, float] = {"hops": HOPS, "pairs": repeat}
     notes, pairs, faults = [], [], []
     with tempfile.TemporaryDirectory(prefix="hopper-serial-") as tmp:

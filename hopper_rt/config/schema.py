@@ -554,6 +554,8 @@ class SerialConfig:
     port: str = text("pyserial URL of the board: a device path, socket://, loop://, spy://")
     baudrate: int = integer("line rate (virtual ports ignore it)", unit="baud", gt=0)
     low_latency: bool = flag("ask the USB serial driver for low latency, where allowed")
+    emulator_timing: bool = flag("against a board that says it is an emulator, use the "
+                                 "emulator profile's link timing")
     handshake_timeout_s: float = number("wait for each HELLO_ACK", unit="s", gt=0, le=5)
     hello_attempts: int = integer("HELLOs sent before giving up", ge=1, le=100)
     link_timeout_s: float = number("no SAMPLE this long: link lost", unit="s", gt=0, le=5)
