@@ -227,7 +227,12 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         opts.say(f"live view: ws://{opts.live[0]}:{writer.live_port} (Foxglove: Open "
                  "connection, Foxglove WebSocket)")
     try:
-        backend.__enter__()  # configure and activate (it closes itself if that fails)
+        try:
+            backend.__enter__()  # configure and activate (it closes itself if that fails)
+        except Exception as err:  # the log says why it holds no tick
+            writer.log("/events", 0, EventRecord(0.0, "fault", f"the {opts.driver} backend "
+                                                 f"did not start: {err}"))
+            raise
         try:
             board = getattr(backend, "board", None)
             if board is not None:

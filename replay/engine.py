@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from hopper_rt.controller import HopperController
+from hopper_rt.mcaplog.errors import LogError
 from hopper_rt.records import FLIGHT, CommandRecord, HopRecord
 from replay.log import RunLog, open_run_log
 
@@ -112,7 +113,10 @@ class ReplayReport:
     ticks: int = 0
     first_diff: TickDiff | None = None
     differing_ticks: int = 0
-    fault: str | None = None
+    fault: str | None = None  # the replayed controller's, when the recording had none
+    #: How the recorded run ended at its last tick, when it did by a fault or a stop:
+    #: (tick, text, whether the replayed controller reproduced it).
+    recorded_end: tuple[int, str, bool] | None = None
     hip: ChannelDiff = field(default_factory=ChannelDiff)
     knee: ChannelDiff = field(default_factory=ChannelDiff)
     valve_ticks: int = 0  # ticks where hip_v or knee_v differ
@@ -132,6 +136,15 @@ class ReplayReport:
     def identical(self) -> bool:
         return self.first_diff is None and self.fault is None
 
+    def _end_text(self) -> str:
+        if self.recorded_end is None:
+            return ""
+        tick, text, reproduced = self.recorded_end
+        if reproduced:
+            return f"; the run's fault at tick {tick} reproduced: {text}"
+        return (f"; the run ended at tick {tick} by something outside the controller "
+                f"({text}): compared up to there")
+
     @property
     def ticks_per_s(self) -> float:
         return self.ticks / self.wall_s if self.wall_s > 0 else math.inf
@@ -147,7 +160,7 @@ class ReplayReport:
         if self.fault is not None:
             what = f"replayed controller faulted after {self.ticks} ticks: {self.fault}"
         elif not self.changed:
-            what = (f"identical, {self.ticks} ticks" if self.identical else
+            what = (f"identical, {self.ticks} ticks{self._end_text()}" if self.identical else
                     f"DIFFERS at tick {self.first_diff.index} "
                     f"(t = {self.first_diff.t_s:.3f} s, {self.first_diff.field}); "
                     f"{self.differing_ticks} of {self.ticks} ticks differ")
@@ -245,11 +258,28 @@ def replay(log_path: str | os.PathLike, config_override: Path | str | None = Non
                           None if calibration is None else str(calibration),
                           complete=log.complete)
     replayed_phase = _run(log, report, keep_records)
+    if report.ticks == 0:  # nothing was compared: "identical" would be a lie
+        why = next((text for _, text in log.end_events), "it holds no /sensors/raw")
+        raise LogError(f"{log.path}: no tick to replay ({why})")
     report.warnings.extend(log.warnings)
     _compare_hops(log, report)
     _compare_phase_events(log.phase_events, replayed_phase, report)
     report.wall_s = time.perf_counter() - start
     return report
+
+
+def _ended(report: ReplayReport, log: RunLog, index: int, tick, fault: str | None) -> None:
+    """The recorded run's end at ``tick``: reproduced (the same fault), from outside the
+    controller (a link, a log writer, a signal: nothing to reproduce), or not the run's
+    (the replay faulted where the recording went on)."""
+    if tick.command["armed"]:  # the recording went on
+        report.fault = fault
+        return
+    text = next((t for t_ns, t in log.end_events if t_ns == tick.t_ns), "the safe command")
+    if fault is not None and fault != text:
+        report.fault = fault  # a fault of its own where the recording had another
+        return
+    report.recorded_end = (index, text, fault is not None)
 
 
 def _run(log: RunLog, report: ReplayReport, keep: bool) -> list[tuple[str, float]]:
@@ -263,13 +293,18 @@ def _run(log: RunLog, report: ReplayReport, keep: bool) -> list[tuple[str, float
     index = 0
     first = None
     differing = valve = 0
-    for tick in log.ticks():
+    ticks = log.ticks()
+    for tick in ticks:
         out = step(tick.raw)
-        if out.fault is not None:
-            report.fault = out.fault
+        c = tick.command
+        if out.fault is not None or not c["armed"]:
+            # The recording's only disarmed command is its last, safe one: the run ended
+            # there by a fault or a stop; the replay's own fault must be that one.
+            for _ in ticks:  # read on: the tick's /events line comes after its command
+                pass
+            _ended(report, log, index, tick, out.fault)
             break
         rec = out.command_record
-        c = tick.command
         mine = (rec.hip_v, rec.knee_v, rec.armed, rec.v_c, rec.hip_ref_rad, rec.knee_ref_rad,
                 rec.clamped)
         theirs = (c["hip_v"], c["knee_v"], c["armed"], c["v_c"], c["hip_ref_rad"],
@@ -306,7 +341,12 @@ def _run(log: RunLog, report: ReplayReport, keep: bool) -> list[tuple[str, float
             if event.key == "belt":
                 controller.belt_speed_m_s = float(event.value)
         index += 1
-    report.ticks = index
+    ended_in_tick = report.recorded_end is not None  # that tick was compared too
+    if not ended_in_tick and report.fault is None and log.end_events:
+        # Stopped after its last whole tick (a signal is seen before the next read): the
+        # end was not the controller's, and every tick before it was compared.
+        report.recorded_end = (index, log.end_events[-1][1], False)
+    report.ticks = index + ended_in_tick
     report.first_diff = first
     report.differing_ticks = differing
     report.valve_ticks = valve

@@ -202,6 +202,7 @@ class RunLog:
     problem: str | None = None
     hops: list[dict] = field(default_factory=list)
     phase_events: list[dict] = field(default_factory=list)
+    end_events: list[tuple[int, str]] = field(default_factory=list)  # fault/stop: (t, text)
     warnings: list[str] = field(default_factory=list)
 
     def ticks(self) -> Iterator[Tick]:
@@ -209,6 +210,7 @@ class RunLog:
         way (:attr:`hops`, :attr:`phase_events`)."""
         self.hops.clear()
         self.phase_events.clear()
+        self.end_events.clear()
         messages = read_messages(self.path, (RAW, COMMAND, HOP, EVENTS))
         raws: deque[tuple[int, dict]] = deque()
         commands: deque[tuple[int, dict]] = deque()
@@ -224,6 +226,8 @@ class RunLog:
             else:
                 if msg.get("kind") == "phase":
                     self.phase_events.append(msg)
+                elif msg.get("kind") in ("fault", "operator"):  # how the run ended
+                    self.end_events.append((t_ns, msg.get("text", "")))
                 continue
             while raws and commands:
                 tr, raw = raws[0]

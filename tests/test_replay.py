@@ -106,8 +106,69 @@ def test_cut_log_replays_what_is_there_with_a_warning(logs, tmp_path):
     assert not r.complete and r.identical and 0 < r.ticks < replay(logs["plain"]).ticks
     assert any("cut short" in w for w in r.warnings)
     res = _cli(cut)
-    assert res.exit_code == 2
+    # Issue 14: "identical" with exit 2 was a contradiction; identical over what the file
+    # holds is exit 0, and the line says the file was cut short.
+    assert res.exit_code == 0
     assert "identical" in res.output and "cut short" in res.output
+
+
+def test_a_faulted_log_replays_identically_with_its_fault_reproduced(tmp_path):
+    """Before: the replayed controller's fault at the recording's fault tick was reported
+    as "faulted" (exit 1)."""
+    short = tmp_path / "short.toml"
+    short.write_text("[safety]\nflight_timeout_s = 0.05\n")
+    log = _record(tmp_path / "fault.mcap", cfg=load_config(short), hops=3)
+    r = replay(log)
+    assert r.identical and r.recorded_end[2] and "no touchdown" in r.recorded_end[1]
+    res = _cli(log)
+    assert res.exit_code == 0 and "the run's fault at tick" in res.output, res.output
+
+
+def test_a_run_stopped_from_outside_replays_identically_up_to_its_end(tmp_path):
+    """A stop the controller cannot reproduce (a signal here; a link or log fault alike):
+    before, the safe command of its last tick read as DIFFERS (exit 1)."""
+    import signal
+
+    from hopper_rt.controller import HopperController
+
+    real = HopperController.step
+    seen = []
+
+    def step(self, raw):
+        seen.append(raw)
+        if len(seen) == 700:
+            signal.raise_signal(signal.SIGTERM)
+        return real(self, raw)
+
+    log = tmp_path / "stopped.mcap"
+    HopperController.step = step
+    try:
+        summary = execute(load_config(), RunOptions(driver="sim", fast=True, hops=20,
+                                                    demand="0.47", log_path=log,
+                                                    print_hops=False))
+    finally:
+        HopperController.step = real
+    assert summary.exit_code == 143
+    r = replay(log)
+    assert r.identical and not r.recorded_end[2]
+    assert r.recorded_end[1] == "stopped by SIGTERM"
+    assert _cli(log).exit_code == 0
+
+
+def test_a_log_with_no_tick_is_one_line_not_identical(tmp_path):
+    """A run whose backend never started (a bad --port) leaves a log saying why; before,
+    replay called it "identical, 0 ticks"."""
+    from hopper_rt.errors import HopperError
+
+    log = tmp_path / "empty.mcap"
+    with pytest.raises(HopperError):
+        execute(load_config(), RunOptions(driver="serial", hops=1, log_path=log,
+                                          print_hops=False,
+                                          driver_options={"port": str(tmp_path / "none")}))
+    res = _cli(log)
+    assert res.exit_code == 2
+    (line,) = [x for x in res.output.splitlines() if x.startswith("Error:")]
+    assert "no tick to replay (the serial backend did not start:" in line
 
 
 def _other_mcap(path: Path) -> Path:

@@ -59,7 +59,9 @@ def _whatif(logs, config, calibration, output, as_json) -> int:
 
 
 def _status(report, error: str | None) -> int:
-    if error is not None or (report is not None and not report.complete):
+    """0 identical (a cut log: over what it holds, which its line says) or replayed with a
+    change; 1 a plain replay differs; 2 the log could not be replayed."""
+    if error is not None:
         return BAD_INPUT
     if not report.changed and not report.identical:
         return DIFFERS
