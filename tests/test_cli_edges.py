@@ -117,3 +117,24 @@ def test_a_built_in_profile_by_name_from_any_folder(tmp_path, monkeypatch):
     assert "link_timeout_s = 0.5" in both.output and "stale_age_s = 0.05" in both.output
     assert "no such profile; built in: emulator" in _error_line(
         CliRunner().invoke(cli, ["run", "--profile", "nope"]))
+
+
+def test_ctrl_c_is_one_line_and_130_for_every_command(monkeypatch):
+    """Before: 130 for run, 1 and click's "Aborted!" for the others, 0 for emulate."""
+    import hopper_rt.mcaplog
+
+    def interrupted(path):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(hopper_rt.mcaplog, "log_info", interrupted)
+    result = CliRunner().invoke(cli, ["log", "info", str(SAMPLE)])
+    assert result.exit_code == 130
+    assert "Aborted!" not in result.output and "interrupted" in result.output
+
+
+def test_emulate_stopped_by_a_signal_exits_128_plus_it(tmp_path):
+    proc = _hopper("emulate", "--port-link", str(tmp_path / "board"), cwd=tmp_path)
+    line = proc.stdout.readline()
+    assert "board emulator on" in line, proc.stderr.read()
+    os.kill(proc.pid, signal.SIGINT)
+    assert proc.wait(timeout=60) == 130

@@ -117,6 +117,7 @@ def serve(config: Config, *, port_link: Path | None = None, faults: Sequence[Fau
         report = None
         if board is not None:
             report = board.report()
+            report["stopped_by_signal"] = getattr(stopping, "signal", None)
             report.update(device=name, port_link=None if port_link is None else str(port_link),
                           wall_time_s=time.monotonic() - t0,
                           tx_overflow_bytes=master.overflow_bytes)
@@ -164,13 +165,19 @@ def _run(board: BoardEmulator, master: PtyMaster, end: float | None, stop: _Even
 
 
 def _install_signal_handlers(stopping: threading.Event) -> Callable[[], None]:
-    """SIGTERM/SIGINT set ``stopping`` (main thread only: Python allows no other);
-    returns the function that puts the previous handlers back."""
+    """SIGTERM/SIGINT/SIGHUP set ``stopping`` and its ``signal`` (main thread only: Python
+    allows no other); returns the function that puts the previous handlers back."""
     if threading.current_thread() is not threading.main_thread():
         return lambda: None
-    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT,
+                                                       signal.SIGHUP)}
+
+    def stop(signum, frame) -> None:
+        stopping.signal = signum  # the caller's exit status says which
+        stopping.set()
+
     for sig in previous:
-        signal.signal(sig, lambda *_: stopping.set())
+        signal.signal(sig, stop)
 
     def restore() -> None:
         for sig, handler in previous.items():

@@ -28,14 +28,25 @@ class UserError(click.ClickException):
     exit_code = 2
 
 
+#: The exit status of a command interrupted from the keyboard, for every command (the
+#: shell's 128 + SIGINT; a run also has 143 for SIGTERM and 129 for SIGHUP).
+INTERRUPTED = 130
+
+
 class _Group(click.Group):
-    """A group that turns the project's errors into one-line messages."""
+    """A group that turns the project's errors into one-line messages, and Ctrl-C into
+    one line and exit status 130 whatever the command (click would print "Aborted!" and
+    exit 1)."""
 
     def invoke(self, ctx: click.Context):
         try:
             return super().invoke(ctx)
         except HopperError as err:
             raise UserError(str(err)) from err
+        except KeyboardInterrupt:
+            click.echo(f"hopper-rt {ctx.invoked_subcommand or ''}: interrupted".replace(
+                " :", ":"), err=True)
+            ctx.exit(INTERRUPTED)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})

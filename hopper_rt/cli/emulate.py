@@ -114,3 +114,5 @@ def emulate(port_link: Path | None, fault_texts: tuple[str, ...], seed: int | No
                f"{report['commands']['received']} commands received, "
                f"watchdog {'tripped' if report['watchdog_tripped'] else 'not tripped'}"
                + (f"; report {report_path}" if report_path else ""))
+    if report.get("stopped_by_signal"):  # the one convention: 128 + the signal
+        raise SystemExit(128 + report["stopped_by_signal"])
