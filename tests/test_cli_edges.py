@@ -138,3 +138,14 @@ def test_emulate_stopped_by_a_signal_exits_128_plus_it(tmp_path):
     assert "board emulator on" in line, proc.stderr.read()
     os.kill(proc.pid, signal.SIGINT)
     assert proc.wait(timeout=60) == 130
+
+
+def test_calibrate_with_too_few_points_fails_before_the_sweep():
+    """Before, `calibrate --points 3` ran the steady point and the whole speed sweep, then
+    failed ("no lookup could be fitted")."""
+    from hopper_rt.cli.calibrate import calibrate
+
+    result = CliRunner().invoke(calibrate, ["--points", "3"])
+    assert result.exit_code == 2
+    assert "1 steady-state point(s) (--points): the lookup needs at least 2" in result.output
+    assert "speed 1/" not in result.output  # nothing ran

@@ -231,8 +231,9 @@ class CalibrationSettings:
 
     def problems(self) -> list[str]:
         out = []
-        if not self.points_v:
-            out.append("no steady-state points (--points)")
+        if len(set(self.points_v)) < 2:  # found now, not after the whole speed sweep
+            out.append(f"{len(set(self.points_v))} steady-state point(s) (--points): the "
+                       "lookup needs at least 2 (a line), 4 for its cubic")
         for v in self.points_v:
             if not (math.isfinite(v) and -10.0 <= v <= 10.0):
                 out.append(f"point {v!r} V: must be within the DAC's -10..10 V")
