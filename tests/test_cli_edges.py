@@ -149,3 +149,39 @@ def test_calibrate_with_too_few_points_fails_before_the_sweep():
     assert result.exit_code == 2
     assert "1 steady-state point(s) (--points): the lookup needs at least 2" in result.output
     assert "speed 1/" not in result.output  # nothing ran
+
+
+def _readme() -> str:
+    return (Path(__file__).resolve().parents[1] / "README.md").read_text()
+
+
+def test_the_readme_config_examples_load_and_run_as_printed(tmp_path, monkeypatch):
+    """Issue 14: the README's only config example made `hopper-rt paper` fail. Each
+    ```toml block named `# FILE.toml` is written out, loads, and the README's commands
+    that use it run as printed (exit 0)."""
+    import re
+    import shlex
+
+    from hopper_rt.config import load_config
+
+    monkeypatch.chdir(tmp_path)
+    blocks = re.findall(r"```toml\n# (\S+\.toml)[^\n]*\n(.*?)```", _readme(), re.S)
+    assert blocks, "no named TOML example in the README"
+    for name, body in blocks:
+        (tmp_path / name).write_text(body)
+        load_config(tmp_path / name)
+        commands = re.findall(rf"`(hopper-rt [^`]*--config {re.escape(name)}[^`]*)`",
+                              _readme().replace("\n", " "))
+        assert commands, name
+        for command in commands:
+            args = shlex.split(command)[1:]
+            result = CliRunner().invoke(cli, args)
+            assert result.exit_code == 0, (command, result.output[-500:])
+
+
+def test_a_paper_study_that_fails_names_its_figure(tmp_path):
+    path = tmp_path / "stiffer.toml"
+    path.write_text("[paper.massless]\nomega_n_rad_s = 28.284271247461902\n")
+    result = CliRunner().invoke(cli, ["paper", "--config", str(path), "--figure", "5",
+                                      "--out", str(tmp_path / "out")])
+    assert _error_line(result).startswith("Error: Fig. 5: ")

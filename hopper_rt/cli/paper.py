@@ -11,6 +11,7 @@ import click
 
 from hopper_rt.cli.config_cmd import config_option
 from hopper_rt.config import load_config
+from hopper_rt.errors import HopperError
 
 FIGURES = (3, 4, 5, 6, 7)
 
@@ -97,7 +98,10 @@ def paper(out_dir: Path, figures: tuple[str, ...], seed: int | None, hops: int |
     with click.progressbar(length=total, label="Section 3 studies", file=sys.stderr,
                            show_pos=True) as bar:
         for number in chosen:
-            data = _run_study(number, cfg, seed, hops, bar.update)
+            try:
+                data = _run_study(number, cfg, seed, hops, bar.update)
+            except HopperError as err:  # say which figure's study could not be made
+                raise type(err)(f"Fig. {number}: {err}") from err
             (out_dir / f"fig{number}.json").write_text(json.dumps(data, indent=1))
             plot_figure(data, out_dir / f"fig{number}.png")
             summaries[number] = _summarise(data, cfg)
