@@ -92,15 +92,17 @@ def test_sighup_stops_a_run_in_the_safe_state_with_129(tmp_path):
 
 
 def test_plot_of_a_run_shorter_than_its_window_says_what_it_shows(tmp_path):
-    """Before, the default window 5:7 s of a 2.5 s log was drawn empty, silently."""
-    result = CliRunner().invoke(cli, ["plot", str(SAMPLE), "-o", str(tmp_path / "p.png")])
+    """Before, a window past a short log's end (the default 5:7 s of a 2.5 s log) was
+    drawn empty, silently. The sample log is 6 s long."""
+    result = CliRunner().invoke(cli, ["plot", str(SAMPLE), "--window", "8:10", "-o",
+                                      str(tmp_path / "p.png")])
     assert result.exit_code == 0, result.output
-    assert "the window 5:7 s is past the log's end (2.50 s): showing 0.50:2.50 s" in (
+    assert "the window 8:10 s is past the log's end (6.00 s): showing 4.00:6.00 s" in (
         result.stderr)
     from hopper_rt.plots import load_run
 
-    data = load_run(SAMPLE, (5.0, 7.0))
-    assert data["window_s"] == pytest.approx((0.5, 2.5), abs=2e-3) and data["ticks"]
+    data = load_run(SAMPLE, (8.0, 10.0))
+    assert data["window_s"] == pytest.approx((4.0, 6.0), abs=2e-3) and data["ticks"]
 
 
 def test_a_built_in_profile_by_name_from_any_folder(tmp_path, monkeypatch):

@@ -253,7 +253,7 @@ def test_the_sample_log_replays_identically():
     the README when the config or the controller changes."""
     sample = Path(__file__).resolve().parents[1] / "logs" / "sample.mcap"
     r = replay(sample)
-    assert r.identical and r.ticks == 2500
+    assert r.identical and r.ticks == 6000
 
 
 def test_a_log_carries_its_demand_schedule_and_replay_opens_no_path(tmp_path):

@@ -19,7 +19,7 @@ SAMPLE = Path(__file__).resolve().parents[1] / "logs" / "sample.mcap"
 
 def test_the_sample_log_follows_the_rules():
     counts = check_log(SAMPLE)
-    assert counts["/state"] == 2500 and counts["/hop"] >= 5
+    assert counts["/state"] == 6000 and counts["/hop"] >= 12
 
 
 def test_a_recovered_log_follows_the_rules(tmp_path):
@@ -41,7 +41,7 @@ def test_a_replay_output_follows_the_rules(tmp_path):
     report = replay(SAMPLE, keep_records=True)
     write_replay_log(report, out)
     counts = check_log(out)
-    assert counts["/replay/command"] == counts["/command"] == 2500
+    assert counts["/replay/command"] == counts["/command"] == 6000
 
 
 def test_the_shipped_foxglove_layout_is_current_and_plots_real_fields():
@@ -60,3 +60,12 @@ def test_the_shipped_foxglove_layout_is_current_and_plots_real_fields():
         assert name in schemas[topic]["properties"], (topic, name)
         assert f'"{topic}.{name}"' in text
     assert '"/events"' in text  # the log panel
+
+
+def test_the_sample_log_scores_hops_when_replayed_on_the_sim():
+    """Issue 14: the README's `replay logs/sample.mcap --sim` scored 0 hops (all n/a)."""
+    from replay.whatif import whatif_on_sim
+
+    report = whatif_on_sim(str(SAMPLE), None, None, None).as_dict()
+    assert report["recorded"]["hops"] >= 5 and report["sim"]["hops"] >= 5
+    assert report["sim"]["rms_error_s"] < 0.01
