@@ -92,7 +92,7 @@ def _lookup(ax, ax_r, lookup: dict, meta: dict, limit_ms: float) -> None:
         title += f": max {worst:.2f} ms"
     ax_r.set_title(title, fontsize=8)
     ax_r.set_xlabel("steady hop period T (s)")
-    ax_r.set_ylabel("ms")
+    ax_r.set_ylabel("period residual (ms)")
     ax_r.grid(alpha=0.3)
 
 

@@ -43,14 +43,15 @@ def plot_tracking(data: dict, path: Path) -> None:
     fig, (ax, ax_k) = plt.subplots(2, 1, figsize=(7.0, 5.6), sharex=True,
                                    gridspec_kw={"height_ratios": [2, 1]})
     demanded = [(h["n"], h["demand"]) for h in hops if h["demand"] is not None]
-    ax.hlines([d for _, d in demanded], [k - 0.4 for k, _ in demanded],
-              [k + 0.4 for k, _ in demanded], colors="k", lw=1.5, label="demand")
+    # A dash per hop, and the legend shows a dash too (hlines' legend entry is a line).
+    ax.plot([k for k, _ in demanded], [d for _, d in demanded], ls="none", marker="_",
+            ms=12, mew=1.5, color="k", label="demand")
     ax.plot(n, [h["height"] for h in hops], "rx", label="achieved")
     _shade_soft(ax, hops)
     _shade_soft(ax_k, hops)
     ax.set_ylabel("apex height (m)")
     ax.set_title(_TITLES[data["figure"]], fontsize=9)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=8, loc="best", framealpha=0.8)  # where it hides the fewest points
     ax.grid(alpha=0.3)
     ax_k.step(n, [h["k1"] for h in hops], where="post", label="K1 (K_a)")
     ax_k.step(n, [h["k2"] for h in hops], where="post", label="K2 (K_b)")
