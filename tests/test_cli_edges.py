@@ -187,3 +187,37 @@ def test_a_paper_study_that_fails_names_its_figure(tmp_path):
     result = CliRunner().invoke(cli, ["paper", "--config", str(path), "--figure", "5",
                                       "--out", str(tmp_path / "out")])
     assert _error_line(result).startswith("Error: Fig. 5: ")
+
+
+def _readme_commands() -> list[str]:
+    """Every `hopper-rt ...` the README shows, inline or in a code block, without its
+    placeholders (NAME, FILE, [...]) or shell globs."""
+    import re
+
+    text = _readme()
+    found = {m.group(1) for m in re.finditer(r"`(hopper-rt [^`]+)`", text.replace("\n", " "))}
+    for block in re.findall(r"```(?:sh)?\n(.*?)```", text, re.S):
+        found |= {line.strip() for line in block.splitlines()
+                  if line.strip().startswith("hopper-rt ")}
+    placeholder = re.compile(r"[\[\]*|]|\b(NAME|FILE|LOG|PATH|OUT|PNG|DIR|SPEC|N|S)\b")
+    return sorted(c for c in found if not placeholder.search(c.removeprefix("hopper-rt")))
+
+
+@pytest.mark.parametrize("command", _readme_commands())
+def test_every_readme_command_parses_as_printed(command, monkeypatch):
+    """Each command the README prints names options and arguments that exist (click
+    parses it, callbacks included); the ones that are quick are run in their own tests."""
+    import shlex
+
+    import click
+
+    monkeypatch.chdir(Path(__file__).resolve().parents[1])  # README paths are the repo's
+    args = shlex.split(command)[1:]
+    group: click.Command = cli
+    ctx = group.make_context("hopper-rt", list(args))
+    while isinstance(group, click.Group):
+        # The subcommand's tokens (click 8.2 keeps them apart from args, 9 will not).
+        tokens = [*getattr(ctx, "_protected_args", []), *ctx.args]
+        name, group, rest = group.resolve_command(ctx, tokens)
+        ctx = group.make_context(name, rest, parent=ctx)
+    assert ctx.command is group
