@@ -221,3 +221,55 @@ def test_every_readme_command_parses_as_printed(command, monkeypatch):
         name, group, rest = group.resolve_command(ctx, tokens)
         ctx = group.make_context(name, rest, parent=ctx)
     assert ctx.command is group
+
+
+@pytest.fixture
+def drawn(monkeypatch):
+    """The matplotlib figures the plot functions close, kept for inspection."""
+    import matplotlib.pyplot as plt
+
+    figures = []
+    real = plt.close
+
+    def keep(fig=None):
+        figures.append(fig)
+        return real(fig)
+
+    monkeypatch.setattr(plt, "close", keep)
+    return figures
+
+
+def test_the_run_plot_shares_its_hop_axis_and_marks_ground_changes(tmp_path, drawn):
+    """Before: no x label on the top panel, its x axis not lined up with V_c's, and
+    ground changes made with --at not marked."""
+    from hopper_rt.config import load_config
+    from hopper_rt.plots import plot_run
+    from hopper_rt.run import RunOptions, execute
+
+    log = tmp_path / "g.mcap"
+    execute(load_config(), RunOptions(driver="sim", fast=True, hops=14, demand="0.47",
+                                      log_path=log, print_hops=False,
+                                      events=(_event("8:ground=soft"),)))
+    plot_run(log, tmp_path / "g.png", (1.0, 2.0))
+    top, v_c, _ = drawn[-1].axes
+    assert top.get_xlabel() == "hop" and top.get_shared_x_axes().joined(top, v_c)
+    marks = [line for line in top.lines if line.get_linestyle() == "--"]
+    assert [m.get_xdata()[0] for m in marks] == [7.5]  # ground soft from hop 8
+    assert any("ground = soft" in t.get_text() for t in top.texts)
+
+
+def _event(text):
+    from hopper_rt.demand import parse_event
+
+    return parse_event(text)
+
+
+def test_paper_figures_draw_demands_as_dashes_in_the_legend_too(tmp_path, drawn):
+    from hopper_rt.config import load_config
+    from hopper_rt.section3 import studies
+    from hopper_rt.section3.figures import plot_figure
+
+    plot_figure(studies.fig7(load_config().paper, 1, 12), tmp_path / "f7.png")
+    ax = drawn[-1].axes[0]
+    (demand,) = [h for h in ax.get_legend().legend_handles if h.get_label() == "demand"]
+    assert demand.get_marker() == "_" and demand.get_linestyle() == "None"
