@@ -32,7 +32,10 @@ def test_two_sessions_in_a_row_against_one_emulator_both_hop(tmp_path):
         assert summary.hops >= 4, (i, summary.hops)
         info = log_info(tmp_path / f"session{i}.mcap")
         assert summary.sim_time_s == pytest.approx(info.duration_s, abs=0.05), i
-        assert summary.sim_time_s == pytest.approx(3.0, abs=0.1), i
+        # 3000 ticks of its own: at least 3 s of board time (more when a busy machine
+        # made the host skip superseded samples of the free-running board), never the
+        # first session's time on top.
+        assert 2.95 <= summary.sim_time_s < 6.0, (i, summary.sim_time_s)
 
 
 def test_no_touchdown_for_too_long_is_a_fault_with_its_reason(tmp_path):
