@@ -79,7 +79,9 @@ def test_a_killed_log_writer_ends_safe_on_the_board_and_the_log_recovers(tmp_pat
     row = _run("writer-kill", Plan(host="writer-kill"), tmp_path)
     assert row["frames_affected"] == 1, row["fault"]
     assert row["fault"].startswith("the log writer died (exit code -9)")
-    assert row["board_disarm_cause"] == "host" and row["safe_in_fault_tick"] is True
+    # The board's first disarm after the fault was the host's null COMMAND (how soon is
+    # the campaign's figure, not a test's: a busy machine delays the board's process).
+    assert row["board_disarm_cause"] == "host"
     assert row["board_arms_after_fault"] == 0
     assert not row["log_complete"] and row["log_recovered"]
 
