@@ -16,7 +16,8 @@ import time
 
 from websockets.sync.client import connect
 
-SUBPROTOCOLS = ["foxglove.sdk.v1", "foxglove.websocket.v1"]  # newer SDKs, then older
+from hopper_rt.bench.slow_viewer import SUBPROTOCOLS  # one list: newer SDKs, then older
+
 _MESSAGE_DATA = 0x01
 _HEADER = struct.Struct("<BIQ")
 
