@@ -18,13 +18,14 @@ from dataclasses import dataclass
 
 import mujoco
 import numpy as np
+from scipy.linalg import expm
 
 from drivers.base import Backend, RawSample, ValveCommand
 from drivers.errors import DriverError
 from drivers.scaling import Scaling
 from drivers.sim import model as rig_model
 from drivers.sim.hydraulics import CylinderParams, HydraulicActuator, SupplyParams, ValveParams
-from hopper_rt.config.schema import Config, GroundPresetConfig
+from hopper_rt.config.schema import Config, GroundPresetConfig, SimNoiseConfig
 
 STATUS_DISARMED = 0x01  #: RawSample.status bit: the valve drivers are not armed
 
@@ -106,6 +107,44 @@ class SimTruth:
     belt_speed_m_s: float
 
 
+class AccelMount:
+    """An accelerometer on a resonant mount: it rings at touchdown.
+
+    The sensor's deflection ``y`` on a mount of natural frequency ω and damping ratio ζ,
+    driven by the body's acceleration ``a``: ``ÿ + 2 ζ ω ẏ + ω² y = -a``; the sensor reads
+    ``a + ÿ = -ω² y - 2 ζ ω ẏ`` (m/s²), which is ``a`` at rest and rings after a jump.
+    Stepped once a control tick with ``a`` held (exact zero-order-hold discretisation).
+    """
+
+    def __init__(self, freq_hz: float, damping: float, dt_s: float) -> None:
+        w = 2.0 * np.pi * freq_hz
+        a = np.array([[0.0, 1.0], [-w * w, -2.0 * damping * w]])
+        b = np.array([0.0, -1.0])
+        self._ad = expm(a * dt_s)
+        self._bd = np.linalg.solve(a, (self._ad - np.eye(2)) @ b)
+        self._c = np.array([-w * w, -2.0 * damping * w])
+        self._x = np.zeros(2)
+
+    @classmethod
+    def from_config(cls, noise: SimNoiseConfig, dt_s: float) -> AccelMount | None:
+        """The configured mount, or None for a rigid one (``accel_mount_hz = 0``)."""
+        if noise.accel_mount_hz <= 0.0:
+            return None
+        return cls(noise.accel_mount_hz, noise.accel_mount_damping, dt_s)
+
+    def settle(self, accel_m_s2: float) -> None:
+        """Start at rest under ``accel_m_s2``: ``y = -a / ω²``."""
+        self._x = np.array([accel_m_s2 / self._c[0], 0.0])
+
+    def step(self, accel_m_s2: float) -> None:
+        """Advance one tick with the body's acceleration held."""
+        self._x = self._ad @ self._x + self._bd * accel_m_s2
+
+    def output(self) -> float:
+        """What the sensor reads now, m/s²."""
+        return float(self._c @ self._x)
+
+
 def _actuator(cfg: Config, dt: float, x0: float) -> HydraulicActuator:
     h = cfg.sim.hydraulics
     v, c = h.valve, h.cylinder
@@ -178,6 +217,9 @@ class SimBackend(Backend):
         self._seq = 0
         self._u = (0.0, 0.0)
         mujoco.mj_forward(m, d)
+        self._mount = AccelMount.from_config(cfg.sim.noise, 1.0 / cfg.loop.rate_hz)
+        if self._mount is not None:
+            self._mount.settle(self._true_accel())
 
     def _index(self, m: mujoco.MjModel) -> None:
         self._q_beam = m.joint("beam").qposadr[0]
@@ -204,7 +246,7 @@ class SimBackend(Backend):
         hip, knee = s.encoder_counts(float(d.qpos[self._q_hip]), float(d.qpos[self._q_knee]))
         pot_v = s.stringpot_volts(float(d.qpos[self._q_beam]))
         pot_v += noise * self.config.sim.noise.stringpot_v * self._rng.standard_normal()
-        accel = float(d.sensordata[self._sensor["imu"] + 2])
+        accel = self._true_accel() if self._mount is None else self._mount.output()
         accel += noise * self.config.sim.noise.accel_m_s2 * self._rng.standard_normal()
         status = 0 if self.last_command.armed else STATUS_DISARMED
         sample = RawSample(
@@ -252,6 +294,8 @@ class SimBackend(Backend):
         # A full forward pass, so read() and truth() (acceleration and contact sensors
         # included) describe the state now, and the next step may start with mj_step2.
         mujoco.mj_forward(m, d)
+        if self._mount is not None:
+            self._mount.step(self._true_accel())
 
     # sim controls --------------------------------------------------------------------
     def set_ground(self, ground: str | GroundPresetConfig) -> None:
@@ -277,6 +321,10 @@ class SimBackend(Backend):
         self.noise_scale = float(scale)
 
     # readouts ------------------------------------------------------------------------
+    def _true_accel(self) -> float:
+        """The accelerometer's axis (the hip body's z) reading of a rigid mount, m/s²."""
+        return float(self.data.sensordata[self._sensor["imu"] + 2])
+
     def _extension(self, i: int) -> float:
         return float(self.data.ten_length[self._tendons[i]]) - self._stroke_low[i]
 

@@ -32,6 +32,7 @@ swing forward or up):
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import mujoco
@@ -41,8 +42,6 @@ from hopper_rt.errors import ConfigError
 
 #: Mass of the ground plate, kg: the moving part of a padded floor under the foot.
 GROUND_PLATE_KG = 0.5
-#: Foot-plate contact time constant, s (MuJoCo recommends at least two time steps).
-CONTACT_TIMECONST_STEPS = 2
 
 
 @dataclass(frozen=True)
@@ -92,22 +91,21 @@ def _mount_sites(prefix: str, mount: CylinderMountConfig) -> tuple[str, str]:
 def build_xml(cfg: Config, tendon_ranges: dict[str, tuple[float, float]] | None = None) -> str:
     """The rig's MJCF. ``tendon_ranges`` (cylinder name -> min, max length in m) sets the
     strokes; without it the tendons are unlimited (used once to measure home lengths)."""
-    g, mass, foot = cfg.rig.geometry, cfg.rig.mass, cfg.rig.foot
+    g, mass = cfg.rig.geometry, cfg.rig.mass
     masses = rig_masses(cfg)
     h = cfg.sim.hydraulics
     hip_base, hip_rod = _mount_sites("hip_cyl", h.hip_mount)
     knee_base, knee_rod = _mount_sites("knee_cyl", h.knee_mount)
-    dt = cfg.sim.physics_dt_s
+    dt, tc = cfg.sim.physics_dt_s, cfg.sim.softness_timeconst_s
     ground = getattr(cfg.sim.ground, cfg.sim.ground.initial)
-    w = mass.beam_width_m / 2.0
-    L = g.beam_length_m
+    L, n = g.beam_length_m, cfg.sim.beam.segments
     ranges = tendon_ranges or {}
 
     def tendon(name: str) -> str:
         lim = ranges.get(name)
-        # Stiff end stops (time constant of two steps) so the rod cannot tunnel past them.
+        # Stiff end stops (sim.softness_timeconst_s) so the rod cannot tunnel past them.
         attrs = (f'limited="true" range="{lim[0]:.9g} {lim[1]:.9g}" '
-                 f'solreflimit="{CONTACT_TIMECONST_STEPS * dt:.9g} 1"') if lim else ""
+                 f'solreflimit="{tc:.9g} 1"') if lim else ""
         return (f'<spatial name="{name}" {attrs} width="0.006">'
                 f'<site site="{name}_base"/><site site="{name}_rod"/></spatial>')
 
@@ -119,7 +117,7 @@ def build_xml(cfg: Config, tendon_ranges: dict[str, tuple[float, float]] | None 
           impratio="10"/>
   <default>
     <geom contype="0" conaffinity="0" density="0"/>
-    <joint solreflimit="{CONTACT_TIMECONST_STEPS * dt:.9g} 1"/>
+    <joint solreflimit="{tc:.9g} 1"/>
   </default>
   <worldbody>
     <body name="ground" pos="0 0 0">
@@ -127,21 +125,10 @@ def build_xml(cfg: Config, tendon_ranges: dict[str, tuple[float, float]] | None 
              stiffness="{ground.stiffness_n_m:.9g}" damping="{ground.damping_n_s_m:.9g}"/>
       <inertial pos="0 0 -0.04" mass="{GROUND_PLATE_KG}" diaginertia="0.1 0.1 0.1"/>
       <geom type="box" size="1.5 0.3 0.02" pos="0 0 -0.04"/>
-      <body name="foot_pad" pos="0 0 0">
-        <joint name="foot_spring" type="slide" axis="0 0 -1" range="0 {foot.travel_m:.9g}"
-               stiffness="{foot.stiffness_n_m:.9g}" damping="{foot.damping_n_s_m:.9g}"/>
-        <inertial pos="0 0 -0.01" mass="{mass.foot_kg:.9g}" diaginertia="1e-5 1e-5 1e-5"/>
-        <geom name="belt" type="box" size="1.5 0.3 0.01" pos="0 0 -0.01" contype="1"
-              conaffinity="1" condim="3" friction="{ground.friction:.6g} 0.005 0.0001"
-              solref="{CONTACT_TIMECONST_STEPS * dt:.9g} 1"/>
-      </body>
+      {_foot_pad_xml(cfg, ground)}
     </body>
-    <body name="beam" pos="{-L:.9g} 0 {g.pivot_height_m:.9g}">
-      <joint name="beam" type="hinge" axis="0 -1 0" range="-0.6 0.6"/>
-      <inertial pos="{L / 2:.9g} 0 0" mass="{masses.beam:.9g}"
-                diaginertia="{_rod_inertia(masses.beam, L)}"/>
-      <geom type="box" size="{L / 2:.9g} {w:.6g} {w:.6g}" pos="{L / 2:.9g} 0 0"/>
-      <body name="hip" pos="{L:.9g} 0 0">
+    {_beam_open_xml(cfg, masses)}
+      <body name="hip" pos="{L / n:.9g} 0 0">
         <joint name="hip_level" type="hinge" axis="0 -1 0"/>
         <inertial pos="0 0 0" mass="{masses.hip_body:.9g}" diaginertia="0.08 0.08 0.08"/>
         <geom type="box" size="0.12 0.06 0.05" pos="-0.08 0 0.03"/>
@@ -162,19 +149,19 @@ def build_xml(cfg: Config, tendon_ranges: dict[str, tuple[float, float]] | None 
             <geom type="capsule" fromto="0 0 0 0 0 {-g.shank_length_m:.9g}" size="0.018"/>
             {knee_rod}
             <body name="foot" pos="0 0 {-g.shank_length_m:.9g}">
+              {_foot_spring_in_shank_xml(cfg)}
               <geom name="foot" type="sphere" size="{g.foot_radius_m:.6g}" contype="1"
                     conaffinity="1" condim="3" friction="{ground.friction:.6g} 0.005 0.0001"
-                    solref="{CONTACT_TIMECONST_STEPS * dt:.9g} 1"/>
+                    solref="{tc:.9g} 1"/>
               <site name="foot_touch" type="sphere" size="{g.foot_radius_m * 1.3:.6g}"/>
             </body>
           </body>
         </body>
       </body>
-    </body>
+    {"</body>" * n}
   </worldbody>
   <equality>
-    <joint name="parallelogram" joint1="hip_level" joint2="beam" polycoef="0 -1 0 0 0"
-           solref="{CONTACT_TIMECONST_STEPS * dt:.9g} 1"/>
+    {_hip_level_xml(cfg)}
   </equality>
   <tendon>
     {tendon("hip_cyl")}
@@ -195,6 +182,99 @@ def build_xml(cfg: Config, tendon_ranges: dict[str, tuple[float, float]] | None 
   </sensor>
 </mujoco>
 """
+
+
+#: Mass of the rubber under the contact when the foot's spring is in the shank, kg: what
+#: moves with the sideways give.
+RUBBER_KG = 0.02
+
+
+def _foot_pad_xml(cfg: Config, ground) -> str:
+    """The belt pad under the foot: with the vertical foot, on the foot spring (the foot's
+    mass); with the shank foot, only the rubber. Either way with the sideways give if
+    configured."""
+    foot, sim_foot, tc = cfg.rig.foot, cfg.sim.foot, cfg.sim.softness_timeconst_s
+    joints, pad_kg = [], RUBBER_KG
+    if sim_foot.axis == "vertical":
+        joints.append(f'<joint name="foot_spring" type="slide" axis="0 0 -1" '
+                      f'range="0 {foot.travel_m:.9g}" stiffness="{foot.stiffness_n_m:.9g}" '
+                      f'damping="{foot.damping_n_s_m:.9g}"/>')
+        pad_kg = cfg.rig.mass.foot_kg
+    if sim_foot.shear_stiffness_n_m > 0.0:
+        joints.append(f'<joint name="foot_shear" type="slide" axis="1 0 0" range="-0.02 0.02" '
+                      f'stiffness="{sim_foot.shear_stiffness_n_m:.9g}" '
+                      f'damping="{sim_foot.shear_damping_n_s_m:.9g}"/>')
+    return f"""<body name="foot_pad" pos="0 0 0">
+        {" ".join(joints)}
+        <inertial pos="0 0 -0.01" mass="{pad_kg:.9g}" diaginertia="1e-5 1e-5 1e-5"/>
+        <geom name="belt" type="box" size="1.5 0.3 0.01" pos="0 0 -0.01" contype="1"
+              conaffinity="1" condim="3" friction="{ground.friction:.6g} 0.005 0.0001"
+              solref="{tc:.9g} 1"/>
+      </body>"""
+
+
+def _foot_spring_in_shank_xml(cfg: Config) -> str:
+    """With ``sim.foot.axis = "shank"``, the foot sphere rides on a slide along the shank
+    (compression pushes it up towards the knee), carrying the foot's mass."""
+    if cfg.sim.foot.axis != "shank":
+        return ""
+    foot = cfg.rig.foot
+    return (f'<joint name="foot_spring" type="slide" axis="0 0 1" range="0 {foot.travel_m:.9g}" '
+            f'stiffness="{foot.stiffness_n_m:.9g}" damping="{foot.damping_n_s_m:.9g}"/>\n'
+            f'              <inertial pos="0 0 0" mass="{cfg.rig.mass.foot_kg:.9g}" '
+            'diaginertia="1e-5 1e-5 1e-5"/>')
+
+
+def _hip_level_xml(cfg: Config) -> str:
+    """The parallelogram holds the hip at minus the beam's pivot angle (level); without
+    it, the hip is locked to the beam's end and tilts with it."""
+    tc = cfg.sim.softness_timeconst_s
+    if cfg.sim.beam.parallelogram:
+        return (f'<joint name="parallelogram" joint1="hip_level" joint2="beam" '
+                f'polycoef="0 -1 0 0 0" solref="{tc:.9g} 1"/>')
+    return (f'<joint name="hip_on_beam" joint1="hip_level" polycoef="0 0 0 0 0" '
+            f'solref="{tc:.9g} 1"/>')
+
+
+def beam_bending(cfg: Config) -> tuple[float, float, float]:
+    """The beam's section and first bending mode.
+
+    Returns ``(EI, k_joint, f1)``: the bending stiffness E I (N m²) of the box section,
+    ``I = (b⁴ - (b - 2t)⁴) / 12``; the stiffness (N m/rad) of each spring joining the
+    ``n`` segments of length ``l = L / n``, ``k = E I / l`` (a lumped beam); and the first
+    mode of the beam pinned at both ends (the pivot, and the hip held by the leg or its own
+    inertia), ``f1 = π / (2 L²) √(E I / (ρ A))``, Hz.
+    """
+    m, n = cfg.rig.mass, cfg.sim.beam.segments
+    L = cfg.rig.geometry.beam_length_m
+    b, inner = m.beam_width_m, m.beam_width_m - 2.0 * m.beam_wall_m
+    ei = cfg.sim.beam.modulus_pa * (b**4 - inner**4) / 12.0
+    rho_a = m.beam_density_kg_m3 * (b * b - inner * inner)
+    f1 = math.pi / (2.0 * L * L) * math.sqrt(ei / rho_a)
+    return ei, ei / (L / n), f1
+
+
+def _beam_open_xml(cfg: Config, masses: RigMasses) -> str:
+    """The beam's bodies, left open for the hip: one rigid body, or ``n`` segments joined
+    by bending springs (``beam_flex1``, ...) damped for ``sim.beam.damping_ratio`` at
+    the first mode (``c = 2 ζ k / ω1``)."""
+    g, n = cfg.rig.geometry, cfg.sim.beam.segments
+    L, w = g.beam_length_m, cfg.rig.mass.beam_width_m / 2.0
+    seg, seg_kg = L / n, masses.beam / n
+    _, k, f1 = beam_bending(cfg)
+    c = 2.0 * cfg.sim.beam.damping_ratio * k / (2.0 * math.pi * f1)
+    out = []
+    for i in range(n):
+        pos = f"{-L:.9g} 0 {g.pivot_height_m:.9g}" if i == 0 else f"{seg:.9g} 0 0"
+        joint = ('<joint name="beam" type="hinge" axis="0 -1 0" range="-0.6 0.6"/>' if i == 0
+                 else f'<joint name="beam_flex{i}" type="hinge" axis="0 -1 0" '
+                      f'stiffness="{k:.9g}" damping="{c:.9g}"/>')
+        out.append(f"""<body name="beam{i if i else ''}" pos="{pos}">
+      {joint}
+      <inertial pos="{seg / 2:.9g} 0 0" mass="{seg_kg:.9g}"
+                diaginertia="{_rod_inertia(seg_kg, seg)}"/>
+      <geom type="box" size="{seg / 2:.9g} {w:.6g} {w:.6g}" pos="{seg / 2:.9g} 0 0"/>""")
+    return "\n".join(out)
 
 
 def home_tendon_lengths(cfg: Config) -> dict[str, float]:
@@ -227,15 +307,18 @@ def build_model(cfg: Config) -> mujoco.MjModel:
 def beam_angle_for_clearance(m: mujoco.MjModel, d: mujoco.MjData, clearance_m: float) -> float:
     """The beam angle (rad) that puts the bottom of the foot ``clearance_m`` above the
     ground surface, with the leg joints as they are in ``d`` (bisection on the kinematics).
-    Leaves ``d`` at that angle, with the parallelogram's hip joint at minus it."""
+    Leaves ``d`` at that angle, with the parallelogram's hip joint at minus it (or at zero,
+    the hip on the beam, without the parallelogram)."""
     beam = m.joint("beam").qposadr[0]
     level = m.joint("hip_level").qposadr[0]
     foot = m.body("foot").id
     radius = float(m.geom("foot").size[0])
+    # The parallelogram keeps the hip level; without it the hip tilts with the beam.
+    parallelogram = m.eq("parallelogram").id if "parallelogram" in _eq_names(m) else None
 
     def clearance(angle: float) -> float:
         d.qpos[beam] = angle
-        d.qpos[level] = -angle  # the parallelogram keeps the hip level
+        d.qpos[level] = -angle if parallelogram is not None else 0.0
         mujoco.mj_kinematics(m, d)
         return float(d.xpos[foot][2]) - radius - clearance_m
 
@@ -251,6 +334,10 @@ def beam_angle_for_clearance(m: mujoco.MjModel, d: mujoco.MjData, clearance_m: f
     angle = 0.5 * (lo + hi)
     clearance(angle)
     return angle
+
+
+def _eq_names(m: mujoco.MjModel) -> set[str]:
+    return {m.eq(i).name for i in range(m.neq)}
 
 
 def moment_arm(m: mujoco.MjModel, d: mujoco.MjData, tendon: str, joint: str) -> float:
@@ -272,8 +359,10 @@ def moment_arm(m: mujoco.MjModel, d: mujoco.MjData, tendon: str, joint: str) -> 
 
 __all__ = [
     "GROUND_PLATE_KG",
+    "RUBBER_KG",
     "RigMasses",
     "beam_angle_for_clearance",
+    "beam_bending",
     "build_model",
     "build_xml",
     "home_tendon_lengths",

@@ -6,7 +6,7 @@
 0.1
 """
 
-from hopper_rt.config.loader import config_to_dict, dump_config, load_config
+from hopper_rt.config.loader import config_to_dict, dump_config, load_config, with_overrides
 from hopper_rt.config.schema import Config
 
-__all__ = ["Config", "config_to_dict", "dump_config", "load_config"]
+__all__ = ["Config", "config_to_dict", "dump_config", "load_config", "with_overrides"]

@@ -149,6 +149,34 @@ def load_config(override: Path | str | tuple | list | None = None) -> Config:
     return Config(**values)
 
 
+def with_overrides(config: Config, overrides: dict[str, Any],
+                   source: str = "override") -> Config:
+    """``config`` with dotted keys replaced (``{"rig.foot.damping_n_s_m": 63.0}``),
+    validated as a file would be.
+
+    Raises
+    ------
+    ConfigError
+        For an unknown key or a value out of its range, naming ``source``.
+    """
+    merged = config_to_dict(config)
+    sources: Sources = {}
+    for dotted, value in overrides.items():
+        *tables, name = dotted.split(".")
+        table = merged
+        for key in tables:
+            table = table.get(key) if isinstance(table, dict) else None
+            if not isinstance(table, dict):
+                raise ConfigError(f"{source}: unknown table [{'.'.join(tables)}] in {dotted}")
+        if name not in table:
+            raise ConfigError(f"{source}: unknown key {dotted}")
+        table[name] = value
+        sources[dotted] = source
+    hints = typing.get_type_hints(Config)
+    return Config(**{f.name: _build(hints[f.name], merged[f.name], f.name, sources)
+                     for f in fields(Config)})
+
+
 def _plain(value: Any) -> Any:
     if isinstance(value, tuple):
         return list(value)

@@ -314,14 +314,53 @@ class SimGroundConfig:
 class SimNoiseConfig:
     stringpot_v: float = number("string-pot noise, standard deviation", unit="V", ge=0)
     accel_m_s2: float = number("accelerometer noise, standard deviation", unit="m/s^2", ge=0)
+    accel_mount_hz: float = number(
+        "natural frequency of the accelerometer's mount, which rings at touchdown "
+        "(0: a rigid mount)", unit="Hz", ge=0, le=400)
+    accel_mount_damping: float = number("damping ratio of the accelerometer's mount",
+                                        gt=0, le=2)
+
+
+@dataclass(frozen=True)
+class SimBeamConfig:
+    """How the beam and the hip are modelled (docs/sim.md, "Options")."""
+
+    segments: int = integer(
+        "beam bodies: 1 is rigid; 2 or 3 are joined by bending springs, so the beam "
+        "flexes (first mode from its section)", ge=1, le=3)
+    modulus_pa: float = number("Young's modulus of the beam", unit="Pa", gt=1e9, le=1e12)
+    damping_ratio: float = number("damping ratio of the beam's first bending mode", ge=0,
+                                  le=1)
+    parallelogram: bool = flag("hold the hip level (false: rigid on the beam, it tilts "
+                               "with the beam's swing)")
+
+
+@dataclass(frozen=True)
+class SimFootConfig:
+    """How the compliant foot is modelled (docs/sim.md, "Stance coordination")."""
+
+    axis: str = choice("the foot spring's axis: a pad under the contact (vertical) or a "
+                       "telescoping shank (shank)", "vertical", "shank")
+    shear_stiffness_n_m: float = number(
+        "sideways give of the rubber at the contact (0: none, the pad slides only "
+        "vertically)", unit="N/m", ge=0, le=1e7)
+    shear_damping_n_s_m: float = number("damping of the sideways give", unit="N s/m", ge=0)
+
+
+#: Longest stable physics step of the sim, s (docs/sim.md, "Time").
+MAX_PHYSICS_DT_S = 0.001
 
 
 @dataclass(frozen=True)
 class SimConfig:
     """The simulated rig: physics, hydraulics, ground, belt and sensor noise."""
 
-    physics_dt_s: float = number("MuJoCo time step (the model is unstable from 2 ms on)",
-                                  unit="s", ge=1e-5, le=0.001)
+    physics_dt_s: float = number(
+        "MuJoCo time step (the hydraulic coupling is unstable from 2 ms on; it must also "
+        "be at most half of softness_timeconst_s)", unit="s", ge=1e-5, le=0.01)
+    softness_timeconst_s: float = number(
+        "time constant of the stiff constraints: foot contact, end stops, joint limits, "
+        "the parallelogram", unit="s", ge=1e-4, le=0.02)
     seed: int = integer("seed of the sensor noise", ge=0)
     drop_height_m: float = number("foot clearance at the start", unit="m", ge=0)
     belt_speed_m_s: float = number("treadmill belt speed at the start", unit="m/s", ge=-3,
@@ -329,6 +368,24 @@ class SimConfig:
     hydraulics: HydraulicsConfig
     ground: SimGroundConfig
     noise: SimNoiseConfig
+    beam: SimBeamConfig
+    foot: SimFootConfig
+
+    def problems(self) -> Iterator[tuple[str, str]]:
+        # MuJoCo resolves a constraint no faster than two steps: a longer step would make
+        # the contact and the stops softer than configured, so the physics would change
+        # with the step (measured: +4 to +6 ms on the hop period at a 1 ms step).
+        if self.physics_dt_s > MAX_PHYSICS_DT_S:
+            yield "physics_dt_s", (
+                f"must be at most {MAX_PHYSICS_DT_S:g} s: the oil columns are stiff springs "
+                "on the leg's inertia, and at longer steps the hydraulic coupling is "
+                "unstable (at 2 ms the chamber pressures jump between 0 and 210 bar each "
+                "step)")
+        elif not self.physics_dt_s <= 0.5 * self.softness_timeconst_s + 1e-12:
+            yield "physics_dt_s", (
+                f"must be at most half of sim.softness_timeconst_s = "
+                f"{self.softness_timeconst_s:g} s (MuJoCo resolves a constraint over two "
+                "steps at least; a longer step softens the contact and the end stops)")
 
 
 @dataclass(frozen=True)
