@@ -374,7 +374,7 @@ def test_a_short_closed_loop_calibration_on_the_sim(cfg, tmp_path):
     assert t.rms_period_residual_s < 0.004 and t.holdout_period_residual_s < 0.005
     assert t.holdout_speed_residual_m_s < 0.05
     periods = [p.period_s for p in result.steady]
-    assert periods == sorted(periods) and 0.37 < periods[0] < periods[-1] < 0.6
+    assert periods == sorted(periods) and 0.37 < periods[0] < periods[-1] < 0.65
     fit = result.fit
     assert fit.monotonic and fit.increasing and fit.degree == 2
     assert fit.max_abs_period_residual_s < 1e-9  # three points, a quadratic: exact

@@ -34,7 +34,8 @@ def logs(tmp_path_factory) -> dict[str, Path]:
         "plain": _record(d / "plain.mcap", demand="0.472"),
         "random": _record(d / "random.mcap", demand="random:0.38:0.57", seed=3,
                           events=(parse_event("8:belt=0.3"),)),
-        "paper": _record(d / "paper.mcap", with_law(load_config(), "paper"), demand="0.472"),
+        # 0.52 s: off the period the sim was fitted at, so the P term has errors to act on
+        "paper": _record(d / "paper.mcap", with_law(load_config(), "paper"), demand="0.52"),
     }
 
 
@@ -87,9 +88,11 @@ def test_kp_override_moves_v_c_in_the_sign_of_the_period_error(logs, tmp_path):
         assert rep["period_s"] == rec["period_s"]  # open loop: same touchdowns, periods
         assert rep["p_v"] == pytest.approx(300.0 * err)
         assert math.copysign(1, rep["p_v"] - rec["p_v"]) == math.copysign(1, err)
-        if -1.5 < rep["v_c"] < 10.0 and rep["i_v"] == rec["i_v"]:
-            # V_c rises on hops whose demand exceeds the last period, falls otherwise
-            assert math.copysign(1, rep["v_c"] - rec["v_c"]) == math.copysign(1, err)
+        if -1.5 < rep["v_c"] < 10.0:
+            # V_c rises on hops whose demand exceeds the last period, falls otherwise, apart
+            # from the integral (which a clamped early hop leaves different in the replay)
+            moved = (rep["v_c"] - rep["i_v"]) - (rec["v_c"] - rec["i_v"])
+            assert math.copysign(1, moved) == math.copysign(1, err)
             checked += 1
     assert checked >= 5
     assert not r.moved_events  # touchdowns come from the recorded sensors

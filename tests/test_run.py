@@ -237,8 +237,8 @@ def test_json_summary_has_the_documented_keys(tmp_path):
 # --- closed loop -------------------------------------------------------------------------
 
 
-def _constant_run(tmp_path, name, cfg=CFG):
-    opts = RunOptions(driver="sim", fast=True, hops=40, seed=1, demand="0.472",
+def _constant_run(tmp_path, name, cfg=CFG, demand="0.472"):
+    opts = RunOptions(driver="sim", fast=True, hops=40, seed=1, demand=demand,
                       log_path=tmp_path / f"{name}.mcap", print_hops=False)
     return execute(cfg, opts)
 
@@ -258,10 +258,13 @@ def test_without_feedback_the_constant_period_is_missed(tmp_path):
     hop = dataclasses.replace(CFG.controller.hop, law="paper", kp_v_per_s=0.0,
                               ki_v_per_s=0.0, adapt_kp=False, kp_min_v_per_s=0.0)
     cfg = dataclasses.replace(CFG, controller=dataclasses.replace(CFG.controller, hop=hop))
-    s = _constant_run(tmp_path, "open", cfg)
-    # Measured 46 ms: the feed-forward alone is off by tens of ms on the sim, so the
-    # closed-loop figure above is the feedback's doing.
-    assert s.tracking.rms_error_s > 0.020
+    closed = _constant_run(tmp_path, "closed", demand="0.54")
+    s = _constant_run(tmp_path, "open", cfg, demand="0.54")
+    # 0.54 s, away from the one period the sim's foot damping was fitted at (Eq. 20 at
+    # 0.472 s, docs/sim.md): measured 26.7 ms open loop, where the feed-forward alone is
+    # off, against 0.4 ms closed loop: the feedback's doing.
+    assert s.tracking.rms_error_s > 0.010
+    assert closed.tracking.rms_error_s < 0.5 * s.tracking.rms_error_s
 
 
 # --- scenario ----------------------------------------------------------------------------

@@ -534,23 +534,57 @@ def test_the_period_rises_with_the_command(steady_hard):
     assert all(b > a for a, b in itertools.pairwise(periods))
 
 
+def test_the_fitted_point_holds():
+    # rig.foot.damping_n_s_m is fitted so that 3.5 V settles to Eq. 20's period for it,
+    # 0.472 s (docs/sim.md): measured 0.4710 s.
+    p = fidelity.hop_at(CONFIG, 3.5)
+    assert abs(3.5 - f_ss(p.period_s)) < 0.1
+    assert p.period_s == pytest.approx(0.472, abs=0.003)
+
+
 def test_the_steady_map_follows_eq_20(steady_hard):
-    # Measured V_c - f_ss(T): +0.16 (3 V, T = 0.396 s: outside the window), +0.67 (4 V),
-    # +0.87 (5 V), +0.86 (6 V).
-    in_window = [p for p in steady_hard.values() if 0.40 <= p.period_s <= 0.55]
-    assert len(in_window) >= 2
-    for p in in_window:
-        assert abs(p.v_c - f_ss(p.period_s)) < 1.5
+    # A validation (the fit used 3.5 V only). Measured V_c - f_ss(T): -0.09 (3 V,
+    # T = 0.436 s), -0.07 (4 V, 0.504 s), -1.0 (5 V, 0.564 s: Eq. 20 steepens towards
+    # its 0.57 s end faster than the sim); 6 V gives 0.605 s, beyond Eq. 20's range.
+    near = [p for p in steady_hard.values() if 0.42 <= p.period_s <= 0.545]
+    assert len(near) >= 2
+    for p in near:
+        assert abs(p.v_c - f_ss(p.period_s)) < 0.5
     for p in steady_hard.values():
-        assert abs(p.v_c - f_ss(p.period_s)) < 10.0
+        if 0.38 <= p.period_s <= 0.57:
+            assert abs(p.v_c - f_ss(p.period_s)) < 1.2
+
+
+def test_contact_time_counts_whole_stances_only(steady_hard):
+    # Before: the contact cut off by the end of the run (2-3 ms) counted as a stance and
+    # biased the mean 7-10 ms low. Measured spread 0-0.5 ms over the steady hops.
+    for p in steady_hard.values():
+        assert p.contact_std_s < 0.003
+        assert 0.11 < p.contact_s < 0.15  # measured 0.122-0.134 s
 
 
 def test_hop_heights_are_ballistic(steady_hard):
-    g = 9.81
     for p in steady_hard.values():
-        ballistic = g * (p.period_s - p.contact_s) ** 2 / 8.0
-        # Measured: within 0.7 % at every command (0.088-0.222 m).
-        assert p.height_m == pytest.approx(ballistic, rel=0.05)
+        # The hip lifts off 16-26 mm above where it lands (the leg still extends as the
+        # foot leaves): with that asymmetry, free flight predicts the apex within 1-2 %
+        # (the hip is not the centre of mass: the retracting leg moves it a little).
+        assert 0.010 < p.liftoff_rise_m < 0.035
+        assert p.height_m == pytest.approx(p.ballistic_height_m(), rel=0.03)
+        # The paper's h = g (T - t_s)^2 / 8 assumes a symmetric hop: measured 5-10 % low.
+        paper = 9.81 * (p.period_s - p.contact_s) ** 2 / 8.0
+        assert 1.03 < p.height_m / paper < 1.12
+
+
+def test_the_physics_does_not_change_with_the_time_step():
+    # The constraints' softness is a time constant in seconds (sim.softness_timeconst_s),
+    # not a number of steps: measured periods 0.4357 and 0.4357 s at 3 V, 0.5644 and
+    # 0.5647 s at 5 V with 0.5 and 0.25 ms steps.
+    fine = dataclasses.replace(CONFIG, sim=dataclasses.replace(CONFIG.sim,
+                                                               physics_dt_s=0.00025))
+    for v_c in (3.0, 5.0):
+        a, b = fidelity.hop_at(CONFIG, v_c), fidelity.hop_at(fine, v_c)
+        assert b.period_s == pytest.approx(a.period_s, abs=0.0015)
+        assert b.height_m == pytest.approx(a.height_m, rel=0.02)
 
 
 def test_soft_ground_absorbs_energy(steady_hard, steady_soft_4v):

@@ -130,6 +130,9 @@ class FixedCommandHopper:
         Touchdown when the accelerometer reads above this.
     stance_timeout_s : float
         Stance ends this long after touchdown (the paper: about 0.14 s).
+    hip_feedforward : float, optional
+        Stance hip volts per knee volt, added to the hip's P term that keeps the foot
+        under the hip (default ``controller.stance.hip_feedforward``, the product's).
     """
 
     cfg: Config
@@ -142,9 +145,11 @@ class FixedCommandHopper:
     _stance_since: float | None = None
     _flight_since: float = -1.0
 
-    hip_feedforward: float = -0.6
+    hip_feedforward: float | None = None
 
     def __post_init__(self) -> None:
+        if self.hip_feedforward is None:
+            self.hip_feedforward = self.cfg.controller.stance.hip_feedforward
         self.scaling = Scaling(self.cfg.rig.scaling)
         self.home = (self.cfg.rig.home.hip_rad, self.cfg.rig.home.knee_rad)
         g = self.cfg.rig.geometry
@@ -188,8 +193,12 @@ class SteadyPoint:
         Touchdown-to-touchdown period (from the accelerometer) and its spread.
     height_m : float
         Hop height: the hip's apex above its height at touchdown.
-    contact_s : float
-        Time the foot is on the ground (contact force, chatter merged).
+    contact_s, contact_std_s : float
+        Time the foot is on the ground (contact force, chatter merged), whole stances
+        only, and its spread.
+    liftoff_rise_m : float
+        The hip's height at lift-off above its height at the touchdown that follows: the
+        leg is still extending as the foot leaves, so a hop is not symmetric.
     hops : int
         Touchdowns seen.
     """
@@ -200,14 +209,29 @@ class SteadyPoint:
     height_m: float
     contact_s: float
     hops: int
+    contact_std_s: float = math.nan
+    liftoff_rise_m: float = math.nan
+
+    def ballistic_height_m(self, g_m_s2: float = 9.81) -> float:
+        """The apex a body in free flight reaches for this hop's flight time
+        ``t_f = T - t_contact``, leaving ``liftoff_rise_m`` above where it lands:
+        ``t_f = √(2 (h - Δ) / g) + √(2 h / g)``, solved for ``h`` (m). With ``Δ = 0`` it
+        is the paper's ``g t_f² / 8``."""
+        t_f, rise = self.period_s - self.contact_s, self.liftoff_rise_m
+        # √h + √(h - Δ) = t_f √(g / 2) = k  =>  √h = (k² + Δ) / (2 k)
+        k = t_f * math.sqrt(g_m_s2 / 2.0)
+        return ((k * k + rise) / (2.0 * k)) ** 2
 
 
 def hop_at(cfg: Config, v_c: float, ground: str = "hard", hops: int = 30,
-           settle_hops: int = 15, seed: int | None = None) -> SteadyPoint:
+           settle_hops: int = 15, seed: int | None = None,
+           hip_feedforward: float | None = None) -> SteadyPoint:
     """Hop at a fixed stance command for ``hops`` touchdowns; average the hops after
-    ``settle_hops``. A command too weak to keep hopping gives NaN figures."""
+    ``settle_hops``. A command too weak to keep hopping gives NaN figures.
+    ``hip_feedforward`` is the stance hip command per volt of ``v_c`` (default: the
+    product's, ``controller.stance.hip_feedforward``)."""
     sim = SimBackend(cfg, ground=ground, seed=seed, drop_height_m=0.05)
-    ctrl = FixedCommandHopper(cfg, v_c)
+    ctrl = FixedCommandHopper(cfg, v_c, hip_feedforward=hip_feedforward)
     t, hip, force = [], [], []
     with sim:
         for _ in range(round((hops + 2) * cfg.loop.rate_hz)):  # at most 1 s a hop
@@ -222,11 +246,19 @@ def hop_at(cfg: Config, v_c: float, ground: str = "hard", hops: int = 30,
     if periods.size < 3:
         return SteadyPoint(v_c, math.nan, math.nan, math.nan, math.nan, int(td.size))
     t, hip, force = np.array(t), np.array(hip), np.array(force)
+    tick = 1.0 / cfg.loop.rate_hz
     eps = [e for e in _contact_episodes(t, force) if t[e[0]] > td[settle_hops] - 0.01]
-    contact = [t[e] - t[s] for s, e in eps]
+    # The run stops a tick after its last touchdown: that contact is cut off, not a stance.
+    eps = [e for e in eps if t[e[1]] < t[-1] - CONTACT_MERGE_S]
+    contact = [t[e] - t[s] + tick for s, e in eps]
     heights = [hip[a[1]:b[0]].max() - hip[b[0]] for a, b in itertools.pairwise(eps)]
+    rises = [hip[a[1]] - hip[b[0]] for a, b in itertools.pairwise(eps)]
     return SteadyPoint(v_c, float(periods.mean()), float(periods.std()),
-                       float(np.mean(heights)), float(np.mean(contact)), int(td.size))
+                       float(np.mean(heights)), float(np.mean(contact)), int(td.size),
+                       contact_std_s=float(np.std(contact)),
+                       liftoff_rise_m=float(np.mean(rises)))
+
+
 def steady_map(cfg: Config, commands: list[float], ground: str = "hard",
                hops: int = 30) -> list[SteadyPoint]:
     """:func:`hop_at` for each stance command."""
