@@ -160,6 +160,11 @@ class FixedCommandHopper:
         l1, l2 = self._l1, self._l2
         return math.atan2(-l2 * math.sin(theta2), l1 + l2 * math.cos(theta2))
 
+    @property
+    def in_stance(self) -> bool:
+        """Whether the harness is in its stance state."""
+        return self._stance_since is not None
+
     def command(self, raw) -> ValveCommand:
         s = self.scaling.scale(raw)
         kp, (hip_home, knee_home) = self.kp_v_per_rad, self.home
@@ -199,6 +204,9 @@ class SteadyPoint:
     liftoff_rise_m : float
         The hip's height at lift-off above its height at the touchdown that follows: the
         leg is still extending as the foot leaves, so a hop is not symmetric.
+    pinned_fraction : float
+        Share of the stance ticks (after settling) in which a chamber of either cylinder
+        sits at the pressure floor or the relief: the cylinders fight the closed chain.
     hops : int
         Touchdowns seen.
     """
@@ -211,6 +219,7 @@ class SteadyPoint:
     hops: int
     contact_std_s: float = math.nan
     liftoff_rise_m: float = math.nan
+    pinned_fraction: float = math.nan
 
     def ballistic_height_m(self, g_m_s2: float = 9.81) -> float:
         """The apex a body in free flight reaches for this hop's flight time
@@ -232,13 +241,15 @@ def hop_at(cfg: Config, v_c: float, ground: str = "hard", hops: int = 30,
     product's, ``controller.stance.hip_feedforward``)."""
     sim = SimBackend(cfg, ground=ground, seed=seed, drop_height_m=0.05)
     ctrl = FixedCommandHopper(cfg, v_c, hip_feedforward=hip_feedforward)
-    t, hip, force = [], [], []
+    t, hip, force, pinned = [], [], [], []
     with sim:
         for _ in range(round((hops + 2) * cfg.loop.rate_hz)):  # at most 1 s a hop
             sim.write(ctrl.command(sim.read()))
             t.append(sim.data.time)
             hip.append(sim.hip_height())
             force.append(sim.foot_force())
+            if ctrl.in_stance and len(ctrl.touchdowns) > settle_hops:
+                pinned.append(_chamber_pinned(sim, cfg))
             if len(ctrl.touchdowns) > hops:
                 break
     td = np.array(ctrl.touchdowns)
@@ -256,7 +267,20 @@ def hop_at(cfg: Config, v_c: float, ground: str = "hard", hops: int = 30,
     return SteadyPoint(v_c, float(periods.mean()), float(periods.std()),
                        float(np.mean(heights)), float(np.mean(contact)), int(td.size),
                        contact_std_s=float(np.std(contact)),
-                       liftoff_rise_m=float(np.mean(rises)))
+                       liftoff_rise_m=float(np.mean(rises)),
+                       pinned_fraction=float(np.mean(pinned)))
+
+
+#: A chamber this close to the floor (0 gauge) or the relief is pinned there, Pa.
+PINNED_MARGIN_PA = 1.0e4
+
+
+def _chamber_pinned(sim: SimBackend, cfg: Config) -> bool:
+    """Whether a chamber of either cylinder sits at the pressure floor or the relief:
+    the cylinders are fighting the leg's closed chain (or a stop), not moving it."""
+    tr, relief = sim.truth(), cfg.sim.hydraulics.relief_pa
+    chambers = (tr.hip_a_pa, tr.hip_b_pa, tr.knee_a_pa, tr.knee_b_pa)
+    return any(p < PINNED_MARGIN_PA or p > relief - PINNED_MARGIN_PA for p in chambers)
 
 
 def steady_map(cfg: Config, commands: list[float], ground: str = "hard",

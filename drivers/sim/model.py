@@ -6,8 +6,9 @@ swing forward or up):
 - ``beam``: a 2 m aluminium box beam on a hinge at the pivot; its far end carries the
   hip, which therefore rides on an arc;
 - ``hip``: the hip body (valves, manifold, housings) on the beam end, kept level by a
-  parallelogram (an equality constraint holds its pitch at minus the beam angle), with
-  the accelerometer site above the hip joint. Were it rigid on the beam, it would tilt
+  parallelogram (an equality constraint holds the fixed tendon ``hip_pitch``, the sum
+  of the beam's and the hip's joint angles, at zero), with the accelerometer site above
+  the hip joint. Were it rigid on the beam, it would tilt
   with the beam and swing the stiff leg's foot sideways by leg length times the beam's
   swing (about 2 cm a stance), scuffing away half of every hop in friction;
 - ``thigh`` (link 1) on the ``hip`` hinge (θ1), ``shank`` (link 2) on the ``knee`` hinge
@@ -24,6 +25,9 @@ swing forward or up):
   contact softness (solref/solimp) would scale with the effective mass. The sphere-pad
   contact itself is made stiff. The pad's top geom moves its surface at the belt speed
   (``geom_surfacevel``): the treadmill, with no extra bodies.
+- Options (``[sim.beam]``, ``[sim.foot]``): the beam in 2-3 segments joined by bending
+  springs; the hip rigid on the beam (no parallelogram); the foot's spring along the
+  shank instead of under the contact; sideways give of the pad (a horizontal spring).
 - Each hydraulic cylinder is a spatial tendon between its base site and its rod-eye site:
   the tendon length is the cylinder length, its rate the rod speed, and a motor on the
   tendon applies the cylinder force, which MuJoCo maps to joint torques through the leg's
@@ -164,6 +168,7 @@ def build_xml(cfg: Config, tendon_ranges: dict[str, tuple[float, float]] | None 
     {_hip_level_xml(cfg)}
   </equality>
   <tendon>
+    {_hip_pitch_tendon_xml(cfg)}
     {tendon("hip_cyl")}
     {tendon("knee_cyl")}
   </tendon>
@@ -226,14 +231,24 @@ def _foot_spring_in_shank_xml(cfg: Config) -> str:
 
 
 def _hip_level_xml(cfg: Config) -> str:
-    """The parallelogram holds the hip at minus the beam's pivot angle (level); without
-    it, the hip is locked to the beam's end and tilts with it."""
+    """The parallelogram holds the hip level (its links bend with the beam, so the hip's
+    pitch stays zero); without it, the hip is locked to the beam's end and tilts with it."""
     tc = cfg.sim.softness_timeconst_s
     if cfg.sim.beam.parallelogram:
-        return (f'<joint name="parallelogram" joint1="hip_level" joint2="beam" '
-                f'polycoef="0 -1 0 0 0" solref="{tc:.9g} 1"/>')
+        # The hip's pitch in the world, the sum of the beam's joints and hip_level
+        # (the fixed tendon "hip_pitch"), held at zero: level however the beam bends.
+        return (f'<tendon name="parallelogram" tendon1="hip_pitch" polycoef="0 0 0 0 0" '
+                f'solref="{tc:.9g} 1"/>')
     return (f'<joint name="hip_on_beam" joint1="hip_level" polycoef="0 0 0 0 0" '
             f'solref="{tc:.9g} 1"/>')
+
+
+def _hip_pitch_tendon_xml(cfg: Config) -> str:
+    """A fixed tendon whose length is the hip body's pitch in the world (rad)."""
+    flex = "".join(f'<joint joint="beam_flex{i}" coef="1"/>'
+                   for i in range(1, cfg.sim.beam.segments))
+    return (f'<fixed name="hip_pitch"><joint joint="beam" coef="1"/>{flex}'
+            '<joint joint="hip_level" coef="1"/></fixed>')
 
 
 def beam_bending(cfg: Config) -> tuple[float, float, float]:
