@@ -595,3 +595,38 @@ def test_soft_ground_absorbs_energy(steady_hard, steady_soft_4v):
     assert soft.contact_s > hard.contact_s
     assert soft.period_s < hard.period_s
     assert soft.height_m < hard.height_m
+
+
+# --- 9. The fidelity table (hopper-rt bench sim-fidelity) --------------------------------
+
+
+@pytest.fixture(scope="module")
+def fidelity_rows():
+    from hopper_rt.bench.sim_fidelity import fidelity_table
+
+    return fidelity_table(CONFIG)[0]
+
+
+def test_the_fidelity_table_marks_each_fitted_quantity(fidelity_rows):
+    status = [r["status"] for r in fidelity_rows]
+    fitted = [s for s in status if s.startswith("fitted")]
+    # Two quantities are fitted, each to one target, and each row names its config key.
+    assert fitted == ["fitted: rig.foot.stiffness_n_m = 13000",
+                      "fitted: rig.foot.damping_n_s_m = 77"]
+    assert status.count("derived") == 1
+    rest = [s for s in status if not s.startswith(("fitted", "derived"))]
+    assert len(rest) >= 9 and all(s.startswith("validated: ") for s in rest)
+
+
+def test_the_stance_feedforward_sits_on_the_kinematics(fidelity_rows):
+    ratio = fidelity.stance_rod_ratio(CONFIG, 3.5)
+    # Measured -0.49 at touchdown, -0.61 at lift-off, -0.54 over the stance.
+    assert ratio.touchdown > ratio.mean > ratio.liftoff
+    assert CONFIG.controller.stance.hip_feedforward == pytest.approx(
+        ratio.mean, abs=fidelity.STANCE_RATIO_SPREAD)
+
+
+def test_the_treadmill_offset_has_fig_16s_sign(fidelity_rows):
+    belt = next(r for r in fidelity_rows if r["quantity"].startswith("treadmill"))
+    # Measured +0.94 V at 0.37 m/s and +1.80 V at 0.71 m/s.
+    assert belt["status"] == "validated: holds"

@@ -20,6 +20,7 @@ import itertools
 import math
 from dataclasses import dataclass, field
 
+import mujoco
 import numpy as np
 
 from drivers.base import ValveCommand
@@ -281,6 +282,61 @@ def _chamber_pinned(sim: SimBackend, cfg: Config) -> bool:
     tr, relief = sim.truth(), cfg.sim.hydraulics.relief_pa
     chambers = (tr.hip_a_pa, tr.hip_b_pa, tr.knee_a_pa, tr.knee_b_pa)
     return any(p < PINNED_MARGIN_PA or p > relief - PINNED_MARGIN_PA for p in chambers)
+
+
+#: How far (V/V) the configured stance feed-forward may sit from the kinematic mean.
+STANCE_RATIO_SPREAD = 0.05
+
+
+@dataclass(frozen=True)
+class RodRatio:
+    """The hip-to-knee ratio of rod speeds that keeps the foot under the hip (the
+    kinematics only: ``(dL_hip/dθ1)(dθ1/dθ2) / (dL_knee/dθ2)`` along the knee angles of
+    a stance), at touchdown, at lift-off, and averaged over the stance's ticks."""
+
+    touchdown: float
+    liftoff: float
+    mean: float
+
+
+def stance_rod_ratio(cfg: Config, v_c: float, hops: int = 20) -> RodRatio:
+    """:class:`RodRatio` over the steady stances (after 15 hops) at stance command ``v_c``.
+
+    The feed-forward in stance moves the hip valve by this ratio of the knee's command, so
+    that both cylinders move as the closed chain (foot held by friction, hip on the beam)
+    allows; a valve's rod speed is roughly proportional to its command.
+    """
+    from drivers.sim.model import moment_arm
+    from hopper_rt.control.leg import foot_under_hip
+
+    sim = SimBackend(cfg, drop_height_m=0.05)
+    ctrl = FixedCommandHopper(cfg, v_c)
+    stances: list[list[float]] = []
+    with sim:
+        for _ in range(round((hops + 2) * cfg.loop.rate_hz)):
+            sim.write(ctrl.command(sim.read()))
+            if len(ctrl.touchdowns) > hops:
+                break
+            if ctrl.in_stance and len(ctrl.touchdowns) > 15:
+                if not stances or stances[-1][0] != ctrl.touchdowns[-1]:
+                    stances.append([ctrl.touchdowns[-1]])
+                stances[-1].append(sim.truth().knee_rad)
+        m = sim.model
+    d = mujoco.MjData(m)
+    g = cfg.rig.geometry
+    l1, l2 = g.thigh_length_m, g.shank_length_m
+
+    def ratio(theta2: float) -> float:
+        d.qpos[m.joint("hip").qposadr[0]] = foot_under_hip(theta2, l1, l2)
+        d.qpos[m.joint("knee").qposadr[0]] = theta2
+        e = 1e-6
+        turn = (foot_under_hip(theta2 + e, l1, l2) - foot_under_hip(theta2 - e, l1, l2)) / (2 * e)
+        return moment_arm(m, d, "hip_cyl", "hip") * turn / moment_arm(m, d, "knee_cyl", "knee")
+
+    knees = [k for st in stances for k in st[1:]]
+    return RodRatio(touchdown=float(np.mean([ratio(st[1]) for st in stances])),
+                    liftoff=float(np.mean([ratio(st[-1]) for st in stances])),
+                    mean=float(np.mean([ratio(k) for k in knees[::3]])))
 
 
 def steady_map(cfg: Config, commands: list[float], ground: str = "hard",

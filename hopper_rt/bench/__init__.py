@@ -25,7 +25,7 @@ REGISTRY: dict[str, str] = {
     "replay": "hopper_rt.bench.replay:bench_replay",
     "serial": "hopper_rt.bench.serial:bench_serial",
     "sim": "hopper_rt.bench.sim:bench_sim",
-    "sim-fidelity": "hopper_rt.bench.sim:bench_sim_fidelity",
+    "sim-fidelity": "hopper_rt.bench.sim_fidelity:bench_sim_fidelity",
     "tracking": "hopper_rt.bench.tracking:bench_tracking",
 }
 
@@ -42,11 +42,14 @@ class BenchResult:
         Named measurements, each a number with its unit in the key (``*_s``, ``ratio``).
     notes : list of str
         What was measured, in words, for the report.
+    table : list of dict, optional
+        Rows of a report table (column name -> text), printed before the figures.
     """
 
     name: str
     figures: dict[str, float]
     notes: list[str] = field(default_factory=list)
+    table: list[dict[str, str]] = field(default_factory=list)
     machine: dict[str, str] = field(default_factory=lambda: machine_info())
 
 

@@ -1,11 +1,11 @@
-"""``hopper-rt bench sim`` and ``hopper-rt bench sim-fidelity``.
+"""``hopper-rt bench sim``.
 
 ``sim``: how much faster than real time the ``sim`` backend runs in lockstep (a hopping
 leg under the fidelity harness's controller: read, control, write every tick), against a
 baseline measured in the same run: bare ``mj_step`` of the same compiled model, as many
 steps per tick, no hydraulics, sensors or Python of ours. The ratio is our overhead.
 
-``sim-fidelity``: the figures by which the sim is judged against the paper's rig.
+``sim-fidelity`` is :mod:`hopper_rt.bench.sim_fidelity`.
 """
 
 from __future__ import annotations
@@ -71,46 +71,5 @@ def bench_sim(repeat: int) -> BenchResult:
             "with_truth: also reading the full ground truth every tick, as logging does",
             "bare: mj_step of the same model, same steps per tick, nothing else",
             f"best of {repeat} runs each",
-        ],
-    )
-
-
-def _eq20(period_s: float) -> float:
-    t = period_s
-    return 437.12 * t**3 - 517.4 * t**2 + 210.08 * t - 26.36
-
-
-def bench_sim_fidelity(repeat: int) -> BenchResult:
-    """The fidelity figures (deterministic, so ``repeat`` is not used)."""
-    from drivers.sim import fidelity
-    from hopper_rt.config import load_config
-
-    cfg = load_config()
-    figures: dict[str, float] = {}
-    for ground in ("hard", "soft"):
-        drop = fidelity.passive_drop(cfg, ground)
-        for i, s in enumerate(drop.stance_s[:3]):
-            figures[f"drop_{ground}_stance{i + 1}_s"] = s
-    for supply in (7e6, None):
-        run = fidelity.cylinder_speed(cfg, "knee", 10.0, supply_pa=supply)
-        tag = "70bar" if supply else "160bar"
-        figures[f"knee_no_load_speed_{tag}_m_s"] = run.speed_m_s
-        figures[f"knee_overtravel_{tag}_mm"] = 1e3 * (run.max_extension_m - run.stroke_m)
-    for ground in ("hard", "soft"):
-        for v_c in (3.0, 4.0, 5.0, 6.0, 7.0):
-            p = fidelity.hop_at(cfg, v_c, ground)
-            key = f"map_{ground}_{v_c:g}V"
-            figures[f"{key}_period_s"] = p.period_s
-            figures[f"{key}_height_m"] = p.height_m
-            figures[f"{key}_contact_s"] = p.contact_s
-            figures[f"{key}_minus_eq20_V"] = v_c - _eq20(p.period_s)
-    return BenchResult(
-        name="sim-fidelity",
-        figures=figures,
-        notes=[
-            "drop: valves armed at null, dropped from 0.15 m; stance = foot contact time",
-            "knee no-load speed: full valve opening, gravity off, leg in the air",
-            "map: a constant stance command V_c held; steady period, hop height and contact "
-            "time after 15 hops; *_minus_eq20_V = V_c - f_ss(period) of Eq. 20",
         ],
     )

@@ -9,6 +9,16 @@ import click
 from hopper_rt.bench import REGISTRY, run_benchmark
 
 
+def format_table(rows: list[dict[str, str]]) -> list[str]:
+    """Rows of equal keys as a Markdown table (pasteable into BENCHMARKS.md)."""
+    if not rows:
+        return []
+    keys = list(rows[0])
+    lines = ["| " + " | ".join(keys) + " |", "|" + "---|" * len(keys)]
+    lines += ["| " + " | ".join(r[k] for k in keys) + " |" for r in rows]
+    return lines
+
+
 @click.command(short_help="Run a benchmark (ratios against a baseline of the same run).")
 @click.argument("name", metavar="NAME", type=click.Choice(sorted(REGISTRY)))
 @click.option("--repeat", type=click.IntRange(1, 100), default=3, show_default=True,
@@ -23,9 +33,12 @@ def bench(name: str, repeat: int, as_json: bool) -> None:
     result = run_benchmark(name, repeat)
     if as_json:
         click.echo(json.dumps({"name": result.name, "figures": result.figures,
-                               "notes": result.notes, "machine": result.machine}, indent=1))
+                               "notes": result.notes, "table": result.table,
+                               "machine": result.machine}, indent=1))
         return
     click.echo(f"benchmark {result.name}")
+    for line in format_table(result.table):
+        click.echo(f"  {line}")
     for key, value in result.figures.items():
         click.echo(f"  {key:<32} {value:.4g}")
     for note in result.notes:
