@@ -23,6 +23,7 @@ REGISTRY: dict[str, str] = {
     "loop": "hopper_rt.bench.loop:bench_loop",
     "paper": "hopper_rt.bench.paper:bench_paper",
     "replay": "hopper_rt.bench.replay:bench_replay",
+    "robustness": "hopper_rt.bench.robustness:bench_robustness",
     "serial": "hopper_rt.bench.serial:bench_serial",
     "sim": "hopper_rt.bench.sim:bench_sim",
     "sim-fidelity": "hopper_rt.bench.sim_fidelity:bench_sim_fidelity",
