@@ -20,7 +20,7 @@ from drivers.base import State
 from drivers.scaling import Scaling
 from drivers.sim import fidelity
 from drivers.sim.backend import STATUS_DISARMED, SimBackend, SimTruth
-from hopper_rt.config import load_config
+from hopper_rt.config import load_config, with_overrides
 
 CONFIG = load_config()
 SCALING = Scaling(CONFIG.rig.scaling)
@@ -575,14 +575,18 @@ def test_hop_heights_are_ballistic(steady_hard):
         assert 1.03 < p.height_m / paper < 1.12
 
 
-def test_the_physics_does_not_change_with_the_time_step():
+@pytest.mark.parametrize(("softness_s", "steps_s"), [(0.001, (0.0005, 0.00025)),
+                                                     (0.002, (0.001, 0.0005))])
+def test_the_physics_does_not_change_with_the_time_step(softness_s, steps_s):
     # The constraints' softness is a time constant in seconds (sim.softness_timeconst_s),
-    # not a number of steps: measured periods 0.4357 and 0.4357 s at 3 V, 0.5644 and
-    # 0.5647 s at 5 V with 0.5 and 0.25 ms steps.
-    fine = dataclasses.replace(CONFIG, sim=dataclasses.replace(CONFIG.sim,
-                                                               physics_dt_s=0.00025))
+    # not a number of steps. Measured at 1 ms: 0.4357 / 0.4357 s at 3 V and 0.5644 /
+    # 0.5647 s at 5 V (0.5 / 0.25 ms steps); at 2 ms: 0.4395 / 0.4401 s and 0.5714 /
+    # 0.5709 s (0.5 / 1 ms steps). Before, the softness was two steps, and a 1 ms step
+    # lengthened the hops by 4.4 and 6.5 ms.
+    a_cfg, b_cfg = (with_overrides(CONFIG, {"sim.softness_timeconst_s": softness_s,
+                                            "sim.physics_dt_s": dt}) for dt in steps_s)
     for v_c in (3.0, 5.0):
-        a, b = fidelity.hop_at(CONFIG, v_c), fidelity.hop_at(fine, v_c)
+        a, b = fidelity.hop_at(a_cfg, v_c), fidelity.hop_at(b_cfg, v_c)
         assert b.period_s == pytest.approx(a.period_s, abs=0.0015)
         assert b.height_m == pytest.approx(a.height_m, rel=0.02)
 
