@@ -29,7 +29,9 @@ from typing import Self
 from drivers.errors import DriverError, LifecycleError
 
 
-@dataclass(frozen=True, slots=True)
+# Slotted, not frozen: built every tick, and a frozen dataclass sets each field through
+# object.__setattr__ (1.2 us against 0.26 us for seven fields). Treat as immutable.
+@dataclass(slots=True)
 class RawSample:
     """One tick of raw readings, exactly as the devices give them.
 
@@ -62,7 +64,9 @@ class RawSample:
     status: int = 0
 
 
-@dataclass(frozen=True, slots=True)
+# Slotted, not frozen: built every tick, and a frozen dataclass sets each field through
+# object.__setattr__ (1.2 us against 0.26 us for seven fields). Treat as immutable.
+@dataclass(slots=True)
 class ValveCommand:
     """What the servo-valve DAC is told for one tick.
 

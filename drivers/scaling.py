@@ -23,7 +23,9 @@ from drivers.base import RawSample
 from hopper_rt.config.schema import ScalingConfig
 
 
-@dataclass(frozen=True, slots=True)
+# Slotted, not frozen: built every tick, and a frozen dataclass sets each field through
+# object.__setattr__ (1.2 us against 0.26 us for seven fields). Treat as immutable.
+@dataclass(slots=True)
 class ScaledSample:
     """One tick of readings in SI units.
 

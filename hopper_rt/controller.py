@@ -44,7 +44,9 @@ from hopper_rt.safety import FreezeWatch, Safety
 _NO_EVENTS: tuple[EventRecord, ...] = ()
 
 
-@dataclass(frozen=True, slots=True)
+# Slotted, not frozen: built every tick, and a frozen dataclass sets each field through
+# object.__setattr__ (1.2 us against 0.26 us for seven fields). Treat as immutable.
+@dataclass(slots=True)
 class TickOutput:
     """What one tick produced.
 

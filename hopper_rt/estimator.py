@@ -75,8 +75,8 @@ class StateEstimator:
         self._alpha = dt_s / (tau + dt_s)
         self._z = math.nan
         self._v = 0.0
-        self._theta = (math.nan, math.nan)
-        self._rates = (0.0, 0.0)
+        self._theta1 = self._theta2 = math.nan  # last joint angles, rad
+        self._rate1 = self._rate2 = 0.0  # filtered joint rates, rad/s
 
     def hip_height(self, beam_rad: float) -> float:
         """Hip joint height above the ground surface for a beam angle, m."""
@@ -102,21 +102,18 @@ class StateEstimator:
         self._v = v + self._kv * innovation
         self._update_rates(s.theta1_rad, s.theta2_rad)
         fx, fz = self.foot_relative(s.theta1_rad, s.theta2_rad)
-        return StateRecord(
-            t_s=s.t_s, phase=phase, beam_rad=s.beam_rad,
-            theta1_rad=s.theta1_rad, theta2_rad=s.theta2_rad,
-            hip_height_m=self._z, hip_speed_m_s=self._v,
-            foot_x_m=fx, foot_z_m=fz, foot_height_m=self._z + fz,
-            leg_length_m=math.hypot(fx, fz),
-            theta1_rate_rad_s=self._rates[0], theta2_rate_rad_s=self._rates[1],
-            accel_m_s2=s.accel_m_s2,
-        )
+        z = self._z
+        # Positional (field order: t_s, phase, beam, θ1, θ2, hip z, hip ż, foot x, z, height,
+        # leg length, θ1 and θ2 rates, accel): keywords cost a tenth of the tick here.
+        return StateRecord(s.t_s, phase, s.beam_rad, s.theta1_rad, s.theta2_rad, z, self._v,
+                           fx, fz, z + fz, math.hypot(fx, fz), self._rate1, self._rate2,
+                           s.accel_m_s2)
 
     def _update_rates(self, theta1: float, theta2: float) -> None:
-        last1, last2 = self._theta
+        last1 = self._theta1
         if last1 == last1:
             a, inv = self._alpha, 1.0 / self._dt
-            r1, r2 = self._rates
-            self._rates = (r1 + a * ((theta1 - last1) * inv - r1),
-                           r2 + a * ((theta2 - last2) * inv - r2))
-        self._theta = (theta1, theta2)
+            r1, r2 = self._rate1, self._rate2
+            self._rate1 = r1 + a * ((theta1 - last1) * inv - r1)
+            self._rate2 = r2 + a * ((theta2 - self._theta2) * inv - r2)
+        self._theta1, self._theta2 = theta1, theta2

@@ -14,7 +14,9 @@ FLIGHT = 0  #: StateRecord.phase: foot in the air
 STANCE = 1  #: StateRecord.phase: foot on the ground
 
 
-@dataclass(frozen=True, slots=True)
+# Slotted, not frozen: built every tick, and a frozen dataclass sets each field through
+# object.__setattr__ (1.2 us against 0.26 us for seven fields). Treat as immutable.
+@dataclass(slots=True)
 class StateRecord:
     """The estimated state of one tick (``/state``).
 
@@ -69,7 +71,9 @@ class StateRecord:
     accel_m_s2: float
 
 
-@dataclass(frozen=True, slots=True)
+# Slotted, not frozen: built every tick, and a frozen dataclass sets each field through
+# object.__setattr__ (1.2 us against 0.26 us for seven fields). Treat as immutable.
+@dataclass(slots=True)
 class CommandRecord:
     """What was written to the valves this tick (``/command``).
 
@@ -106,7 +110,9 @@ class CommandRecord:
     clamped: bool
 
 
-@dataclass(frozen=True, slots=True)
+# Slotted, not frozen: built every tick, and a frozen dataclass sets each field through
+# object.__setattr__ (1.2 us against 0.26 us for seven fields). Treat as immutable.
+@dataclass(slots=True)
 class TimingRecord:
     """How one tick went, for the ``/loop`` statistics.
 

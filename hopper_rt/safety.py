@@ -32,9 +32,22 @@ class Safety:
         self._knee = (cfg.knee_soft_min_rad, cfg.knee_soft_max_rad)
         self._hip_sensor = (cfg.hip_soft_min_rad - m, cfg.hip_soft_max_rad + m)
         self._knee_sensor = (cfg.knee_soft_min_rad - m, cfg.knee_soft_max_rad + m)
+        # The no-fault path's bounds as plain floats: no tuples built per tick.
+        self._h0, self._h1 = self._hip_sensor
+        self._k0, self._k1 = self._knee_sensor
+        self._b0, self._b1 = cfg.beam_min_rad, cfg.beam_max_rad
+        self._accel_limit = cfg.accel_limit_m_s2
 
     def check_sample(self, s: ScaledSample) -> str | None:
         """A fault description if the sample cannot be right, else None."""
+        if (self._h0 <= s.theta1_rad <= self._h1 and self._k0 <= s.theta2_rad <= self._k1
+                and self._b0 <= s.beam_rad <= self._b1
+                and abs(s.accel_m_s2) <= self._accel_limit):  # (NaN fails each test)
+            return None
+        return self._sample_fault(s)
+
+    def _sample_fault(self, s: ScaledSample) -> str | None:
+        """The first failing check of :meth:`check_sample`, named."""
         for name, value, (low, high) in (
             ("theta1 (hip encoder)", s.theta1_rad, self._hip_sensor),
             ("theta2 (knee encoder)", s.theta2_rad, self._knee_sensor),
@@ -99,34 +112,50 @@ class FreezeWatch:
         self.analog_s = cfg.analog_freeze_s
         self.encoder_s = cfg.encoder_freeze_s
         self.min_v = cfg.encoder_freeze_min_v
-        self._last: list[int] | None = None
-        self._since = [0.0, 0.0, 0.0, 0.0]  # hip, knee, string pot, accel: last change, s
+        # Per channel (hip, knee, string pot, accel): the last reading and when it last
+        # changed, s. Plain attributes: the check runs every tick and allocates nothing
+        # unless it finds a fault.
+        self._started = False
+        self._hip = self._knee = self._pot = self._acc = 0
+        self._hip_t = self._knee_t = self._pot_t = self._acc_t = 0.0
 
     def check(self, raw: RawSample, hip_v: float, knee_v: float) -> str | None:
         """A fault description when a channel is frozen, else None. ``hip_v`` and
         ``knee_v`` are the valve commands in effect since the previous sample."""
         t = raw.board_time_us * 1e-6
-        values = [raw.hip_counts, raw.knee_counts, raw.stringpot_counts, raw.accel_counts]
-        last, since = self._last, self._since
-        self._last = values
-        if last is None:
-            self._since = [t, t, t, t]
+        hip, knee, pot, acc = (raw.hip_counts, raw.knee_counts, raw.stringpot_counts,
+                               raw.accel_counts)
+        if not self._started:
+            self._started = True
+            self._hip, self._knee, self._pot, self._acc = hip, knee, pot, acc
+            self._hip_t = self._knee_t = self._pot_t = self._acc_t = t
             return None
-        for i in range(4):
-            if values[i] != last[i]:
-                since[i] = t
-        for i, volts in ((0, hip_v), (1, knee_v)):
-            if abs(volts) < self.min_v:
-                since[i] = t
+        if hip != self._hip or abs(hip_v) < self.min_v:
+            self._hip_t = t
+        if knee != self._knee or abs(knee_v) < self.min_v:
+            self._knee_t = t
+        if pot != self._pot:
+            self._pot_t = t
+        if acc != self._acc:
+            self._acc_t = t
+        self._hip, self._knee, self._pot, self._acc = hip, knee, pot, acc
         if self.analog_s > 0.0:
-            for i, name in ((2, "string pot ADC"), (3, "accelerometer")):
-                if t - since[i] >= self.analog_s:
-                    return (f"sensor frozen: {name} reads {values[i]} counts, unchanged for "
-                            f"{(t - since[i]) * 1e3:.0f} ms (limit {self.analog_s * 1e3:g} ms)")
+            if t - self._pot_t >= self.analog_s:
+                return self._analog("string pot ADC", pot, t - self._pot_t)
+            if t - self._acc_t >= self.analog_s:
+                return self._analog("accelerometer", acc, t - self._acc_t)
         if self.encoder_s > 0.0:
-            for i, name in ((0, "hip"), (1, "knee")):
-                if t - since[i] >= self.encoder_s:
-                    return (f"sensor frozen: {name} encoder reads {values[i]} counts, "
-                            f"unchanged for {(t - since[i]) * 1e3:.0f} ms while its valve "
-                            f"was driven at {self.min_v:g} V or more")
+            if t - self._hip_t >= self.encoder_s:
+                return self._encoder("hip", hip, t - self._hip_t)
+            if t - self._knee_t >= self.encoder_s:
+                return self._encoder("knee", knee, t - self._knee_t)
         return None
+
+    def _analog(self, name: str, counts: int, for_s: float) -> str:
+        return (f"sensor frozen: {name} reads {counts} counts, unchanged for "
+                f"{for_s * 1e3:.0f} ms (limit {self.analog_s * 1e3:g} ms)")
+
+    def _encoder(self, name: str, counts: int, for_s: float) -> str:
+        return (f"sensor frozen: {name} encoder reads {counts} counts, "
+                f"unchanged for {for_s * 1e3:.0f} ms while its valve "
+                f"was driven at {self.min_v:g} V or more")

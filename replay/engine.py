@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import os
+import struct
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -32,6 +33,7 @@ from replay.log import RunLog, open_run_log
 
 CAVEAT = ("replay shows what the controller would have commanded on the recorded sensor "
           "data, not how the leg would have moved")
+_FLOATS = struct.Struct("<5d")  # a command's float fields, for the bitwise compare
 COMMAND_FIELDS = ("hip_v", "knee_v", "armed", "v_c", "hip_ref_rad", "knee_ref_rad", "clamped")
 HOP_TERMS = ("touchdown_s", "period_s", "demand_s", "error_s", "next_demand_s", "v_c", "ff_v",
              "p_v", "i_v", "offset_v", "kp_v_per_s", "saturated")
@@ -290,6 +292,7 @@ def _run(log: RunLog, report: ReplayReport, keep: bool) -> list[tuple[str, float
     commands = report.replayed_commands
     hip, knee = report.hip, report.knee
     step = controller.step
+    pack = _FLOATS.pack
     index = 0
     first = None
     differing = valve = 0
@@ -305,11 +308,14 @@ def _run(log: RunLog, report: ReplayReport, keep: bool) -> list[tuple[str, float
             _ended(report, log, index, tick, out.fault)
             break
         rec = out.command_record
-        mine = (rec.hip_v, rec.knee_v, rec.armed, rec.v_c, rec.hip_ref_rad, rec.knee_ref_rad,
-                rec.clamped)
-        theirs = (c["hip_v"], c["knee_v"], c["armed"], c["v_c"], c["hip_ref_rad"],
-                  c["knee_ref_rad"], c["clamped"])
-        if mine != theirs or 0.0 in mine:
+        # Bit for bit: the floats' bytes, then the flags; per field only on a difference.
+        if (pack(rec.hip_v, rec.knee_v, rec.v_c, rec.hip_ref_rad, rec.knee_ref_rad)
+                != pack(c["hip_v"], c["knee_v"], c["v_c"], c["hip_ref_rad"], c["knee_ref_rad"])
+                or rec.armed is not c["armed"] or rec.clamped is not c["clamped"]):
+            mine = (rec.hip_v, rec.knee_v, rec.armed, rec.v_c, rec.hip_ref_rad,
+                    rec.knee_ref_rad, rec.clamped)
+            theirs = (c["hip_v"], c["knee_v"], c["armed"], c["v_c"], c["hip_ref_rad"],
+                      c["knee_ref_rad"], c["clamped"])
             bad = [k for k, a, b in zip(COMMAND_FIELDS, theirs, mine, strict=True)
                    if not same(a, b)]
             if bad:

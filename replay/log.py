@@ -24,6 +24,7 @@ import tomllib
 from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from operator import itemgetter
 from pathlib import Path
 
 import tomli_w
@@ -150,7 +151,7 @@ def build_events(run: dict[str, str]) -> tuple[ScenarioEvent, ...]:
     return tuple(parse_event(item) for item in text.split(",") if item.strip())
 
 
-@dataclass(frozen=True, slots=True)
+@dataclass(slots=True)  # not frozen: one a tick (see hopper_rt.records)
 class Tick:
     """One recorded tick: its log time, the raw sample fed in and the command logged."""
 
@@ -212,6 +213,7 @@ class RunLog:
         self.phase_events.clear()
         self.end_events.clear()
         messages = read_messages(self.path, (RAW, COMMAND, HOP, EVENTS))
+        raw_fields = itemgetter(*_RAW_FIELDS)
         raws: deque[tuple[int, dict]] = deque()
         commands: deque[tuple[int, dict]] = deque()
         unpaired = 0
@@ -235,7 +237,7 @@ class RunLog:
                 if tr == tc:
                     raws.popleft()
                     commands.popleft()
-                    yield Tick(tr, RawSample(*(raw[k] for k in _RAW_FIELDS)), command)
+                    yield Tick(tr, RawSample(*raw_fields(raw)), command)
                 elif tr < tc:
                     raws.popleft()
                     unpaired += 1
@@ -265,9 +267,9 @@ def open_run_log(path: str | os.PathLike, config_override: Path | str | None = N
         The override or calibration file is unusable (one line).
     """
     name = os.fspath(path)
-    info = log_info(name)  # LogError: missing, not MCAP, ...
-    if info.damaged:  # a replay with a hole in it would not be the run
-        raise LogError(f"{info.problem}; replay the recovered file, knowing the hole")
+    # LogError: missing, not MCAP, ... The chunks are checked as the ticks read them (a
+    # damaged one is a LogError naming it then): a replay with a hole would not be the run.
+    info = log_info(name, verify=False, faults=False)
     run = info.metadata.get(RUN_METADATA)
     if run is None:
         raise LogError(f"{name}: not a hopper-rt log (no hopper-rt metadata)")

@@ -188,3 +188,27 @@ def test_the_run_summary_survives_a_dead_writer(tmp_path, monkeypatch):
                                       log_path=tmp_path / "s.mcap", print_hops=False))
     assert summary.exit_code == 1 and summary.fault.startswith("the log writer died")
     assert summary.ticks < 300 + 2 * HEALTH_TICKS
+
+
+def test_a_lockstep_run_with_every_core_busy_drops_nothing(tmp_path):
+    """Before (issue 16), a --fast run on a loaded machine dropped 17,862 records: the
+    lockstep loop outran the writer. A lockstep run has no deadline: it waits."""
+    import subprocess
+
+    from hopper_rt.mcaplog import log_info
+    from hopper_rt.run import RunOptions, execute
+
+    hogs = [subprocess.Popen(["sh", "-c", "while :; do :; done"])
+            for _ in range(os.cpu_count() or 1)]
+    try:
+        s = execute(CFG, RunOptions(driver="sim", fast=True, duration_s=8.0, seed=1,
+                                    log_path=tmp_path / "busy.mcap", print_hops=False))
+    finally:
+        for hog in hogs:
+            hog.kill()
+            hog.wait()
+    assert s.exit_code == 0 and s.dropped_records == 0
+    info = log_info(tmp_path / "busy.mcap")
+    assert info.complete
+    for topic in ("/sensors/raw", "/state", "/command", "/sim/truth"):
+        assert info.topics[topic] == s.ticks, topic

@@ -527,7 +527,10 @@ def test_truncated_log_info_read_and_recover(written, tmp_path):
     assert metadata["hopper-rt.recovered"]["input_complete"] == "false"
     original = _file_order(path)
     recovered = _file_order(out)
-    assert recovered == original[:len(recovered)]  # every complete chunk, nothing else
+    # Every complete chunk's messages up to the end all the chunk groups reached (the
+    # truth group may have a chunk more on disk), in file order, nothing else.
+    assert recovered == [m for m in original if m[1] <= report.end_ns]
+    assert len(recovered) < len(original)
     assert log_info(out).complete
 
 

@@ -1,12 +1,25 @@
-"""``hopper-rt bench replay``: how fast ``hopper-rt replay`` re-runs a 60 s 1 kHz log.
+"""``hopper-rt bench replay``: how fast ``hopper-rt replay`` re-runs a 60 s 1 kHz log, and
+how much memory replay, ``log info`` and ``plot`` take on a 1 and a 10 min log.
 
-Records ``hopper-rt run --driver sim --fast --duration 60`` once, then, in the same
-process: the replay (decode, controller, bit-for-bit comparison) and, as the baseline, a
-bare read of every message of the same file with the plain ``mcap`` reader (no decoding).
+Records ``hopper-rt run --driver sim --fast --duration 60`` once (the writer's layout: the
+control topics, ``/state`` and ``/sim/truth`` in chunks of their own), and a copy in the
+layout before the chunk groups (every topic in every chunk: rewritten by ``log recover``,
+which chunks in file order). Then, in the same process, best of ``repeat``:
+
+- the replay of each (decode, controller, bit-for-bit comparison), as x real time;
+- baseline 1: our own read of the topics replay needs (``read_messages`` of
+  ``/sensors/raw`` and ``/command``), no controller;
+- baseline 2: mcap-py's reader over the same topics, each message decoded with orjson.
+
+Memory: a 10 min log is recorded too, and replay, ``log info`` and ``plot`` (its default
+2 s window) each run in a fresh process on the 1 and the 10 min log; the figure is that
+process's peak resident set (``resource.getrusage``), and ``*_10min_over_1min`` the ratio.
 """
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -14,51 +27,108 @@ from pathlib import Path
 from hopper_rt.bench import BenchResult
 
 DURATION_S = 60.0
+LONG_S = 600.0
+TOPICS = ("/sensors/raw", "/command")
+
+_PEAK = """
+import resource, sys
+from pathlib import Path
+what, path, out = sys.argv[1], sys.argv[2], sys.argv[3]
+if what == "replay":
+    from replay import replay
+    assert replay(path).identical
+elif what == "info":
+    from hopper_rt.mcaplog import log_info
+    log_info(path)
+else:
+    from hopper_rt.plots import plot_run
+    plot_run(Path(path), Path(out), (5.0, 7.0))
+print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+"""
 
 
-def _bare_read(path: Path) -> float:
+def _record(path: Path, duration_s: float) -> None:
+    from hopper_rt.config import load_config
+    from hopper_rt.run import RunOptions, execute
+
+    execute(load_config(), RunOptions(driver="sim", fast=True, duration_s=duration_s,
+                                      log_path=path, print_hops=False))
+
+
+def _best(repeat: int, fn) -> tuple[float, object]:
+    best, result = float("inf"), None
+    for _ in range(repeat):
+        start = time.perf_counter()
+        result = fn()
+        best = min(best, time.perf_counter() - start)
+    return best, result
+
+
+def _own_read(path: Path) -> int:
+    from hopper_rt.mcaplog import read_messages
+
+    return sum(1 for _ in read_messages(path, TOPICS))
+
+
+def _mcap_py_read(path: Path) -> int:
+    import orjson
     from mcap.reader import make_reader
 
-    start = time.perf_counter()
-    with open(path, "rb") as fh:
-        for _ in make_reader(fh).iter_messages():
-            pass
-    return time.perf_counter() - start
+    n = 0
+    with open(path, "rb") as f:
+        for _, _, message in make_reader(f).iter_messages(topics=list(TOPICS)):
+            orjson.loads(message.data)
+            n += 1
+    return n
+
+
+def _peak_kb(what: str, path: Path, tmp: str) -> float:
+    out = subprocess.run([sys.executable, "-c", _PEAK, what, str(path),
+                          str(Path(tmp) / f"{what}.png")],
+                         check=True, capture_output=True, text=True).stdout
+    return float(out.split()[-1])
 
 
 def bench_replay(repeat: int) -> BenchResult:
     """See the module docstring (best of ``repeat`` for each timing)."""
-    from hopper_rt.config import load_config
-    from hopper_rt.run import RunOptions, execute
+    from hopper_rt.mcaplog import recover
     from replay import replay
 
+    figures: dict[str, float] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        log = Path(tmp) / "run.mcap"
-        execute(load_config(), RunOptions(driver="sim", fast=True, duration_s=DURATION_S,
-                                          log_path=log, print_hops=False))
-        best, report = float("inf"), None
-        for _ in range(repeat):
-            start = time.perf_counter()
-            report = replay(log)
-            best = min(best, time.perf_counter() - start)
-        bare = min(_bare_read(log) for _ in range(repeat))
-        size_mb = log.stat().st_size / 1e6
+        split = Path(tmp) / "run.mcap"
+        _record(split, DURATION_S)
+        mixed = Path(tmp) / "mixed.mcap"
+        recover(split, mixed)  # one chunk builder: every topic in every chunk
+        for name, log in (("split", split), ("mixed", mixed)):
+            best, report = _best(repeat, lambda log=log: replay(log))
+            figures[f"replay_{name}_s"] = best
+            figures[f"replay_{name}_x_realtime"] = DURATION_S / best
+            figures[f"replay_{name}_identical"] = float(report.identical)
+            figures[f"own_read_{name}_s"] = _best(repeat, lambda log=log: _own_read(log))[0]
+            figures[f"mcap_py_read_{name}_s"] = _best(
+                repeat, lambda log=log: _mcap_py_read(log))[0]
+            figures[f"replay_{name}_over_own_read"] = best / figures[f"own_read_{name}_s"]
+        figures["ticks"] = float(report.ticks)
+        figures["log_mb"] = split.stat().st_size / 1e6
+        long = Path(tmp) / "long.mcap"
+        _record(long, LONG_S)
+        for what in ("replay", "info", "plot"):
+            short_kb, long_kb = _peak_kb(what, split, tmp), _peak_kb(what, long, tmp)
+            figures[f"{what}_1min_peak_mb"] = short_kb / 1024
+            figures[f"{what}_10min_peak_mb"] = long_kb / 1024
+            figures[f"{what}_10min_over_1min"] = long_kb / short_kb
     return BenchResult(
         name="replay",
-        figures={
-            "ticks": float(report.ticks),
-            "identical": float(report.identical),
-            "replay_s": best,
-            "replay_x_realtime": DURATION_S / best,
-            "bare_mcap_read_s": bare,
-            "replay_over_bare_read_ratio": best / bare,
-            "log_mb": size_mb,
-        },
+        figures=figures,
         notes=[
             f"a {DURATION_S:g} s lockstep sim log (1 kHz, sim truth included), replayed with "
-            "no override: decode, controller, bit-for-bit comparison",
-            "bare: mcap.reader.make_reader(...).iter_messages() over every message, no "
-            "decoding",
+            "no override: decode, controller, bit-for-bit comparison; split = the writer's "
+            "chunk groups, mixed = every topic in every chunk (the layout before them)",
+            "own_read: read_messages of /sensors/raw and /command; mcap_py_read: "
+            "mcap.reader iter_messages of the same, orjson per message",
+            f"peak memory: a fresh process each, on the 60 s and a {LONG_S:g} s log; plot "
+            "draws its default 5-7 s window",
             f"best of {repeat} runs each",
         ],
     )

@@ -30,7 +30,9 @@ from hopper_rt.config.schema import FlightConfig, RigConfig, StanceConfig
 from hopper_rt.control.zvd import ZVDShaper
 
 
-@dataclass(frozen=True, slots=True)
+# Slotted, not frozen: built every tick, and a frozen dataclass sets each field through
+# object.__setattr__ (1.2 us against 0.26 us for seven fields). Treat as immutable.
+@dataclass(slots=True)
 class JointCommand:
     """Valve volts and the references they track (rad)."""
 

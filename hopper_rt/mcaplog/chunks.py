@@ -22,8 +22,10 @@ from mcap.records import Channel, Chunk, McapRecord, Message, Schema
 from mcap.summary import Summary
 
 from hopper_rt.mcaplog.errors import LogError
+from hopper_rt.mcaplog.fastread import chunk_payloads
 
-__all__ = ["MAX_CHUNK_BYTES", "chunk_records", "indexed_messages", "verify_chunks"]
+__all__ = ["MAX_CHUNK_BYTES", "chunk_data", "chunk_records", "indexed_chunk_data",
+           "indexed_messages", "verify_chunks"]
 
 #: The largest decompressed chunk read, bytes.
 MAX_CHUNK_BYTES = 64 << 20
@@ -50,6 +52,13 @@ def chunk_records(chunk: Chunk, *, where: str = "a chunk",
         The chunk declares or decompresses to more than ``limit_bytes`` or than it
         declares, its compression is unknown, its data is damaged or its CRC is wrong.
     """
+    return _records(chunk_data(chunk, where=where, limit_bytes=limit_bytes), where)
+
+
+def chunk_data(chunk: Chunk, *, where: str = "a chunk", limit_bytes: int | None = None
+               ) -> bytes:
+    """The decompressed, CRC-checked records of ``chunk`` (the checks of
+    :func:`chunk_records`, which raises the same errors)."""
     limit_bytes = MAX_CHUNK_BYTES if limit_bytes is None else limit_bytes
     declared = chunk.uncompressed_size
     if declared > limit_bytes:
@@ -61,7 +70,7 @@ def chunk_records(chunk: Chunk, *, where: str = "a chunk",
                        f"bytes, not the {declared} it declares")
     if chunk.uncompressed_crc and zlib.crc32(data) != chunk.uncompressed_crc:
         raise LogError(f"{where} fails its CRC (damaged)")
-    return _records(data, where)
+    return data
 
 
 def _decompress(chunk: Chunk, declared: int, where: str) -> bytes:
@@ -151,6 +160,21 @@ def indexed_messages(f: BinaryIO, summary: Summary, topics: Iterable[str] | None
             yield summary.schemas.get(channel.schema_id), channel, record
 
 
+def indexed_chunk_data(f: BinaryIO, summary: Summary, channel_ids: set[int] | None, *,
+                       name: str = "the log", skip_offsets: set[int] | frozenset = frozenset()
+                       ) -> Iterator[tuple[bytes, str]]:
+    """``(records, where)`` of each chunk holding one of ``channel_ids`` (all chunks for
+    None), in file order, decompressed and checked one at a time (:func:`chunk_data`):
+    for :mod:`~hopper_rt.mcaplog.fastread`, which walks the records without mcap-py."""
+    for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
+        if index.chunk_start_offset in skip_offsets or (
+                channel_ids is not None and not channel_ids.intersection(
+                    index.message_index_offsets)):
+            continue
+        where = f"{name}: the chunk at byte {index.chunk_start_offset}"
+        yield chunk_data(_read_chunk(f, index.chunk_start_offset, where), where=where), where
+
+
 def _read_chunk(f: BinaryIO, offset: int, where: str) -> Chunk:
     """The chunk record at ``offset``, its length checked against the file and the bound
     before anything is read (a length field of 2**60 must not become an allocation)."""
@@ -170,8 +194,8 @@ def _read_chunk(f: BinaryIO, offset: int, where: str) -> Chunk:
 
 
 def verify_chunks(f: BinaryIO, summary: Summary, *, name: str = "the log") -> list:
-    """Every chunk of an indexed file decompressed and CRC-checked (each through
-    :func:`chunk_records`, one at a time); the damaged ones as
+    """Every chunk of an indexed file decompressed, CRC-checked and its records' framing
+    walked (:func:`chunk_data`, one at a time); the damaged ones as
     :class:`~hopper_rt.mcaplog.scan.DamagedChunk`, numbered in file order from 1."""
     from hopper_rt.mcaplog.scan import DamagedChunk
 
@@ -180,7 +204,8 @@ def verify_chunks(f: BinaryIO, summary: Summary, *, name: str = "the log") -> li
     for number, index in enumerate(indexes, 1):
         where = f"{name}: the chunk at byte {index.chunk_start_offset}"
         try:
-            chunk_records(_read_chunk(f, index.chunk_start_offset, where), where=where)
+            data = chunk_data(_read_chunk(f, index.chunk_start_offset, where), where=where)
+            chunk_payloads(data, frozenset(), where)  # the records' framing, no objects
         except LogError as err:
             damaged.append(DamagedChunk(number, index.chunk_start_offset,
                                         index.message_start_time, index.message_end_time,

@@ -14,8 +14,9 @@ from dataclasses import dataclass, field
 import orjson
 from mcap.records import Channel, Message, Metadata, Schema
 
-from hopper_rt.mcaplog.chunks import indexed_messages, verify_chunks
+from hopper_rt.mcaplog.chunks import indexed_chunk_data, verify_chunks
 from hopper_rt.mcaplog.errors import LogError, TruncatedLogError, one_line
+from hopper_rt.mcaplog.fastread import chunk_payloads, decode_json_batch
 from hopper_rt.mcaplog.scan import DamagedChunk, Scan, open_log, read_summary, scan_messages
 from hopper_rt.mcaplog.sink import END_METADATA
 from hopper_rt.mcaplog.topics import EVENTS, FOXGLOVE_LOG, HOP
@@ -102,8 +103,13 @@ class LogInfo:
         return self.metadata.get(END_METADATA, {}).get("ended")
 
 
-def log_info(path: str | os.PathLike) -> LogInfo:
+def log_info(path: str | os.PathLike, *, verify: bool = True, faults: bool = True) -> LogInfo:
     """Topics, counts, times, hops, faults and metadata of a log, complete or not.
+
+    ``verify``: decompress and check every chunk of a complete file, to list the damaged
+    ones (:attr:`LogInfo.damaged`). Replay passes False: it reads only the chunks of the
+    topics it needs, and each is checked as it is read. ``faults``: read a complete
+    file's ``/events`` for :attr:`LogInfo.faults` (replay reads them with its ticks).
 
     Raises
     ------
@@ -116,26 +122,30 @@ def log_info(path: str | os.PathLike) -> LogInfo:
         found = read_summary(f)
         if found is not None:
             reader, summary = found
-            damaged = tuple(verify_chunks(f, summary, name=name))
+            damaged = tuple(verify_chunks(f, summary, name=name)) if verify else ()
             stats = summary.statistics
             topics: dict[str, int] = {}
             for cid, channel in summary.channels.items():
                 count = stats.channel_message_counts.get(cid, 0)
                 topics[channel.topic] = topics.get(channel.topic, 0) + count
             metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            faults = []
-            if EVENTS.name in topics:
+            found_faults: list[tuple[int, str]] = []
+            events = {c.id for c in summary.channels.values() if c.topic == EVENTS.name}
+            if events and faults:
                 skip = {d.offset for d in damaged}
-                for _, _, message in indexed_messages(f, summary, [EVENTS.name], name=name,
+                for data, where in indexed_chunk_data(f, summary, events, name=name,
                                                       skip_offsets=skip):
-                    _add_fault(faults, message)
+                    for times, payloads in chunk_payloads(data, events, where)[0].values():
+                        for t_ns, payload in zip(times, payloads, strict=True):
+                            _add_fault(found_faults, t_ns, payload)
             has = stats.message_count > 0
             return LogInfo(name, True, _damage_problem(name, damaged), topics,
                            stats.message_start_time if has else None,
                            stats.message_end_time if has else None,
-                           topics.get(HOP.name, 0), faults, metadata, size, damaged)
+                           topics.get(HOP.name, 0), found_faults, metadata, size, damaged)
     scan = Scan(name, skip_damaged=True)
-    topics, metadata, faults, channels = {}, {}, [], {}
+    topics, metadata, channels = {}, {}, {}
+    found_faults = []
     start = end = None
     for record in scan.records():
         if isinstance(record, Message):
@@ -147,7 +157,7 @@ def log_info(path: str | os.PathLike) -> LogInfo:
             start = t if start is None or t < start else start
             end = t if end is None or t > end else end
             if channel.topic == EVENTS.name:
-                _add_fault(faults, record)
+                _add_fault(found_faults, record.log_time, record.data)
         elif isinstance(record, Channel):
             channels.setdefault(record.id, record)
             topics.setdefault(record.topic, 0)
@@ -156,7 +166,7 @@ def log_info(path: str | os.PathLike) -> LogInfo:
     damaged = tuple(scan.damaged)
     problem = "; ".join(p for p in (scan.problem, _damage_problem(name, damaged)) if p) or None
     return LogInfo(name, scan.complete, problem, topics, start, end,
-                   topics.get(HOP.name, 0), faults, metadata, scan.size, damaged)
+                   topics.get(HOP.name, 0), found_faults, metadata, scan.size, damaged)
 
 
 def _damage_problem(name: str, damaged: tuple[DamagedChunk, ...]) -> str | None:
@@ -167,14 +177,16 @@ def _damage_problem(name: str, damaged: tuple[DamagedChunk, ...]) -> str | None:
                     f"{damaged[0].describe()}{more}; `hopper-rt log recover` keeps the rest")
 
 
-def _add_fault(faults: list, message: Message) -> None:
+def _add_fault(faults: list, log_time_ns: int, data: bytes) -> None:
     try:
-        event = orjson.loads(message.data)
+        event = orjson.loads(data)
     except orjson.JSONDecodeError:
+        return
+    if not isinstance(event, dict):
         return
     kind = event.get("kind", event.get("name"))  # this project's, or foxglove.Log's
     if kind == "fault":
-        faults.append((message.log_time, str(event.get("text", event.get("message", "")))))
+        faults.append((log_time_ns, str(event.get("text", event.get("message", "")))))
 
 
 class LogMessages:
@@ -206,11 +218,7 @@ class LogMessages:
                 if found is None:
                     raise LogError(f"{self.path}: changed while being read")
                 _, summary = found
-                # File order: the writer writes in the loop's hand-off order, which is log
-                # time order, and skipping a heap merge halves the read time.
-                for schema, channel, message in indexed_messages(
-                        f, summary, self.topics, name=self.path):
-                    yield self._decode(decoders, channel, schema, message)
+                yield from self._indexed(f, summary)
             return
         scan = Scan(self.path)
         for channel, schema, message in scan_messages(scan):
@@ -219,6 +227,33 @@ class LogMessages:
         self.problem = scan.problem
         if self.strict and self.problem:
             raise TruncatedLogError(f"{self.problem}; recover it with `hopper-rt log recover`")
+
+    def _indexed(self, f, summary) -> Iterator[tuple[str, int, dict]]:
+        """A complete file's messages, chunk by chunk in file order (the writer writes in
+        the loop's hand-off order, which is log-time order): each chunk's records walked
+        without mcap-py objects, each channel's messages decoded as one batch
+        (:mod:`~hopper_rt.mcaplog.fastread`), then interleaved again in file order."""
+        channels = {c.id: c for c in summary.channels.values()
+                    if self.topics is None or c.topic in self.topics}
+        decoders = {cid: self._decoder(c, summary.schemas.get(c.schema_id))
+                    for cid, c in channels.items()}
+        topic = {cid: c.topic for cid, c in channels.items()}
+        for data, where in indexed_chunk_data(f, summary, set(channels), name=self.path):
+            per, order = chunk_payloads(data, channels, where)
+            decoded = {cid: decoders[cid].batch(payloads, where)
+                       for cid, (_, payloads) in per.items()}
+            times = {cid: t for cid, (t, _) in per.items()}
+            at = dict.fromkeys(per, 0)
+            for cid in order:
+                i = at[cid]
+                at[cid] = i + 1
+                yield topic[cid], times[cid][i], decoded[cid][i]
+
+    def _decoder(self, channel: Channel, schema: Schema | None) -> _Decoder:
+        if channel.message_encoding != "json":
+            raise LogError(f"{self.path}: {channel.topic} is encoded as "
+                           f"{channel.message_encoding!r}, not JSON")
+        return _Decoder(schema)
 
     def _decode(self, decoders: dict, channel: Channel, schema: Schema | None,
                 message: Message) -> tuple[str, int, dict]:
@@ -238,6 +273,7 @@ class _Decoder:
 
     def __init__(self, schema: Schema | None):
         self.nan_fields: list[str] = []
+        self.n_props = -1  # a message with this many fields lacks none
         # /events as foxglove.Log: readers here get its kind and text by those names too.
         self.as_event = schema is not None and schema.name == FOXGLOVE_LOG
         if schema is not None and schema.encoding == "jsonschema":
@@ -247,6 +283,7 @@ class _Decoder:
                 required = set(doc.get("required", ()))
             except (orjson.JSONDecodeError, AttributeError, TypeError):
                 props, required = {}, set()
+            self.n_props = len(props)
             for name, prop in props.items():
                 kind = prop.get("type") if isinstance(prop, dict) else None
                 if ((kind == "number" and name not in required)
@@ -254,7 +291,22 @@ class _Decoder:
                     self.nan_fields.append(name)
 
     def __call__(self, data: bytes) -> dict:
-        message = orjson.loads(data)
+        return self._fix(orjson.loads(data))
+
+    def batch(self, payloads: list[bytes], where: str) -> list[dict]:
+        """Many messages of this channel at once (one ``orjson`` call)."""
+        messages = decode_json_batch(payloads, where)
+        if self.as_event:
+            for message in messages:
+                self._fix(message)
+        elif self.nan_fields:
+            full = self.n_props
+            for message in messages:
+                if len(message) != full:  # a non-finite float was left out
+                    self._fix(message)
+        return messages
+
+    def _fix(self, message: dict) -> dict:
         for name in self.nan_fields:
             if message.get(name) is None:
                 message[name] = math.nan

@@ -139,11 +139,22 @@ class Scan:
     skip_damaged : bool
         A chunk whose record is whole but whose content is damaged is skipped and noted
         in :attr:`damaged` (recover, info), instead of ending the scan there (read).
+    align : bool
+        Leave out the messages after the common end of the chunk groups
+        (:data:`~hopper_rt.mcaplog.topics.CHUNK_GROUPS`): the writer closes every group's
+        chunk at each flush, but a group that fills its chunk sooner (the sim's truth)
+        may have one more on disk when the run is killed; trimmed to the last time every
+        group reached, the topics of a cut file end together. :attr:`trimmed` counts
+        them. Costs a first pass over the file.
     """
 
-    def __init__(self, path: str | os.PathLike, *, skip_damaged: bool = False):
+    def __init__(self, path: str | os.PathLike, *, skip_damaged: bool = False,
+                 align: bool = True):
         self.path = os.fspath(path)
         self.skip_damaged = skip_damaged
+        self.align = align
+        self.trimmed = 0
+        self._end_ns: int | None = None
         self.damaged: list[DamagedChunk] = []
         self.complete = False
         self.problem: str | None = None
@@ -154,9 +165,39 @@ class Scan:
     def records(self) -> Iterator[McapRecord]:
         """The records (see the class docstring). Raises LogError only for a file that is
         not an MCAP log at all (:func:`open_log`)."""
+        if self.align:
+            self._end_ns = self._common_end()
         with open_log(self.path) as f:
             self.size = os.fstat(f.fileno()).st_size
-            yield from self._records(f)
+            for record in self._records(f):
+                if (isinstance(record, Message) and self._end_ns is not None
+                        and record.log_time > self._end_ns):
+                    self.trimmed += 1
+                    continue
+                yield record
+
+    def _common_end(self) -> int | None:
+        """The earliest of the chunk groups' last log times; None for a file that ended
+        properly, has one group, or mixes groups in a chunk (written before the groups:
+        its topics end together already)."""
+        from hopper_rt.mcaplog.topics import chunk_group
+
+        group_of: dict[int, int] = {}
+        last: dict[int, int] = {}
+        chunk_group_seen: dict[int, int] = {}  # chunk number -> its group
+        first_pass = Scan(self.path, skip_damaged=self.skip_damaged, align=False)
+        for record in first_pass.records():
+            if isinstance(record, Channel):
+                group_of.setdefault(record.id, chunk_group(record.topic))
+            elif isinstance(record, Message) and record.channel_id in group_of:
+                g = group_of[record.channel_id]
+                if chunk_group_seen.setdefault(first_pass.chunks, g) != g:
+                    return None  # a chunk with two groups: the old layout
+                if record.log_time > last.get(g, -1):
+                    last[g] = record.log_time
+        if first_pass.complete or len(last) < 2:
+            return None
+        return min(last.values())
 
     def _records(self, f: BinaryIO) -> Iterator[McapRecord]:
         it = iter(StreamReader(f, emit_chunks=True, record_size_limit=max(self.size, 1))

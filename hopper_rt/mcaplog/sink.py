@@ -27,16 +27,20 @@ from dataclasses import dataclass
 from math import isfinite, nan
 
 import orjson
+from mcap._chunk_builder import ChunkBuilder
+from mcap.records import Channel, Schema
 from mcap.writer import CompressionType, Writer
 
 from hopper_rt.mcaplog.errors import LogError, one_line
 from hopper_rt.mcaplog.loopstats import LoopStats
 from hopper_rt.mcaplog.ring import SLOT_HEADER_BYTES, Ring
 from hopper_rt.mcaplog.topics import (
+    CHUNK_GROUPS,
     FOXGLOVE_LOG,
     LOOP,
     LOOP_TICK,
     Layout,
+    chunk_group,
     decode_str,
     event_log_message,
 )
@@ -47,8 +51,6 @@ HOP_TOPIC = "/hop"
 _POLL_S = 0.002  # idle sleep between ring polls
 _BATCH = 4096
 _DRAIN_S = 10.0  # at most this long to drain the ring at the end
-# Writer.flush() (close the open chunk, write it, flush the stream) is public since mcap 1.6.
-_HAS_FLUSH = callable(getattr(Writer, "flush", None))
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,7 @@ class Sink:
         self.mcap = Writer(self.file, chunk_size=job.chunk_size,
                            compression=compression_type(job.compression))
         self.mcap.start(profile="", library=job.library)
+        self.groups = _ChunkGroups(self.mcap, len(CHUNK_GROUPS))
         n = len(job.topics)
         self.names = [layout.fields for _, layout, _ in job.topics]
         self.strs = [layout.str_indices for _, layout, _ in job.topics]
@@ -140,6 +143,12 @@ class Sink:
                                                   data=layout.schema)
             self.channel[tid] = self.mcap.register_channel(topic=name, message_encoding="json",
                                                            schema_id=schema_id)
+            self.groups.declare(
+                Schema(id=schema_id, data=layout.schema, encoding="jsonschema",
+                       name=layout.title),
+                Channel(id=self.channel[tid], topic=name, message_encoding="json",
+                        metadata={}, schema_id=schema_id))
+        self.group = [chunk_group(name) for name, _, _ in job.topics]
         ids = {name: tid for tid, (name, _, _) in enumerate(job.topics)}
         self.tick_id = ids.get(LOOP_TICK.name, -1)
         self.loop_id = ids.get(LOOP.name, -1)
@@ -188,6 +197,7 @@ class Sink:
             message = event_log_message(log_time_ns, message.get("t_s", nan),
                                         message["kind"], message["text"])
         data = orjson.dumps(message)
+        self.groups.use(self.group[topic_id])
         self.mcap.add_message(channel_id=self.channel[topic_id], log_time=log_time_ns,
                               data=data, publish_time=log_time_ns,
                               sequence=sequence & 0xFFFFFFFF)
@@ -225,11 +235,8 @@ class Sink:
     def flush(self) -> None:
         """Close the open chunk, write it and flush the file to the OS (and to disk if
         ``fsync``)."""
-        if _HAS_FLUSH:
-            self.mcap.flush()
-        else:  # mcap < 1.6: the same steps through the private chunk finalizer
-            self.mcap._Writer__finalize_chunk()
-            self.file.flush()
+        self.groups.close_all()
+        self.file.flush()
         if self.job.fsync:
             os.fsync(self.file.fileno())
 
@@ -277,6 +284,47 @@ class Sink:
             self.live.close()
         stats["bytes"] = os.path.getsize(self.job.path)
         return stats
+
+
+class _ChunkGroups:
+    """Topic groups in chunks of their own (:data:`~hopper_rt.mcaplog.topics.CHUNK_GROUPS`).
+
+    ``mcap.writer.Writer`` fills one chunk at a time; here each group has its own
+    ``ChunkBuilder``, and the writer's is swapped to the group of each message before
+    :meth:`Writer.add_message` (which keeps the statistics and closes a full chunk). A
+    reader of two topics then decompresses only their group's chunks. Every builder starts
+    with every schema and channel record, so a file cut anywhere holds each channel's
+    record before its first message. The swap goes through the writer's private
+    attribute: mcap-py has no public hook for it (checked against mcap 1.6 to 1.3x).
+    """
+
+    _ATTR = "_Writer__chunk_builder"
+
+    def __init__(self, writer: Writer, n: int) -> None:
+        self.writer = writer
+        first = getattr(writer, self._ATTR)
+        self.builders = [first] + [ChunkBuilder() for _ in range(n - 1)]
+        self.current = 0
+
+    def declare(self, schema: Schema, channel: Channel) -> None:
+        """Put a schema and channel record in every group's chunk (the writer has put
+        them in the first's)."""
+        for builder in self.builders[1:]:
+            builder.add_schema(schema)
+            builder.add_channel(channel)
+
+    def use(self, group: int) -> None:
+        """Make ``group``'s chunk the one the next message goes to."""
+        if group != self.current:
+            setattr(self.writer, self._ATTR, self.builders[group])
+            self.current = group
+
+    def close_all(self) -> None:
+        """Close and write every group's open chunk, in group order (control first)."""
+        for group in range(len(self.builders)):
+            self.use(group)
+            self.writer.flush()
+        self.use(0)
 
 
 # --- the process ----------------------------------------------------------------------

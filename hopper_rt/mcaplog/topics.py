@@ -405,6 +405,20 @@ def _attribute_docs(doc: str) -> dict[str, str]:
 
 # --- The project's topic table ---------------------------------------------------------
 
+#: Topic groups the writer puts in chunks of their own (by name; the rest: the first):
+#: the control topics replay and plot read (raw samples, commands, hops, events, loop
+#: statistics), then the per-tick estimate and the sim's truth, the bulk of the bytes.
+CHUNK_GROUPS: tuple[tuple[str, ...], ...] = ((), ("/state",), ("/sim/truth",))
+
+
+def chunk_group(topic: str) -> int:
+    """The index in :data:`CHUNK_GROUPS` of ``topic``'s group."""
+    for i, names in enumerate(CHUNK_GROUPS):
+        if topic in names:
+            return i
+    return 0
+
+
 SENSORS_RAW = Topic("/sensors/raw", RawSample)
 STATE = Topic("/state", StateRecord)
 COMMAND = Topic("/command", CommandRecord)

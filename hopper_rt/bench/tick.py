@@ -1,0 +1,129 @@
+"""``hopper-rt bench tick``: the controller's compute per tick without a sim, and the log
+writer's CPU per tick.
+
+1. Controller: a 60 s lockstep sim log is recorded, its 60 000 raw samples are loaded,
+   and a fresh :class:`~hopper_rt.controller.HopperController` steps through them (the
+   serial path's work: no sim in the loop), each step timed with ``perf_counter_ns``:
+   p50, p99 and max. Baseline in the same run: the estimator alone (scaling and
+   :class:`~hopper_rt.estimator.StateEstimator`), the floor of any tick.
+2. Writer: the CPU time (user + system) of the log writer's process over the recording,
+   per tick (``resource.getrusage(RUSAGE_CHILDREN)`` around the run: the writer is the
+   run's only child). Baseline: ``orjson.dumps`` of the same tick's records in this
+   process, the encoding it cannot avoid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import resource
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from hopper_rt.bench import BenchResult
+
+DURATION_S = 60.0
+
+
+def _children_cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def _percentiles(ns: list[int]) -> dict[str, float]:
+    a = np.asarray(ns, dtype=float) / 1e3
+    return {"p50_us": float(np.percentile(a, 50)), "p99_us": float(np.percentile(a, 99)),
+            "max_us": float(a.max()), "mean_us": float(a.mean())}
+
+
+def _step_times(log, raws) -> list[int]:
+    from hopper_rt.controller import HopperController
+
+    step = HopperController(log.config, log.demand, belt_speed_m_s=log.belt_speed_m_s).step
+    clock = time.perf_counter_ns
+    out = []
+    for raw in raws:
+        t0 = clock()
+        step(raw)
+        out.append(clock() - t0)
+    return out
+
+
+def _estimator_times(log, raws) -> list[int]:
+    from drivers.scaling import Scaling
+    from hopper_rt.estimator import StateEstimator
+
+    cfg = log.config
+    scale = Scaling(cfg.rig.scaling).scale
+    est = StateEstimator(cfg.rig, cfg.estimator, 1.0 / cfg.loop.rate_hz,
+                         cfg.rig.scaling.accel.g_m_s2)
+    update = est.update
+    clock = time.perf_counter_ns
+    out = []
+    for raw in raws:
+        t0 = clock()
+        update(scale(raw), 0)
+        out.append(clock() - t0)
+    return out
+
+
+def _encode_floor_s(log, raws) -> float:
+    """orjson.dumps of one tick's /sensors/raw, /state and /command records, per tick."""
+    import orjson
+
+    from hopper_rt.controller import HopperController
+
+    c = HopperController(log.config, log.demand)
+    outs = [c.step(r) for r in raws[:5000]]
+    start = time.perf_counter()
+    for raw, out in zip(raws, outs, strict=False):
+        orjson.dumps(dataclasses.asdict(raw))
+        orjson.dumps(dataclasses.asdict(out.state))
+        orjson.dumps(dataclasses.asdict(out.command_record))
+    return (time.perf_counter() - start) / len(outs)
+
+
+def bench_tick(repeat: int) -> BenchResult:
+    """See the module docstring (the best of ``repeat`` passes over the samples)."""
+    from hopper_rt.config import load_config
+    from hopper_rt.run import RunOptions, execute
+    from replay.log import open_run_log
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = Path(tmp) / "run.mcap"
+        before = _children_cpu_s()
+        summary = execute(load_config(), RunOptions(
+            driver="sim", fast=True, duration_s=DURATION_S, log_path=path,
+            print_hops=False))
+        writer_cpu_s = _children_cpu_s() - before
+        log = open_run_log(path)
+        raws = [tick.raw for tick in log.ticks()]
+    steps = min((_step_times(log, raws) for _ in range(repeat)),
+                key=lambda ns: np.percentile(ns, 99))
+    floor = min((_estimator_times(log, raws) for _ in range(repeat)),
+                key=lambda ns: np.percentile(ns, 99))
+    figures = {f"controller_{k}": v for k, v in _percentiles(steps).items()}
+    figures |= {f"estimator_{k}": v for k, v in _percentiles(floor).items()}
+    figures["controller_over_estimator_p50"] = (figures["controller_p50_us"]
+                                                / figures["estimator_p50_us"])
+    ticks = summary.ticks
+    figures["writer_cpu_us_per_tick"] = writer_cpu_s / ticks * 1e6
+    figures["encode_floor_us_per_tick"] = _encode_floor_s(log, raws) * 1e6
+    figures["writer_over_encode_floor"] = (figures["writer_cpu_us_per_tick"]
+                                           / figures["encode_floor_us_per_tick"])
+    figures["ticks"] = float(ticks)
+    return BenchResult(
+        name="tick",
+        figures=figures,
+        notes=[
+            f"controller: HopperController.step over the {len(raws)} raw samples of a "
+            f"{DURATION_S:g} s lockstep sim log, each step timed (no sim, no log); "
+            "estimator: scaling + StateEstimator.update alone (baseline)",
+            "writer: CPU (user + system) of the log writer process over the recording, "
+            "per tick; encode floor: orjson.dumps of the tick's /sensors/raw, /state and "
+            "/command records in this process",
+            f"best of {repeat} passes (by p99)",
+        ],
+    )

@@ -1,0 +1,104 @@
+"""The messages of a decompressed chunk without a Python object per record.
+
+mcap-py's reader builds a :class:`mcap.records.Message` (and reads it through a stream
+object) for every record of every chunk, wanted or not; replay wants two topics of the
+five a tick writes. Here a chunk's records are walked with :func:`struct.unpack_from`
+over the decompressed bytes: a record whose channel is not wanted costs one unpack, and a
+wanted one is a ``(channel_id, log_time_ns, payload)`` tuple. The payloads of one channel
+in one chunk are then decoded together (:func:`decode_json_batch`: one ``orjson`` call
+over a JSON array of them), which halves the per-message cost of many small messages.
+
+MCAP record layout (the spec): ``opcode u8 | length u64 | body``; a Message body is
+``channel_id u16 | sequence u32 | log_time u64 | publish_time u64 | data``.
+"""
+
+from __future__ import annotations
+
+import struct
+from collections.abc import Container
+
+import orjson
+
+from hopper_rt.mcaplog.errors import LogError
+
+__all__ = ["chunk_payloads", "decode_json_batch"]
+
+_RECORD = struct.Struct("<BQ")
+_MESSAGE = struct.Struct("<HIQQ")
+_MESSAGE_OPCODE = 0x05
+_HEAD = _RECORD.size  # 9
+_MESSAGE_HEAD = _MESSAGE.size  # 22
+
+
+def chunk_payloads(data: bytes, wanted: Container[int] | None, where: str
+                   ) -> dict[int, tuple[list[int], list[bytes]]]:
+    """The wanted messages of one decompressed chunk, per channel id: their log times
+    (ns) and payloads, in the chunk's order.
+
+    Parameters
+    ----------
+    data : bytes
+        The chunk's records, decompressed (and CRC-checked by the caller).
+    wanted : container of int or None
+        Channel ids to keep (None: every channel).
+    where : str
+        How to name the chunk in an error.
+
+    Raises
+    ------
+    LogError
+        A record runs past the chunk's end, or a message record is shorter than its
+        header.
+    """
+    out: dict[int, tuple[list[int], list[bytes]]] = {}
+    order: list[int] = []
+    unpack_record, unpack_message = _RECORD.unpack_from, _MESSAGE.unpack_from
+    end, pos = len(data), 0
+    try:
+        while pos < end:
+            opcode, length = unpack_record(data, pos)
+            body = pos + _HEAD
+            pos = body + length
+            if pos > end:
+                raise LogError(f"{where} holds a damaged record (it runs {pos - end} bytes "
+                               "past the chunk's end)")
+            if opcode != _MESSAGE_OPCODE:
+                continue  # schemas and channels: the summary has them
+            if length < _MESSAGE_HEAD:
+                raise LogError(f"{where} holds a damaged record (a message of {length} "
+                               "bytes)")
+            channel, _, log_time, _ = unpack_message(data, body)
+            if wanted is not None and channel not in wanted:
+                continue
+            times, payloads = out.get(channel) or out.setdefault(channel, ([], []))
+            times.append(log_time)
+            payloads.append(data[body + _MESSAGE_HEAD:pos])
+            order.append(channel)
+    except struct.error:
+        raise LogError(f"{where} holds a damaged record (cut inside its header)") from None
+    return out, order
+
+
+def decode_json_batch(payloads: list[bytes], where: str) -> list:
+    """The JSON messages ``payloads`` decoded with one ``orjson`` call (as the array
+    ``[p0,p1,...]``); if that fails (a damaged or non-JSON message), one by one, so the
+    error names the message.
+
+    Raises
+    ------
+    LogError
+        A payload is not JSON.
+    """
+    try:
+        batch = orjson.loads(b"[" + b",".join(payloads) + b"]")
+        if len(batch) == len(payloads):  # (a payload "1,2" would be two items)
+            return batch
+    except orjson.JSONDecodeError:
+        pass
+    out = []
+    for i, payload in enumerate(payloads):
+        try:
+            out.append(orjson.loads(payload))
+        except orjson.JSONDecodeError as err:
+            raise LogError(f"{where}: message {i} of its channel is not JSON ({err})") from None
+    return out

@@ -1,0 +1,172 @@
+"""The log's fast paths (issue 16): chunk groups in the writer, the reader that walks a
+chunk's records without mcap-py objects and decodes a channel's messages as one batch,
+and what each must keep: the same messages as mcap-py's own reader, bit for bit; the
+errors of a damaged chunk; topics of a cut file that end together."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import orjson
+import pytest
+from mcap.reader import make_reader
+
+from hopper_rt.config import load_config
+from hopper_rt.mcaplog import LogError, log_info, read_messages, recover
+from hopper_rt.mcaplog.fastread import chunk_payloads, decode_json_batch
+from hopper_rt.mcaplog.topics import CHUNK_GROUPS, chunk_group
+from hopper_rt.run import RunOptions, execute
+
+CFG = load_config()
+
+
+@pytest.fixture(scope="module")
+def sim_log(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("fast") / "run.mcap"
+    execute(CFG, RunOptions(driver="sim", fast=True, duration_s=3.0, seed=2,
+                            log_path=path, print_hops=False))
+    return path
+
+
+def _plain(path: Path) -> dict[str, list[tuple[int, dict]]]:
+    """Every message through mcap-py's reader, decoded one by one."""
+    out: dict[str, list] = {}
+    with open(path, "rb") as f:
+        for _, channel, message in make_reader(f).iter_messages(log_time_order=False):
+            out.setdefault(channel.topic, []).append((message.log_time,
+                                                      orjson.loads(message.data)))
+    return out
+
+
+def test_each_chunk_holds_one_group_of_topics(sim_log):
+    with open(sim_log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    topic = {c.id: c.topic for c in summary.channels.values()}
+    groups = [{chunk_group(topic[cid]) for cid in index.message_index_offsets}
+              for index in summary.chunk_indexes]
+    assert all(len(g) == 1 for g in groups)
+    # All three groups have chunks of their own: control, /state, /sim/truth.
+    assert {next(iter(g)) for g in groups} == set(range(len(CHUNK_GROUPS)))
+
+
+def test_the_fast_reader_gives_what_mcap_py_reads(sim_log):
+    plain = _plain(sim_log)
+    fast: dict[str, list] = {}
+    for topic, t_ns, message in read_messages(sim_log):
+        fast.setdefault(topic, []).append((t_ns, message))
+    assert fast.keys() == plain.keys()
+    for name, messages in plain.items():
+        assert [t for t, _ in fast[name]] == [t for t, _ in messages], name
+        for (_, mine), (_, theirs) in zip(fast[name], messages, strict=True):
+            for key, value in theirs.items():
+                assert mine[key] == value or (isinstance(value, float)
+                                              and math.isnan(value)), (name, key)
+    # The topics interleaved again in file order, as mcap-py's reader gives them.
+    with open(sim_log, "rb") as f:
+        files = [(c.topic, m.log_time)
+                 for _, c, m in make_reader(f).iter_messages(log_time_order=False)]
+    assert [(topic, t) for topic, t, _ in read_messages(sim_log)] == files
+
+
+def test_replay_opens_only_the_control_chunks(sim_log, monkeypatch):
+    from hopper_rt.mcaplog import chunks
+    from replay import replay
+
+    opened = []
+    real = chunks.chunk_data
+
+    def counting(chunk, **kw):
+        opened.append(kw.get("where"))
+        return real(chunk, **kw)
+
+    monkeypatch.setattr(chunks, "chunk_data", counting)
+    with open(sim_log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    assert replay(sim_log).identical
+    topic = {c.id: c.topic for c in summary.channels.values()}
+    control = [i for i in summary.chunk_indexes
+               if {chunk_group(topic[c]) for c in i.message_index_offsets} == {0}]
+    assert len(opened) == len(control) < len(summary.chunk_indexes) / 2
+
+
+def test_a_record_running_past_the_chunk_is_one_line():
+    record = bytes([0x05]) + (1000).to_bytes(8, "little") + b"\0" * 30
+    with pytest.raises(LogError, match=r"the chunk at byte 9 holds a damaged record .*past"):
+        chunk_payloads(record, None, "the chunk at byte 9")
+    short = bytes([0x05]) + (4).to_bytes(8, "little") + b"\0" * 4
+    with pytest.raises(LogError, match="a message of 4 bytes"):
+        chunk_payloads(short, None, "the chunk at byte 9")
+
+
+def test_a_batch_with_a_bad_message_names_it():
+    assert decode_json_batch([b'{"a":1}', b'{"a":2}'], "c") == [{"a": 1}, {"a": 2}]
+    # "1,2" would parse as two items of the joined array: caught, decoded one by one.
+    with pytest.raises(LogError, match="c: message 0 of its channel is not JSON"):
+        decode_json_batch([b"1,2", b"3"], "c")
+    with pytest.raises(LogError, match="c: message 1 of its channel is not JSON"):
+        decode_json_batch([b'{"a":1}', b'{"a":'], "c")
+
+
+def test_the_topics_of_a_cut_file_end_together(sim_log, tmp_path):
+    """Before the chunk groups every chunk held every topic; now the truth group fills
+    its chunks faster, so a cut file may hold truth past the last control chunk: info,
+    read and recover trim every topic to the end all groups reached."""
+    with open(sim_log, "rb") as f:
+        summary = make_reader(f).get_summary()
+    data = sim_log.read_bytes()
+    indexes = sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset)
+    topic = {c.id: c.topic for c in summary.channels.values()}
+    # Cut inside the last control chunk that has a truth chunk written before it.
+    cut_at = next(i for i in reversed(indexes)
+                  if {chunk_group(topic[c]) for c in i.message_index_offsets} == {0})
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:cut_at.chunk_start_offset + cut_at.chunk_length // 2])
+    info = log_info(cut)
+    assert not info.complete
+    ends = {}
+    for name, t_ns, _ in read_messages(cut, ["/sensors/raw", "/state", "/sim/truth"]):
+        ends[name] = max(ends.get(name, 0), t_ns)
+    # Each per-tick topic ends within one tick of the others, none past the file's end.
+    assert max(ends.values()) - min(ends.values()) <= 1_000_000 + 1
+    assert max(ends.values()) <= info.end_ns
+    report = recover(cut, tmp_path / "fixed.mcap")
+    assert report.end_ns == info.end_ns
+
+
+def _cut_old_layout(tmp_path) -> Path:
+    """A log in the layout before the chunk groups (every topic in every chunk), cut."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "old.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=2000)
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        ids = [w.register_channel(t, "json", sid) for t in ("/sensors/raw", "/sim/truth")]
+        for tick in range(500):
+            for i, cid in enumerate(ids):  # truth stamped a tick later, as the sim's is
+                t = (tick + i) * 1_000_000
+                w.add_message(cid, log_time=t, data=b'{"x":1}', publish_time=t)
+        w.finish()
+    data = path.read_bytes()
+    cut = tmp_path / "old-cut.mcap"
+    cut.write_bytes(data[:len(data) // 2])
+    return cut
+
+
+def test_a_log_in_the_old_layout_is_not_trimmed(tmp_path):
+    from hopper_rt.mcaplog.scan import Scan
+
+    scan = Scan(_cut_old_layout(tmp_path))
+    n = sum(1 for _ in scan.records())
+    assert n > 0 and scan.trimmed == 0 and not scan.complete
+
+
+def test_a_complete_grouped_log_is_not_trimmed(sim_log):
+    from hopper_rt.mcaplog.scan import Scan
+
+    scan = Scan(sim_log)
+    messages = sum(1 for r in scan.records() if type(r).__name__ == "Message")
+    assert scan.complete and scan.trimmed == 0
+    assert messages == log_info(sim_log).messages
