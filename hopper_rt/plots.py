@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-from collections import deque
 from pathlib import Path
 
 import matplotlib
@@ -11,39 +10,40 @@ matplotlib.use("Agg")  # files only
 
 import matplotlib.pyplot as plt
 
-from hopper_rt.mcaplog import read_messages
+from hopper_rt.mcaplog import log_info, read_messages
 
-#: When the asked window holds no tick (a short run), the log's last this-many seconds.
+#: When the asked window starts past the log's end (a short run), its last this-many s.
 FALLBACK_WINDOW_S = 2.0
+#: The per-tick topics plot draws only within its window.
+TICK_TOPICS = ("/state", "/command")
 
 
 def load_run(path: Path, window_s: tuple[float, float] | None) -> dict:
     """The ``/hop`` records, ``/state``/``/command`` within ``window_s`` (seconds from the
-    first message; a window past the log's end becomes its last ``FALLBACK_WINDOW_S``,
-    and ``window_s`` in the result says which), and the ground changes (``/events``
-    ``scenario``: hop, text)."""
-    hops, ticks, grounds, t0, t = [], [], [], None, 0.0
-    recent: deque = deque()  # the last FALLBACK_WINDOW_S of ticks, in case
-    msgs = read_messages(path, ["/hop", "/state", "/command", "/events"])
+    log's first message; a window past the log's end becomes its last
+    ``FALLBACK_WINDOW_S``, and ``window_s`` in the result says which), and the ground
+    changes (``/events`` ``scenario``: hop, text). Of ``/state`` only the chunks that
+    overlap the window are read."""
+    info = log_info(path, verify=False, faults=False)
+    t0 = info.start_ns or 0
+    end_s = (info.end_ns - t0) * 1e-9 if info.end_ns is not None else 0.0
+    if window_s is not None and window_s[0] > end_s:
+        window_s = (max(0.0, end_s - FALLBACK_WINDOW_S), end_s)
+    window_ns = None if window_s is None else (t0 + round(window_s[0] * 1e9),
+                                               t0 + round(window_s[1] * 1e9))
+    hops, ticks, grounds = [], [], []
+    msgs = read_messages(path, ["/hop", "/state", "/command", "/events"],
+                         window_ns=window_ns, window_topics=TICK_TOPICS)
     for topic, t_ns, msg in msgs:
-        t0 = t_ns if t0 is None else t0
-        t = (t_ns - t0) * 1e-9
         if topic == "/hop":
             hops.append(msg)
         elif topic == "/events":
             if msg["kind"] == "scenario":
                 grounds.append(msg["text"])
         elif window_s is not None:
-            if window_s[0] <= t <= window_s[1]:
-                ticks.append((topic, t, msg))
-            elif not ticks:
-                recent.append((topic, t, msg))
-                while recent and recent[0][1] < t - FALLBACK_WINDOW_S:
-                    recent.popleft()
-    if window_s is not None and not ticks and recent:
-        ticks, window_s = list(recent), (recent[0][1], t)
+            ticks.append((topic, (t_ns - t0) * 1e-9, msg))
     return {"hops": hops, "ticks": ticks, "complete": msgs.complete, "window_s": window_s,
-            "end_s": t, "scenario": grounds}
+            "end_s": end_s, "scenario": grounds}
 
 
 def plot_run(path: Path, out: Path, window_s: tuple[float, float]) -> tuple[int, str | None]:

@@ -30,7 +30,9 @@ from hopper_rt.config.schema import Config, GroundPresetConfig, SimNoiseConfig
 STATUS_DISARMED = 0x01  #: RawSample.status bit: the valve drivers are not armed
 
 
-@dataclass(frozen=True, slots=True)
+# Slotted, not frozen: built every tick when the truth is logged (a frozen dataclass sets
+# each of its 22 fields through object.__setattr__). Treat as immutable.
+@dataclass(slots=True)
 class SimTruth:
     """Ground truth of the simulated rig, for logging and tests (SI units).
 

@@ -202,10 +202,14 @@ class LogMessages:
         For a file cut short: why the stream stopped (set once iteration reaches it).
     """
 
-    def __init__(self, path: str | os.PathLike, topics: Iterable[str] | None, strict: bool):
+    def __init__(self, path: str | os.PathLike, topics: Iterable[str] | None, strict: bool,
+                 window_ns: tuple[int, int] | None = None,
+                 window_topics: Iterable[str] = ()):
         self.path = os.fspath(path)
         self.topics = None if topics is None else set(topics)
         self.strict = strict
+        self.window_ns = window_ns
+        self.window_topics = frozenset(window_topics) if window_ns is not None else frozenset()
         with open_log(self.path) as f:
             self.complete = read_summary(f) is not None
         self.problem: str | None = None
@@ -222,7 +226,8 @@ class LogMessages:
             return
         scan = Scan(self.path)
         for channel, schema, message in scan_messages(scan):
-            if self.topics is None or channel.topic in self.topics:
+            if ((self.topics is None or channel.topic in self.topics)
+                    and not self._outside(channel.topic, message.log_time)):
                 yield self._decode(decoders, channel, schema, message)
         self.problem = scan.problem
         if self.strict and self.problem:
@@ -238,7 +243,15 @@ class LogMessages:
         decoders = {cid: self._decoder(c, summary.schemas.get(c.schema_id))
                     for cid, c in channels.items()}
         topic = {cid: c.topic for cid, c in channels.items()}
-        for data, where in indexed_chunk_data(f, summary, set(channels), name=self.path):
+        windowed = {cid for cid, name in topic.items() if name in self.window_topics}
+        skip = set()
+        if windowed:  # chunks of windowed topics only, wholly outside the window
+            lo, hi = self.window_ns
+            skip = {i.chunk_start_offset for i in summary.chunk_indexes
+                    if set(i.message_index_offsets) & set(channels) <= windowed
+                    and (i.message_end_time < lo or i.message_start_time > hi)}
+        for data, where in indexed_chunk_data(f, summary, set(channels), name=self.path,
+                                              skip_offsets=skip):
             per, order = chunk_payloads(data, channels, where)
             decoded = {cid: decoders[cid].batch(payloads, where)
                        for cid, (_, payloads) in per.items()}
@@ -247,7 +260,16 @@ class LogMessages:
             for cid in order:
                 i = at[cid]
                 at[cid] = i + 1
+                if cid in windowed and self._outside(topic[cid], times[cid][i]):
+                    continue
                 yield topic[cid], times[cid][i], decoded[cid][i]
+
+    def _outside(self, topic: str, t_ns: int) -> bool:
+        """A message of a windowed topic outside the window."""
+        if topic not in self.window_topics:
+            return False
+        lo, hi = self.window_ns
+        return not lo <= t_ns <= hi
 
     def _decoder(self, channel: Channel, schema: Schema | None) -> _Decoder:
         if channel.message_encoding != "json":
@@ -316,7 +338,8 @@ class _Decoder:
 
 
 def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None, *,
-                  strict: bool = False) -> LogMessages:
+                  strict: bool = False, window_ns: tuple[int, int] | None = None,
+                  window_topics: Iterable[str] = ()) -> LogMessages:
     """The messages of a log, for replay and plotting.
 
     Parameters
@@ -328,6 +351,10 @@ def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None, 
     strict : bool
         Raise :class:`TruncatedLogError` at the end of a file cut short, instead of only
         setting :attr:`LogMessages.problem`.
+    window_ns, window_topics : optional
+        Of the ``window_topics``, only the messages with a log time in ``window_ns``
+        (inclusive, ns); a complete file's chunks holding nothing else and lying outside
+        the window are not read at all (``plot --window``).
 
     Returns
     -------
@@ -343,4 +370,4 @@ def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None, 
     LogError
         Not a readable MCAP file (one line), or a channel that is not JSON.
     """
-    return LogMessages(path, topics, strict)
+    return LogMessages(path, topics, strict, window_ns, window_topics)
