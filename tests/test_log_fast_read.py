@@ -199,3 +199,43 @@ def test_plot_reads_only_the_state_chunks_of_its_window(sim_log, monkeypatch):
     times = [t for topic_, t, _ in data["ticks"] if topic_ == "/state"]
     assert times and min(times) >= 1.0 and max(times) <= 1.5
     assert len(times) == 501  # every tick of the window, both ends included
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4", ""])
+def test_the_grouped_writer_writes_what_mcap_py_reads_through_its_indexes(tmp_path,
+                                                                           compression):
+    from hopper_rt.mcaplog.mcapfile import GroupedWriter
+
+    path = tmp_path / "g.mcap"
+    with open(path, "wb") as f:
+        w = GroupedWriter(f, groups=2, chunk_size=3000, compression=compression)
+        w.start(library="test")
+        sid = w.register_schema("s", "jsonschema", b'{"type":"object"}')
+        a = w.register_channel("/a", "json", sid)
+        b = w.register_channel("/b", "json", sid, {"k": "v"})
+        w.add_metadata("m", {"x": "1"})
+        for t in range(400):
+            w.add_message(0, a, t * 1000, orjson.dumps({"t": t}), t * 1000, t)
+            w.add_message(1, b, t * 1000 + 1, orjson.dumps({"t": t, "pad": "x" * 40}),
+                          t * 1000 + 1, t)
+            if t % 150 == 149:
+                w.flush()
+        w.finish()
+    with open(path, "rb") as f:
+        reader = make_reader(f)
+        summary = reader.get_summary()
+        got = [(c.topic, m.log_time, m.sequence, orjson.loads(m.data)["t"])
+               for _, c, m in reader.iter_messages(log_time_order=True)]
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+    s = summary.statistics
+    assert s.message_count == 800 and s.channel_message_counts == {a: 400, b: 400}
+    assert (s.message_start_time, s.message_end_time) == (0, 399_001)
+    assert s.chunk_count == len(summary.chunk_indexes) > 4
+    # Each chunk holds one group's channel; the messages come back in log-time order.
+    assert all(len(i.message_index_offsets) == 1 for i in summary.chunk_indexes)
+    expected = sorted([("/a", t * 1000, t, t) for t in range(400)]
+                      + [("/b", t * 1000 + 1, t, t) for t in range(400)],
+                      key=lambda m: m[1])
+    assert got == expected
+    assert meta == {"m": {"x": "1"}}
+    assert summary.channels[b].metadata == {"k": "v"}

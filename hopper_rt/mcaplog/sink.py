@@ -3,13 +3,13 @@
 :func:`writer_main` is the process's entry point (started by
 :class:`~hopper_rt.mcaplog.writer.LogWriter`; importable, so ``spawn`` and ``forkserver``
 work). It drains the ring, decodes each record to a dict, encodes it as JSON with
-:mod:`orjson` and writes it with :class:`mcap.writer.Writer`; it turns the loop's per-tick
+:mod:`orjson` and writes it with :class:`~hopper_rt.mcaplog.mcapfile.GroupedWriter` (chunk
+groups, messages packed without an object each); it turns the loop's per-tick
 ``/loop/tick`` timings into the 1 Hz ``/loop`` rows, and can print each ``/hop`` as a
 table row so the loop never touches the terminal.
 
-Crash safety: every ``flush_interval_s`` the open chunk is closed and written and the file
-flushed to the OS (``mcap.writer.Writer.flush()``, public in mcap >= 1.6: it finalizes the
-chunk in progress, writes it with its message indexes and flushes the stream). A SIGKILL of
+Crash safety: every ``flush_interval_s`` every group's open chunk is closed and written
+with its message indexes, and the file flushed to the OS. A SIGKILL of
 both processes therefore loses at most the last interval plus what the ring still held.
 If the parent dies without closing the log, the writer notices (its parent pid changes, or
 the control pipe reaches end of file), drains the ring and finishes the file cleanly.
@@ -27,12 +27,11 @@ from dataclasses import dataclass
 from math import isfinite, nan
 
 import orjson
-from mcap._chunk_builder import ChunkBuilder
-from mcap.records import Channel, Schema
-from mcap.writer import CompressionType, Writer
+from mcap.writer import CompressionType
 
 from hopper_rt.mcaplog.errors import LogError, one_line
 from hopper_rt.mcaplog.loopstats import LoopStats
+from hopper_rt.mcaplog.mcapfile import GroupedWriter
 from hopper_rt.mcaplog.ring import SLOT_HEADER_BYTES, Ring
 from hopper_rt.mcaplog.topics import (
     CHUNK_GROUPS,
@@ -72,6 +71,10 @@ class WriterJob:
     parent_pid: int  # the LogWriter's process (for diagnostics)
     library: str
     live: tuple[str, int] | None = None  # serve the channels live here (host, port)
+
+
+_COMPRESSION = {CompressionType.ZSTD: "zstd", CompressionType.LZ4: "lz4",
+                CompressionType.NONE: ""}
 
 
 def compression_type(name: str) -> CompressionType:
@@ -124,10 +127,10 @@ class Sink:
                            "writes or wrote it): choose another --log or move it") from None
         except OSError as err:
             raise LogError(f"cannot write the log {job.path}: {err.strerror}") from err
-        self.mcap = Writer(self.file, chunk_size=job.chunk_size,
-                           compression=compression_type(job.compression))
+        self.mcap = GroupedWriter(self.file, groups=len(CHUNK_GROUPS),
+                                  chunk_size=job.chunk_size,
+                                  compression=_COMPRESSION[compression_type(job.compression)])
         self.mcap.start(profile="", library=job.library)
-        self.groups = _ChunkGroups(self.mcap, len(CHUNK_GROUPS))
         n = len(job.topics)
         self.names = [layout.fields for _, layout, _ in job.topics]
         self.strs = [layout.str_indices for _, layout, _ in job.topics]
@@ -143,11 +146,6 @@ class Sink:
                                                   data=layout.schema)
             self.channel[tid] = self.mcap.register_channel(topic=name, message_encoding="json",
                                                            schema_id=schema_id)
-            self.groups.declare(
-                Schema(id=schema_id, data=layout.schema, encoding="jsonschema",
-                       name=layout.title),
-                Channel(id=self.channel[tid], topic=name, message_encoding="json",
-                        metadata={}, schema_id=schema_id))
         self.group = [chunk_group(name) for name, _, _ in job.topics]
         ids = {name: tid for tid, (name, _, _) in enumerate(job.topics)}
         self.tick_id = ids.get(LOOP_TICK.name, -1)
@@ -197,10 +195,8 @@ class Sink:
             message = event_log_message(log_time_ns, message.get("t_s", nan),
                                         message["kind"], message["text"])
         data = orjson.dumps(message)
-        self.groups.use(self.group[topic_id])
-        self.mcap.add_message(channel_id=self.channel[topic_id], log_time=log_time_ns,
-                              data=data, publish_time=log_time_ns,
-                              sequence=sequence & 0xFFFFFFFF)
+        self.mcap.add_message(self.group[topic_id], self.channel[topic_id], log_time_ns,
+                              data, log_time_ns, sequence & 0xFFFFFFFF)
         self.counts[topic_id] += 1
         if self.live is not None:
             self.live.log(self.live_index[topic_id], data, log_time_ns)
@@ -235,8 +231,7 @@ class Sink:
     def flush(self) -> None:
         """Close the open chunk, write it and flush the file to the OS (and to disk if
         ``fsync``)."""
-        self.groups.close_all()
-        self.file.flush()
+        self.mcap.flush()
         if self.job.fsync:
             os.fsync(self.file.fileno())
 
@@ -284,47 +279,6 @@ class Sink:
             self.live.close()
         stats["bytes"] = os.path.getsize(self.job.path)
         return stats
-
-
-class _ChunkGroups:
-    """Topic groups in chunks of their own (:data:`~hopper_rt.mcaplog.topics.CHUNK_GROUPS`).
-
-    ``mcap.writer.Writer`` fills one chunk at a time; here each group has its own
-    ``ChunkBuilder``, and the writer's is swapped to the group of each message before
-    :meth:`Writer.add_message` (which keeps the statistics and closes a full chunk). A
-    reader of two topics then decompresses only their group's chunks. Every builder starts
-    with every schema and channel record, so a file cut anywhere holds each channel's
-    record before its first message. The swap goes through the writer's private
-    attribute: mcap-py has no public hook for it (checked against mcap 1.6 to 1.3x).
-    """
-
-    _ATTR = "_Writer__chunk_builder"
-
-    def __init__(self, writer: Writer, n: int) -> None:
-        self.writer = writer
-        first = getattr(writer, self._ATTR)
-        self.builders = [first] + [ChunkBuilder() for _ in range(n - 1)]
-        self.current = 0
-
-    def declare(self, schema: Schema, channel: Channel) -> None:
-        """Put a schema and channel record in every group's chunk (the writer has put
-        them in the first's)."""
-        for builder in self.builders[1:]:
-            builder.add_schema(schema)
-            builder.add_channel(channel)
-
-    def use(self, group: int) -> None:
-        """Make ``group``'s chunk the one the next message goes to."""
-        if group != self.current:
-            setattr(self.writer, self._ATTR, self.builders[group])
-            self.current = group
-
-    def close_all(self) -> None:
-        """Close and write every group's open chunk, in group order (control first)."""
-        for group in range(len(self.builders)):
-            self.use(group)
-            self.writer.flush()
-        self.use(0)
 
 
 # --- the process ----------------------------------------------------------------------
