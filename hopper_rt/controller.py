@@ -149,27 +149,32 @@ class HopperController:
         self.belt_speed_m_s = belt_speed_m_s
         self.hops = 0
         self.v_c = self.lookup(self._clip(demand.period_s(0))[0])
+        # Bound methods of the per-tick calls, looked up once.
+        self._scale, self._check_sample = self.scaling.scale, self.safety.check_sample
+        self._check_freeze, self._phase_update = self.freeze_watch.check, self.phase.update
+        self._estimate = self.estimator.update
 
     def _clip(self, period_s: float) -> tuple[float, bool]:
         return self.lookup.clip(period_s, self.envelope)
 
     def step(self, raw: RawSample) -> TickOutput:
         """One tick (see the module docstring)."""
-        s = self.scaling.scale(raw)
+        s = self._scale(raw)
         if s.t_s < self._last_t_s:  # every time-based rule below assumes time goes on
             return self._safe(f"sensor clock went backwards: {s.t_s:.6f} s after "
                               f"{self._last_t_s:.6f} s", None)
         self._last_t_s = s.t_s
-        fault = (self.safety.check_sample(s)
-                 or self.freeze_watch.check(raw, *self._applied))
+        hip_applied, knee_applied = self._applied
+        fault = (self._check_sample(s)
+                 or self._check_freeze(raw, hip_applied, knee_applied))
         if fault is not None:
             return self._safe(fault, None)
-        event = self.phase.update(s.t_s, s.accel_m_s2)
+        event = self._phase_update(s.t_s, s.accel_m_s2)
         phase = self.phase.phase
         fault = self._not_hopping(s.t_s, event, phase)
         if fault is not None:
             return self._safe(fault, None)
-        state = self.estimator.update(s, phase)
+        state = self._estimate(s, phase)
         fault = self.safety.check_state(state.foot_height_m)
         if fault is not None:
             return self._safe(fault, state)

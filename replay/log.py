@@ -206,6 +206,19 @@ class RunLog:
     end_events: list[tuple[int, str]] = field(default_factory=list)  # fault/stop: (t, text)
     warnings: list[str] = field(default_factory=list)
 
+    def _collect(self, per_topic: dict) -> None:
+        """A batch's ``/hop`` records, phase events and how the run ended."""
+        hops = per_topic.get(HOP)
+        if hops:
+            self.hops.extend(hops[1])
+        events = per_topic.get(EVENTS)
+        if events:
+            for t_ns, msg in zip(*events, strict=True):
+                if msg.get("kind") == "phase":
+                    self.phase_events.append(msg)
+                elif msg.get("kind") in ("fault", "operator"):  # how the run ended
+                    self.end_events.append((t_ns, msg.get("text", "")))
+
     def ticks(self) -> Iterator[Tick]:
         """The recorded ticks in order; ``/hop`` and phase ``/events`` are collected on the
         way (:attr:`hops`, :attr:`phase_events`)."""
@@ -217,33 +230,35 @@ class RunLog:
         raws: deque[tuple[int, dict]] = deque()
         commands: deque[tuple[int, dict]] = deque()
         unpaired = 0
-        for topic, t_ns, msg in messages:
-            if topic == RAW:
-                raws.append((t_ns, msg))
-            elif topic == COMMAND:
-                commands.append((t_ns, msg))
-            elif topic == HOP:
-                self.hops.append(msg)
+        for per_topic, order in messages.batches():
+            self._collect(per_topic)
+            raw, command = per_topic.get(RAW), per_topic.get(COMMAND)
+            if raw and command and not raws and not commands and raw[0] == command[0]:
+                # The usual chunk: each tick's sample and command, nothing left over.
+                for t_ns, r, c in zip(raw[0], raw[1], command[1], strict=True):
+                    yield Tick(t_ns, RawSample(*raw_fields(r)), c)
                 continue
-            else:
-                if msg.get("kind") == "phase":
-                    self.phase_events.append(msg)
-                elif msg.get("kind") in ("fault", "operator"):  # how the run ended
-                    self.end_events.append((t_ns, msg.get("text", "")))
-                continue
-            while raws and commands:
-                tr, raw = raws[0]
-                tc, command = commands[0]
-                if tr == tc:
-                    raws.popleft()
-                    commands.popleft()
-                    yield Tick(tr, RawSample(*raw_fields(raw)), command)
-                elif tr < tc:
-                    raws.popleft()
-                    unpaired += 1
-                else:
-                    commands.popleft()
-                    unpaired += 1
+            at = {RAW: 0, COMMAND: 0}
+            for topic in order:  # in file order, pairing by log time
+                if topic not in at:
+                    continue
+                i = at[topic]
+                at[topic] = i + 1
+                times, msgs = per_topic[topic]
+                (raws if topic == RAW else commands).append((times[i], msgs[i]))
+                while raws and commands:
+                    tr, r = raws[0]
+                    tc, c = commands[0]
+                    if tr == tc:
+                        raws.popleft()
+                        commands.popleft()
+                        yield Tick(tr, RawSample(*raw_fields(r)), c)
+                    elif tr < tc:
+                        raws.popleft()
+                        unpaired += 1
+                    else:
+                        commands.popleft()
+                        unpaired += 1
         self.problem = messages.problem
         if unpaired:
             self.warnings.append(f"{self.path}: {unpaired} /sensors/raw or /command messages "

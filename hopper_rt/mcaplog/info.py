@@ -233,7 +233,31 @@ class LogMessages:
         if self.strict and self.problem:
             raise TruncatedLogError(f"{self.problem}; recover it with `hopper-rt log recover`")
 
+    def batches(self) -> Iterator[tuple[dict[str, tuple[list[int], list[dict]]], list[str]]]:
+        """The messages a chunk at a time: ``(per_topic, order)``, ``per_topic`` mapping a
+        topic to its log times and messages in the chunk, ``order`` the topic of each
+        message in file order (replay pairs a chunk's samples and commands at once). A cut
+        file comes a message at a time."""
+        if not self.complete:
+            for topic, t_ns, message in self:
+                yield {topic: ([t_ns], [message])}, [topic]
+            return
+        with open_log(self.path) as f:
+            found = read_summary(f)
+            if found is None:
+                raise LogError(f"{self.path}: changed while being read")
+            yield from self._chunk_batches(f, found[1])
+
     def _indexed(self, f, summary) -> Iterator[tuple[str, int, dict]]:
+        for per_topic, order in self._chunk_batches(f, summary):
+            at = dict.fromkeys(per_topic, 0)
+            for topic in order:
+                i = at[topic]
+                at[topic] = i + 1
+                times, messages = per_topic[topic]
+                yield topic, times[i], messages[i]
+
+    def _chunk_batches(self, f, summary):
         """A complete file's messages, chunk by chunk in file order (the writer writes in
         the loop's hand-off order, which is log-time order): each chunk's records walked
         without mcap-py objects, each channel's messages decoded as one batch
@@ -253,16 +277,35 @@ class LogMessages:
         for data, where in indexed_chunk_data(f, summary, set(channels), name=self.path,
                                               skip_offsets=skip):
             per, order = chunk_payloads(data, channels, where)
-            decoded = {cid: decoders[cid].batch(payloads, where)
-                       for cid, (_, payloads) in per.items()}
-            times = {cid: t for cid, (t, _) in per.items()}
-            at = dict.fromkeys(per, 0)
-            for cid in order:
-                i = at[cid]
-                at[cid] = i + 1
-                if cid in windowed and self._outside(topic[cid], times[cid][i]):
-                    continue
-                yield topic[cid], times[cid][i], decoded[cid][i]
+            if windowed:
+                per, order = self._in_window(per, order, windowed)
+            # (One topic, one channel: this writer's logs; a topic on two channels would
+            # merge here, in file order either way.)
+            if len({topic[cid] for cid in per}) < len(per):
+                per, order = _merge_by_topic(per, order, topic)
+                yield ({name: (times, [decoders[cid].decode_one(p) for cid, p in msgs])
+                        for name, (times, msgs) in per.items()},
+                       [topic[cid] for cid in order])
+                continue
+            yield ({topic[cid]: (times, decoders[cid].batch(payloads, where))
+                    for cid, (times, payloads) in per.items()},
+                   [topic[cid] for cid in order])
+
+    def _in_window(self, per, order, windowed):
+        """``per``/``order`` without the windowed channels' messages outside the window."""
+        lo, hi = self.window_ns
+        keep_per, keep_order, at = {}, [], dict.fromkeys(per, 0)
+        for cid in order:
+            i = at[cid]
+            at[cid] = i + 1
+            t = per[cid][0][i]
+            if cid in windowed and not lo <= t <= hi:
+                continue
+            times, payloads = keep_per.setdefault(cid, ([], []))
+            times.append(t)
+            payloads.append(per[cid][1][i])
+            keep_order.append(cid)
+        return keep_per, keep_order
 
     def _outside(self, topic: str, t_ns: int) -> bool:
         """A message of a windowed topic outside the window."""
@@ -315,6 +358,8 @@ class _Decoder:
     def __call__(self, data: bytes) -> dict:
         return self._fix(orjson.loads(data))
 
+    decode_one = __call__
+
     def batch(self, payloads: list[bytes], where: str) -> list[dict]:
         """Many messages of this channel at once (one ``orjson`` call)."""
         messages = decode_json_batch(payloads, where)
@@ -335,6 +380,20 @@ class _Decoder:
         if self.as_event:
             message["kind"], message["text"] = message.get("name", ""), message.get("message", "")
         return message
+
+
+def _merge_by_topic(per, order, topic):
+    """Channels of the same topic merged in file order: ``({topic: (times, [(channel,
+    payload), ...])}, order)``."""
+    merged: dict[str, tuple[list[int], list]] = {}
+    at = dict.fromkeys(per, 0)
+    for cid in order:
+        i = at[cid]
+        at[cid] = i + 1
+        times, msgs = merged.setdefault(topic[cid], ([], []))
+        times.append(per[cid][0][i])
+        msgs.append((cid, per[cid][1][i]))
+    return merged, order
 
 
 def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None, *,
