@@ -4,6 +4,7 @@ or a run that carries on; none a traceback."""
 from __future__ import annotations
 
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -90,7 +91,10 @@ def test_sighup_stops_a_run_in_the_safe_state_with_129(tmp_path):
     code = proc.wait(timeout=120)
     err = proc.stderr.read()
     assert code == 129, err
-    assert "hopper-rt: stopped by SIGHUP; valves nulled and disarmed" in err, err
+    # The signal lands between ticks or inside a backend call (the sim's step): either
+    # way the one line says so and the valves end nulled.
+    assert re.search(r"hopper-rt: stopped by SIGHUP( inside a backend call)?; valves "
+                     r"nulled and disarmed", err), err
     assert log_info(log).complete
 
 

@@ -13,7 +13,9 @@ which chunks in file order). Then, in the same process, best of ``repeat``:
 
 Memory: a 10 min log is recorded too, and replay, ``log info`` and ``plot`` (its default
 2 s window) each run in a fresh process on the 1 and the 10 min log; the figure is that
-process's peak resident set (``resource.getrusage``), and ``*_10min_over_1min`` the ratio.
+process's peak resident set (``VmHWM``: ``resource.getrusage``'s ``ru_maxrss`` survives
+``exec`` on Linux and would report the forking parent's), and ``*_10min_over_1min`` the
+ratio.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ LONG_S = 600.0
 TOPICS = ("/sensors/raw", "/command")
 
 _PEAK = """
-import resource, sys
+import sys
 from pathlib import Path
 what, path, out = sys.argv[1], sys.argv[2], sys.argv[3]
 if what == "replay":
@@ -43,7 +45,10 @@ elif what == "info":
 else:
     from hopper_rt.plots import plot_run
     plot_run(Path(path), Path(out), (5.0, 7.0))
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+# VmHWM, the peak resident set of this process image: getrusage's ru_maxrss survives
+# exec on Linux, so in a child it reports the forking parent's size.
+with open("/proc/self/status") as fh:
+    print(next(line.split()[1] for line in fh if line.startswith("VmHWM:")))
 """
 
 
