@@ -82,6 +82,8 @@ class RunSummary:
     law: str = "paper"
     #: What is known of the valves at the end, for the operator's last line.
     safe_state: str = "valves nulled and disarmed"
+    #: CPU time (user + system) the log writer's process spent on this run's file, s.
+    writer_cpu_s: float = 0.0
 
     def as_dict(self) -> dict:
         t = self.tracking
@@ -302,7 +304,7 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         tracking=tracking(result.hop_records, SCORED_FROM_HOP, STEP_TOLERANCE_S),
         fault=result.fault, exit_code=exit_code, dropped_records=stats.dropped,
         warnings=result.warnings, timing_us=timing, loop=result, link=link,
-        law=cfg.controller.hop.law, safe_state=safe_state,
+        law=cfg.controller.hop.law, safe_state=safe_state, writer_cpu_s=stats.cpu_s,
     )
 
 

@@ -344,23 +344,25 @@ class SimBackend(Backend):
 
     def truth(self) -> SimTruth:
         """The full ground truth at the current sim time."""
-        d, sd, s = self.data, self.data.sensordata, self._sensor
+        d, s = self.data, self._sensor
+        # Two list conversions, then plain Python floats: indexing numpy arrays one value
+        # at a time costs more than the whole record (this runs every logged tick).
+        sd, q = d.sensordata.tolist(), d.qpos.tolist()
         hip, knee = self.hydraulics
         return SimTruth(
             t_s=float(d.time),
-            hip_height_m=float(sd[s["hip_pos"] + 2]),
-            hip_speed_m_s=float(sd[s["hip_vel"] + 2]),
-            hip_x_m=float(sd[s["hip_pos"]]),
-            foot_height_m=float(sd[s["foot_pos"] + 2]) - self._foot_radius,
-            foot_force_n=float(sd[s["foot_touch"]]),
-            foot_x_m=float(sd[s["foot_pos"]]),
+            hip_height_m=sd[s["hip_pos"] + 2],
+            hip_speed_m_s=sd[s["hip_vel"] + 2],
+            hip_x_m=sd[s["hip_pos"]],
+            foot_height_m=sd[s["foot_pos"] + 2] - self._foot_radius,
+            foot_force_n=sd[s["foot_touch"]],
+            foot_x_m=sd[s["foot_pos"]],
             # The contact point's speed: the centre's plus ω × (0, 0, -r).
-            foot_speed_x_m_s=float(sd[s["foot_vel"]])
-            - self._foot_radius * float(sd[s["foot_angvel"] + 1]),
-            beam_rad=float(d.qpos[self._q_beam]),
-            hip_rad=float(d.qpos[self._q_hip]),
-            knee_rad=float(d.qpos[self._q_knee]),
-            foot_spring_m=float(d.qpos[self._q_foot]),
+            foot_speed_x_m_s=sd[s["foot_vel"]] - self._foot_radius * sd[s["foot_angvel"] + 1],
+            beam_rad=q[self._q_beam],
+            hip_rad=q[self._q_hip],
+            knee_rad=q[self._q_knee],
+            foot_spring_m=q[self._q_foot],
             hip_cyl_m=self._extension(0),
             knee_cyl_m=self._extension(1),
             hip_a_pa=hip.pa_pa,

@@ -6,16 +6,16 @@ writer's CPU per tick.
    serial path's work: no sim in the loop), each step timed with ``perf_counter_ns``:
    p50, p99 and max. Baseline in the same run: the estimator alone (scaling and
    :class:`~hopper_rt.estimator.StateEstimator`), the floor of any tick.
-2. Writer: the CPU time (user + system) of the log writer's process over the recording,
-   per tick (``resource.getrusage(RUSAGE_CHILDREN)`` around the run: the writer is the
-   run's only child). Baseline: ``orjson.dumps`` of the same tick's records in this
-   process, the encoding it cannot avoid.
+2. Writer: the CPU time (user + system) of the log writer's process from the file's
+   start to its end, per tick (the process measures itself: ``time.process_time``, its
+   start-up imports left out; ``RunSummary.writer_cpu_s``). Baseline: ``orjson.dumps``
+   of the tick's ``/sensors/raw``, ``/state`` and ``/command`` records (dicts built
+   beforehand) in this process, the encoding it cannot avoid.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import resource
 import tempfile
 import time
 from pathlib import Path
@@ -25,11 +25,6 @@ import numpy as np
 from hopper_rt.bench import BenchResult
 
 DURATION_S = 60.0
-
-
-def _children_cpu_s() -> float:
-    r = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
 
 
 def _percentiles(ns: list[int]) -> dict[str, float]:
@@ -76,13 +71,16 @@ def _encode_floor_s(log, raws) -> float:
     from hopper_rt.controller import HopperController
 
     c = HopperController(log.config, log.demand)
-    outs = [c.step(r) for r in raws[:5000]]
+    records = [(dataclasses.asdict(raw), dataclasses.asdict(out.state),
+                dataclasses.asdict(out.command_record))
+               for raw, out in ((r, c.step(r)) for r in raws[:5000])]
+    dumps = orjson.dumps
     start = time.perf_counter()
-    for raw, out in zip(raws, outs, strict=False):
-        orjson.dumps(dataclasses.asdict(raw))
-        orjson.dumps(dataclasses.asdict(out.state))
-        orjson.dumps(dataclasses.asdict(out.command_record))
-    return (time.perf_counter() - start) / len(outs)
+    for raw, state, command in records:
+        dumps(raw)
+        dumps(state)
+        dumps(command)
+    return (time.perf_counter() - start) / len(records)
 
 
 def bench_tick(repeat: int) -> BenchResult:
@@ -93,11 +91,10 @@ def bench_tick(repeat: int) -> BenchResult:
 
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "run.mcap"
-        before = _children_cpu_s()
         summary = execute(load_config(), RunOptions(
             driver="sim", fast=True, duration_s=DURATION_S, log_path=path,
             print_hops=False))
-        writer_cpu_s = _children_cpu_s() - before
+        writer_cpu_s = summary.writer_cpu_s
         log = open_run_log(path)
         raws = [tick.raw for tick in log.ticks()]
     steps = min((_step_times(log, raws) for _ in range(repeat)),
@@ -121,9 +118,9 @@ def bench_tick(repeat: int) -> BenchResult:
             f"controller: HopperController.step over the {len(raws)} raw samples of a "
             f"{DURATION_S:g} s lockstep sim log, each step timed (no sim, no log); "
             "estimator: scaling + StateEstimator.update alone (baseline)",
-            "writer: CPU (user + system) of the log writer process over the recording, "
-            "per tick; encode floor: orjson.dumps of the tick's /sensors/raw, /state and "
-            "/command records in this process",
+            "writer: CPU (user + system) of the log writer process from the file's start "
+            "to its end, per tick; encode floor: orjson.dumps of the tick's /sensors/raw, "
+            "/state and /command records in this process",
             f"best of {repeat} passes (by p99)",
         ],
     )

@@ -91,12 +91,19 @@ Chunking, compression, crash safety
 
 Messages go in chunks of about 64 KiB (``[log] chunk_size_bytes``, before compression),
 compressed with zstd if ``zstandard`` is installed, else lz4, else not at all; chunks carry
-the CRC32 of their content and are followed by their message indexes. The writer closes the
-open chunk and flushes the file to the OS at least every 0.2 s (``flush_interval_s``), so a
-SIGKILL of the loop and the writer together loses at most that plus what the ring buffer
-held, normally a few milliseconds: about 0.2 s in all. If only the loop dies, the writer
-drains the ring and finishes the file normally. On close the file gets its summary
-(schemas, channels, statistics, chunk and metadata indexes): a complete, indexed MCAP.
+the CRC32 of their content and are followed by their message indexes. Topics go in chunk
+groups of their own: the control topics (``/sensors/raw``, ``/command``, ``/hop``, ``/events``,
+``/loop``, ...), ``/state``, and ``/sim/truth`` (the bulk of the bytes), so a reader of the
+control topics (replay) decompresses only their chunks. The writer closes every group's
+open chunk (control first) and flushes the file to the OS at least every 0.2 s
+(``flush_interval_s``), so a SIGKILL of the loop and the writer together loses at most that
+plus what the ring buffer held, normally a few milliseconds: about 0.2 s in all. A group
+that fills its chunk sooner (the truth) may then hold a little more than the others:
+readers of a cut file trim every topic to the last time all the groups reached, so its
+topics end together. If only the loop dies, the writer drains the ring and finishes the
+file normally. On close the file gets its summary (schemas, channels, statistics, chunk
+and metadata indexes): a complete, indexed MCAP. Logs written before the groups (every
+topic in every chunk) read the same.
 
 Recovery
 --------
@@ -118,9 +125,16 @@ How it runs
 
 :class:`LogWriter` (in the loop's process) packs each record with :mod:`struct` into a
 single-producer single-consumer ring in shared memory (:mod:`~hopper_rt.mcaplog.ring`)
-and returns: it never blocks, and drops (and counts) records when the ring is full. The
+and returns: in a real-time run it never blocks, and a full ring is a fault (or, with
+``[log] on_overflow = "drop"``, a dropped and counted record); a lockstep run waits for room
+instead and never drops. The
 writer process (:mod:`~hopper_rt.mcaplog.sink`) decodes them, encodes JSON with
-:mod:`orjson` and writes the file with :mod:`mcap`.
+:mod:`orjson` and writes the file with its own chunk writer
+(:mod:`~hopper_rt.mcaplog.mcapfile`: a message is one ``struct.pack`` onto its group's
+chunk; the rare records go through mcap-py's record classes). Readers walk a chunk's
+records with ``struct`` and decode a channel's messages in one ``orjson`` call
+(:mod:`~hopper_rt.mcaplog.fastread`), one chunk at a time: memory does not grow with the
+file.
 """
 
 from hopper_rt.mcaplog.errors import LogError, TruncatedLogError

@@ -327,6 +327,7 @@ def writer_main(job: WriterJob, conn) -> None:
         conn.send(("error", one_line(text)))
         ring.close()
         return
+    cpu_start = time.process_time()  # user + system of this process, from here
     conn.send(("ready", {"live_port": None if sink.live is None else sink.live.port}))
     ended, error = "closed", None
     try:
@@ -338,6 +339,7 @@ def writer_main(job: WriterJob, conn) -> None:
     except Exception as err:
         stats = {"path": job.path, "ended": "error",
                  "error": one_line(f"finishing the file: {type(err).__name__}: {err}")}
+    stats["cpu_s"] = time.process_time() - cpu_start
     if ended == "parent-died":
         ring.close(unlink=True)  # nobody else will
     else:

@@ -68,6 +68,9 @@ class LogStats:
         Ring slots that never passed their check (should be 0).
     bytes : int
         File size.
+    cpu_s : float
+        CPU time (user + system) of the writer process from the file's start to its end
+        (its start-up imports left out).
     """
 
     path: str
@@ -78,6 +81,7 @@ class LogStats:
     ended: str = "closed"
     corrupt: int = 0
     bytes: int = 0
+    cpu_s: float = 0.0
 
     @property
     def total(self) -> int:
