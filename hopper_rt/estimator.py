@@ -89,23 +89,37 @@ class StateEstimator:
                 -l1 * math.cos(theta1) - l2 * math.cos(t12) - self._r)
 
     def update(self, s: ScaledSample, phase: int) -> StateRecord:
-        """One tick: kinematics, the height-speed filter and the joint rates."""
-        z_meas = self.hip_height(s.beam_rad)
+        """One tick: kinematics, the height-speed filter and the joint rates.
+
+        :meth:`hip_height`, :meth:`foot_relative` and :meth:`_update_rates` written out
+        (the same operations in the same order: old logs replay bit for bit), as this runs
+        every tick and three calls cost a tenth of it.
+        """
+        beam, theta1, theta2 = s.beam_rad, s.theta1_rad, s.theta2_rad
+        z_meas = self._pivot + self._beam * math.sin(beam)
         if self._z != self._z:  # first sample: start the filter at the measurement
             self._z = z_meas
         # Predict with the accelerometer, correct with the string-pot height.
+        dt = self._dt
         acc = s.accel_m_s2 - self._g
-        z = self._z + self._v * self._dt + 0.5 * acc * self._dt * self._dt
-        v = self._v + acc * self._dt
+        z = self._z + self._v * dt + 0.5 * acc * dt * dt
+        v = self._v + acc * dt
         innovation = z_meas - z
-        self._z = z + self._kz * innovation
+        z = self._z = z + self._kz * innovation
         self._v = v + self._kv * innovation
-        self._update_rates(s.theta1_rad, s.theta2_rad)
-        fx, fz = self.foot_relative(s.theta1_rad, s.theta2_rad)
-        z = self._z
+        last1 = self._theta1
+        if last1 == last1:  # the joint rates, low-passed differences
+            a, inv = self._alpha, 1.0 / dt
+            r1, r2 = self._rate1, self._rate2
+            self._rate1 = r1 + a * ((theta1 - last1) * inv - r1)
+            self._rate2 = r2 + a * ((theta2 - self._theta2) * inv - r2)
+        self._theta1, self._theta2 = theta1, theta2
+        l1, l2, t12 = self._l1, self._l2, theta1 + theta2
+        fx = l1 * math.sin(theta1) + l2 * math.sin(t12)
+        fz = -l1 * math.cos(theta1) - l2 * math.cos(t12) - self._r
         # Positional (field order: t_s, phase, beam, θ1, θ2, hip z, hip ż, foot x, z, height,
         # leg length, θ1 and θ2 rates, accel): keywords cost a tenth of the tick here.
-        return StateRecord(s.t_s, phase, s.beam_rad, s.theta1_rad, s.theta2_rad, z, self._v,
+        return StateRecord(s.t_s, phase, beam, theta1, theta2, z, self._v,
                            fx, fz, z + fz, math.hypot(fx, fz), self._rate1, self._rate2,
                            s.accel_m_s2)
 
