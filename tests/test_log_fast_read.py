@@ -239,3 +239,24 @@ def test_the_grouped_writer_writes_what_mcap_py_reads_through_its_indexes(tmp_pa
     assert got == expected
     assert meta == {"m": {"x": "1"}}
     assert summary.channels[b].metadata == {"k": "v"}
+
+
+def test_the_message_index_path_finds_what_the_walk_finds(sim_log):
+    from hopper_rt.mcaplog.chunks import indexed_chunk_data, message_index_bytes
+    from hopper_rt.mcaplog.fastread import indexed_payloads
+    from hopper_rt.mcaplog.scan import open_log, read_summary
+
+    with open_log(sim_log) as f:
+        _, summary = read_summary(f)
+        wanted = {c.id for c in summary.channels.values()
+                  if c.topic in ("/sensors/raw", "/command", "/events")}
+        chunks = 0
+        for data, where, index in indexed_chunk_data(f, summary, wanted):
+            indexes, at = message_index_bytes(f, index)
+            assert indexed_payloads(data, indexes, at, index.message_index_offsets,
+                                    wanted) == chunk_payloads(data, wanted, where)
+            # An index that points elsewhere (another writer's, or damaged): not used.
+            shifted = {c: o + 1 for c, o in index.message_index_offsets.items()}
+            assert indexed_payloads(data, indexes, at, shifted, wanted) is None
+            chunks += 1
+    assert chunks > 10

@@ -18,14 +18,14 @@ from typing import BinaryIO
 
 from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
-from mcap.records import Channel, Chunk, McapRecord, Message, Schema
+from mcap.records import Channel, Chunk, ChunkIndex, McapRecord, Message, Schema
 from mcap.summary import Summary
 
 from hopper_rt.mcaplog.errors import LogError
 from hopper_rt.mcaplog.fastread import chunk_payloads
 
 __all__ = ["MAX_CHUNK_BYTES", "chunk_data", "chunk_records", "indexed_chunk_data",
-           "indexed_messages", "verify_chunks"]
+           "indexed_messages", "message_index_bytes", "verify_chunks"]
 
 #: The largest decompressed chunk read, bytes.
 MAX_CHUNK_BYTES = 64 << 20
@@ -162,17 +162,28 @@ def indexed_messages(f: BinaryIO, summary: Summary, topics: Iterable[str] | None
 
 def indexed_chunk_data(f: BinaryIO, summary: Summary, channel_ids: set[int] | None, *,
                        name: str = "the log", skip_offsets: set[int] | frozenset = frozenset()
-                       ) -> Iterator[tuple[bytes, str]]:
-    """``(records, where)`` of each chunk holding one of ``channel_ids`` (all chunks for
-    None), in file order, decompressed and checked one at a time (:func:`chunk_data`):
-    for :mod:`~hopper_rt.mcaplog.fastread`, which walks the records without mcap-py."""
+                       ) -> Iterator[tuple[bytes, str, ChunkIndex]]:
+    """``(records, where, chunk index)`` of each chunk holding one of ``channel_ids`` (all
+    chunks for None), in file order, decompressed and checked one at a time
+    (:func:`chunk_data`): for :mod:`~hopper_rt.mcaplog.fastread`, which reads the records
+    without mcap-py."""
     for index in sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset):
         if index.chunk_start_offset in skip_offsets or (
                 channel_ids is not None and not channel_ids.intersection(
                     index.message_index_offsets)):
             continue
         where = f"{name}: the chunk at byte {index.chunk_start_offset}"
-        yield chunk_data(_read_chunk(f, index.chunk_start_offset, where), where=where), where
+        data = chunk_data(_read_chunk(f, index.chunk_start_offset, where), where=where)
+        yield data, where, index
+
+
+def message_index_bytes(f: BinaryIO, index) -> tuple[bytes, int]:
+    """The message index records after a chunk, and their file offset (read at most
+    what the file holds and :data:`MAX_CHUNK_BYTES`)."""
+    start = index.chunk_start_offset + index.chunk_length
+    size = os.fstat(f.fileno()).st_size
+    f.seek(start)
+    return f.read(max(0, min(index.message_index_length, size - start, MAX_CHUNK_BYTES))), start
 
 
 def _read_chunk(f: BinaryIO, offset: int, where: str) -> Chunk:

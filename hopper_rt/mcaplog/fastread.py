@@ -17,17 +17,20 @@ from __future__ import annotations
 import struct
 from collections.abc import Container
 
+import numpy as np
 import orjson
 
 from hopper_rt.mcaplog.errors import LogError
 
-__all__ = ["chunk_payloads", "decode_json_batch"]
+__all__ = ["chunk_payloads", "decode_json_batch", "indexed_payloads"]
 
 _RECORD = struct.Struct("<BQ")
 _MESSAGE = struct.Struct("<HIQQ")
 _MESSAGE_OPCODE = 0x05
 _HEAD = _RECORD.size  # 9
 _MESSAGE_HEAD = _MESSAGE.size  # 22
+_INDEX = struct.Struct("<BQHI")  # a message index: opcode, length, channel, pairs' bytes
+_INDEX_OPCODE = 0x07
 
 
 def chunk_payloads(data: bytes, wanted: Container[int] | None, where: str
@@ -77,6 +80,52 @@ def chunk_payloads(data: bytes, wanted: Container[int] | None, where: str
     except struct.error:
         raise LogError(f"{where} holds a damaged record (cut inside its header)") from None
     return out, order
+
+
+def indexed_payloads(data: bytes, indexes: bytes, index_start: int,
+                     offsets: dict[int, int], wanted: Container[int]
+                     ) -> tuple[dict[int, tuple[list[int], list[bytes]]], list[int]] | None:
+    """:func:`chunk_payloads` through the chunk's message indexes: only the wanted
+    channels' records are touched, their offsets and times read with numpy.
+
+    ``indexes`` are the message index records that follow the chunk (starting at file
+    offset ``index_start``), ``offsets`` the chunk index's ``message_index_offsets``.
+    Returns None when an index does not match the records (a file from another writer,
+    or damaged): the caller then walks the records.
+    """
+    arr = np.frombuffer(data, dtype=np.uint8)
+    per: dict[int, tuple[list[int], list[bytes]]] = {}
+    starts_all, channels_all = [], []
+    for channel, at in offsets.items():
+        if channel not in wanted:
+            continue
+        pos = at - index_start
+        if pos < 0 or pos + 15 > len(indexes):
+            return None
+        opcode, _, cid, nbytes = _INDEX.unpack_from(indexes, pos)
+        if opcode != _INDEX_OPCODE or cid != channel or pos + 15 + nbytes > len(indexes):
+            return None
+        pairs = np.frombuffer(indexes, dtype="<u8", count=nbytes // 8, offset=pos + 15)
+        times, starts = pairs[0::2], pairs[1::2].astype(np.int64)
+        if starts.size and (starts.max() + _HEAD + _MESSAGE_HEAD > len(data)):
+            return None
+        head = arr[starts[:, None] + np.arange(_HEAD + 2)]  # opcode, length, channel
+        lengths = head[:, 1:9].copy().view("<u8").ravel().astype(np.int64)
+        ids = head[:, 9:11].copy().view("<u2").ravel()
+        ends = starts + _HEAD + lengths
+        if ((head[:, 0] != _MESSAGE_OPCODE).any() or (ids != channel).any()
+                or (lengths < _MESSAGE_HEAD).any() or (ends > len(data)).any()):
+            return None
+        body = (starts + _HEAD + _MESSAGE_HEAD).tolist()
+        per[channel] = (times.tolist(), [data[a:b] for a, b in zip(body, ends.tolist(),
+                                                                 strict=True)])
+        starts_all.append(starts)
+        channels_all.append(np.full(starts.size, channel, dtype=np.int64))
+    if not starts_all:
+        return per, []
+    order = np.concatenate(channels_all)[np.argsort(np.concatenate(starts_all),
+                                                    kind="stable")]
+    return per, order.tolist()
 
 
 def decode_json_batch(payloads: list[bytes], where: str) -> list:

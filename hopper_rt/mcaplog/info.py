@@ -14,9 +14,9 @@ from dataclasses import dataclass, field
 import orjson
 from mcap.records import Channel, Message, Metadata, Schema
 
-from hopper_rt.mcaplog.chunks import indexed_chunk_data, verify_chunks
+from hopper_rt.mcaplog.chunks import indexed_chunk_data, message_index_bytes, verify_chunks
 from hopper_rt.mcaplog.errors import LogError, TruncatedLogError, one_line
-from hopper_rt.mcaplog.fastread import chunk_payloads, decode_json_batch
+from hopper_rt.mcaplog.fastread import chunk_payloads, decode_json_batch, indexed_payloads
 from hopper_rt.mcaplog.scan import DamagedChunk, Scan, open_log, read_summary, scan_messages
 from hopper_rt.mcaplog.sink import END_METADATA
 from hopper_rt.mcaplog.topics import EVENTS, FOXGLOVE_LOG, HOP
@@ -133,8 +133,8 @@ def log_info(path: str | os.PathLike, *, verify: bool = True, faults: bool = Tru
             events = {c.id for c in summary.channels.values() if c.topic == EVENTS.name}
             if events and faults:
                 skip = {d.offset for d in damaged}
-                for data, where in indexed_chunk_data(f, summary, events, name=name,
-                                                      skip_offsets=skip):
+                for data, where, _ in indexed_chunk_data(f, summary, events, name=name,
+                                                         skip_offsets=skip):
                     for times, payloads in chunk_payloads(data, events, where)[0].values():
                         for t_ns, payload in zip(times, payloads, strict=True):
                             _add_fault(found_faults, t_ns, payload)
@@ -274,9 +274,11 @@ class LogMessages:
             skip = {i.chunk_start_offset for i in summary.chunk_indexes
                     if set(i.message_index_offsets) & set(channels) <= windowed
                     and (i.message_end_time < lo or i.message_start_time > hi)}
-        for data, where in indexed_chunk_data(f, summary, set(channels), name=self.path,
-                                              skip_offsets=skip):
-            per, order = chunk_payloads(data, channels, where)
+        for data, where, index in indexed_chunk_data(f, summary, set(channels),
+                                                     name=self.path, skip_offsets=skip):
+            indexes, at = message_index_bytes(f, index)
+            found = indexed_payloads(data, indexes, at, index.message_index_offsets, channels)
+            per, order = found if found is not None else chunk_payloads(data, channels, where)
             if windowed:
                 per, order = self._in_window(per, order, windowed)
             # (One topic, one channel: this writer's logs; a topic on two channels would
