@@ -276,8 +276,11 @@ class LogMessages:
                     and (i.message_end_time < lo or i.message_start_time > hi)}
         for data, where, index in indexed_chunk_data(f, summary, set(channels),
                                                      name=self.path, skip_offsets=skip):
-            indexes, at = message_index_bytes(f, index)
-            found = indexed_payloads(data, indexes, at, index.message_index_offsets, channels)
+            found = None
+            if _many_per_channel(index):
+                indexes, at = message_index_bytes(f, index)
+                found = indexed_payloads(data, indexes, at, index.message_index_offsets,
+                                         channels)
             per, order = found if found is not None else chunk_payloads(data, channels, where)
             if windowed:
                 per, order = self._in_window(per, order, windowed)
@@ -382,6 +385,18 @@ class _Decoder:
         if self.as_event:
             message["kind"], message["text"] = message.get("name", ""), message.get("message", "")
         return message
+
+
+#: Through the message indexes when a chunk's channels average this many messages: the
+#: numpy path costs per channel, the record walk per record (a chunk group's chunk holds
+#: hundreds per channel, a chunk of every topic a few dozen: there the walk is faster).
+INDEX_PATH_MIN_PER_CHANNEL = 48
+
+
+def _many_per_channel(index) -> bool:
+    channels = len(index.message_index_offsets)
+    messages = (index.message_index_length - 15 * channels) // 16  # 16 bytes each
+    return channels > 0 and messages >= INDEX_PATH_MIN_PER_CHANNEL * channels
 
 
 def _merge_by_topic(per, order, topic):
