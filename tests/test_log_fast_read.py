@@ -260,3 +260,19 @@ def test_the_message_index_path_finds_what_the_walk_finds(sim_log):
             assert indexed_payloads(data, indexes, at, shifted, wanted) is None
             chunks += 1
     assert chunks > 10
+
+
+def test_two_channels_of_one_topic_read_in_file_order(tmp_path):
+    """Another writer's file may put one topic on two channels: merged, in file order."""
+    from mcap.writer import Writer
+
+    path = tmp_path / "dup.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f, chunk_size=100_000)
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b'{"type":"object"}')
+        a, b = (w.register_channel("/t", "json", sid) for _ in range(2))
+        for i in range(200):
+            w.add_message(a if i % 3 else b, i, orjson.dumps({"x": i}), i)
+        w.finish()
+    assert [(t, m["x"]) for _, t, m in read_messages(path)] == [(i, i) for i in range(200)]
