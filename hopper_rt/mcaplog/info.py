@@ -211,18 +211,17 @@ class LogMessages:
         self.window_ns = window_ns
         self.window_topics = frozenset(window_topics) if window_ns is not None else frozenset()
         with open_log(self.path) as f:
-            self.complete = read_summary(f) is not None
+            found = read_summary(f)
+            self._size = os.fstat(f.fileno()).st_size
+        self.complete = found is not None
+        self._summary = found[1] if found is not None else None
         self.problem: str | None = None
 
     def __iter__(self) -> Iterator[tuple[str, int, dict]]:
         decoders: dict[int, _Decoder] = {}
         if self.complete:
             with open_log(self.path) as f:
-                found = read_summary(f)
-                if found is None:
-                    raise LogError(f"{self.path}: changed while being read")
-                _, summary = found
-                yield from self._indexed(f, summary)
+                yield from self._indexed(f, self._same_summary(f))
             return
         scan = Scan(self.path)
         for channel, schema, message in scan_messages(scan):
@@ -243,10 +242,17 @@ class LogMessages:
                 yield {topic: ([t_ns], [message])}, [topic]
             return
         with open_log(self.path) as f:
-            found = read_summary(f)
-            if found is None:
-                raise LogError(f"{self.path}: changed while being read")
-            yield from self._chunk_batches(f, found[1])
+            yield from self._chunk_batches(f, self._same_summary(f))
+
+    def _same_summary(self, f):
+        """The summary read when the file was opened, if it has not changed since (its
+        size), else read again (a complete file that changed is an error)."""
+        if os.fstat(f.fileno()).st_size == self._size:
+            return self._summary
+        found = read_summary(f)
+        if found is None:
+            raise LogError(f"{self.path}: changed while being read")
+        return found[1]
 
     def _indexed(self, f, summary) -> Iterator[tuple[str, int, dict]]:
         for per_topic, order in self._chunk_batches(f, summary):
