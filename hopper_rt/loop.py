@@ -41,6 +41,7 @@ from drivers.base import Backend, ValveCommand
 from drivers.errors import DriverError
 from hopper_rt.config.schema import LoopConfig
 from hopper_rt.controller import HopperController, TickOutput
+from hopper_rt.mcaplog.errors import WriterLost
 from hopper_rt.records import CommandRecord, EventRecord, HopRecord, TimingRecord
 
 
@@ -241,6 +242,8 @@ class ControlLoop:
             if stuck.signum is not None:
                 result.signal = stuck.signum
             self._fault(result, stuck.reason, None)
+        except WriterLost as lost:  # found waiting for room: the health check's fault
+            self._fault(result, str(lost), None)
         except Exception as err:  # a fault like any other: safe state, say why
             self._fault(result, f"exception: {type(err).__name__}: {err}", None)
         finally:

@@ -212,3 +212,31 @@ def test_a_lockstep_run_with_every_core_busy_drops_nothing(tmp_path):
     assert info.complete
     for topic in ("/sensors/raw", "/state", "/command", "/sim/truth"):
         assert info.topics[topic] == s.ticks, topic
+
+
+def test_a_writer_lost_while_waiting_for_room_is_the_health_checks_fault():
+    """A lockstep run that finds the writer gone while it waits for room in the ring gives
+    the same one-line fault as the health check, not "exception: LogError: ..." (which of
+    the two finds it first is a race: CI saw both)."""
+    from drivers.mock import MockBackend
+    from hopper_rt.loop import ControlLoop, Sink
+    from hopper_rt.mcaplog.errors import WriterLost
+
+    lost = "the log writer stopped on an error (File too large): the run's record is lost"
+
+    class FullRing(Sink):
+        def __init__(self):
+            self.n = 0
+
+        def log(self, topic, log_time_ns, record):
+            self.n += 1
+            if self.n > 5:  # in the first ticks
+                raise WriterLost(lost)
+
+    with MockBackend(CFG) as mock:
+        loop = ControlLoop(mock, HopperController(CFG, DemandSchedule((0.47,), 1, 0, "0.47")),
+                           CFG.loop, FullRing(), realtime=False)
+        result = loop.run(max_ticks=1000)
+        commands = list(mock.commands)
+    assert result.fault == lost
+    assert commands[-1] == ValveCommand.safe()

@@ -14,6 +14,12 @@ class LogError(HopperError):
     that does not fit its topic, a writer process that failed)."""
 
 
+class WriterLost(LogError):
+    """The log writer can no longer keep the run's record (it died, stopped on an error,
+    or stalled), found while the loop waited for room in the ring: the message is the
+    fault, the same line the loop's health check gives."""
+
+
 class TruncatedLogError(LogError):
     """A log ends before its summary (the run was killed); ``hopper-rt log recover`` or
     :func:`hopper_rt.mcaplog.recover` rewrites what it holds into a complete file."""

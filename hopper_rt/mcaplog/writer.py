@@ -35,7 +35,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from hopper_rt import __version__
-from hopper_rt.mcaplog.errors import LogError, one_line
+from hopper_rt.mcaplog.errors import LogError, WriterLost, one_line
 from hopper_rt.mcaplog.ring import MAX_TOPICS, Ring, slot_size_for
 from hopper_rt.mcaplog.sink import WriterJob, compression_type, writer_main
 from hopper_rt.mcaplog.topics import LOOP, LOOP_TICK, Topic, encode_str, run_topics
@@ -301,7 +301,7 @@ class LogWriter:
         while not self._ring.has_room():
             problem = self.health()
             if problem is not None:
-                raise LogError(problem)
+                raise WriterLost(problem)
             time.sleep(0.0005)
 
     def health(self, now_s: float | None = None) -> str | None:
