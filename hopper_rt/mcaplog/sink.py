@@ -336,9 +336,10 @@ def writer_main(job: WriterJob, conn) -> None:
         ended, error = "error", one_line(f"{type(err).__name__}: {err}")
     try:
         stats = sink.finish(ended, error)
-    except Exception as err:
+    except Exception as err:  # the first error is the one to report (a full disk fails
+        # the run's writes first, then the finish)
         stats = {"path": job.path, "ended": "error",
-                 "error": one_line(f"finishing the file: {type(err).__name__}: {err}")}
+                 "error": error or one_line(f"finishing the file: {type(err).__name__}: {err}")}
     stats["cpu_s"] = time.process_time() - cpu_start
     if ended == "parent-died":
         ring.close(unlink=True)  # nobody else will
