@@ -176,14 +176,14 @@ def test_plot_reads_only_the_state_chunks_of_its_window(sim_log, monkeypatch):
     from hopper_rt.mcaplog import chunks
     from hopper_rt.plots import load_run
 
-    read = []
-    real = chunks.chunk_data
+    read = []  # byte offsets of the chunks read (time ranges can repeat across groups)
+    real = chunks._read_chunk
 
-    def counting(chunk, **kw):
-        read.append((chunk.message_start_time, chunk.message_end_time))
-        return real(chunk, **kw)
+    def counting(f, offset, where):
+        read.append(offset)
+        return real(f, offset, where)
 
-    monkeypatch.setattr(chunks, "chunk_data", counting)
+    monkeypatch.setattr(chunks, "_read_chunk", counting)
     with open(sim_log, "rb") as f:
         summary = make_reader(f).get_summary()
     topic = {c.id: c.topic for c in summary.channels.values()}
@@ -192,10 +192,10 @@ def test_plot_reads_only_the_state_chunks_of_its_window(sim_log, monkeypatch):
     data = load_run(sim_log, (1.0, 1.5))
     t0 = summary.statistics.message_start_time
     lo, hi = t0 + 1_000_000_000, t0 + 1_500_000_000
-    overlapping = [i for i in state if i.message_end_time >= lo and i.message_start_time <= hi]
-    state_read = [r for r in read if (r[0], r[1]) in
-                  {(i.message_start_time, i.message_end_time) for i in state}]
-    assert len(state_read) == len(overlapping) < len(state)
+    overlapping = {i.chunk_start_offset for i in state
+                   if i.message_end_time >= lo and i.message_start_time <= hi}
+    state_read = {o for o in read if o in {i.chunk_start_offset for i in state}}
+    assert state_read == overlapping and len(overlapping) < len(state)
     times = [t for topic_, t, _ in data["ticks"] if topic_ == "/state"]
     assert times and min(times) >= 1.0 and max(times) <= 1.5
     assert len(times) == 501  # every tick of the window, both ends included
