@@ -38,6 +38,7 @@ from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_d
 from hopper_rt.errors import HopperError
 from hopper_rt.mcaplog import LogError, log_info, read_messages
 from hopper_rt.mcaplog.errors import one_line
+from hopper_rt.mcaplog.info import in_file_order
 
 RAW, COMMAND, HOP, EVENTS = "/sensors/raw", "/command", "/hop", "/events"
 REQUIRED_TOPICS = (RAW, COMMAND)
@@ -238,12 +239,9 @@ class RunLog:
                 for t_ns, r, c in zip(raw[0], raw[1], command[1], strict=True):
                     yield Tick(t_ns, RawSample(*raw_fields(r)), c)
                 continue
-            at = {RAW: 0, COMMAND: 0}
-            for topic in order:  # in file order, pairing by log time
-                if topic not in at:
+            for topic, i in in_file_order(order):  # pairing by log time
+                if topic not in (RAW, COMMAND):
                     continue
-                i = at[topic]
-                at[topic] = i + 1
                 times, msgs = per_topic[topic]
                 (raws if topic == RAW else commands).append((times[i], msgs[i]))
                 while raws and commands:

@@ -256,10 +256,7 @@ class LogMessages:
 
     def _indexed(self, f, summary) -> Iterator[tuple[str, int, dict]]:
         for per_topic, order in self._chunk_batches(f, summary):
-            at = dict.fromkeys(per_topic, 0)
-            for topic in order:
-                i = at[topic]
-                at[topic] = i + 1
+            for topic, i in in_file_order(order):
                 times, messages = per_topic[topic]
                 yield topic, times[i], messages[i]
 
@@ -293,7 +290,7 @@ class LogMessages:
             # (One topic, one channel: this writer's logs; a topic on two channels would
             # merge here, in file order either way.)
             if len({topic[cid] for cid in per}) < len(per):
-                per, order = _merge_by_topic(per, order, topic)
+                per = _merge_by_topic(per, order, topic)
                 yield ({name: (times, [decoders[cid].decode_one(p) for cid, p in msgs])
                         for name, (times, msgs) in per.items()},
                        [topic[cid] for cid in order])
@@ -305,10 +302,8 @@ class LogMessages:
     def _in_window(self, per, order, windowed):
         """``per``/``order`` without the windowed channels' messages outside the window."""
         lo, hi = self.window_ns
-        keep_per, keep_order, at = {}, [], dict.fromkeys(per, 0)
-        for cid in order:
-            i = at[cid]
-            at[cid] = i + 1
+        keep_per, keep_order = {}, []
+        for cid, i in in_file_order(order):
             t = per[cid][0][i]
             if cid in windowed and not lo <= t <= hi:
                 continue
@@ -335,10 +330,7 @@ class LogMessages:
                 message: Message) -> tuple[str, int, dict]:
         decoder = decoders.get(channel.id)
         if decoder is None:
-            if channel.message_encoding != "json":
-                raise LogError(f"{self.path}: {channel.topic} is encoded as "
-                               f"{channel.message_encoding!r}, not JSON")
-            decoder = decoders[channel.id] = _Decoder(schema)
+            decoder = decoders[channel.id] = self._decoder(channel, schema)
         return channel.topic, message.log_time, decoder(message.data)
 
 
@@ -405,18 +397,25 @@ def _many_per_channel(index) -> bool:
     return channels > 0 and messages >= INDEX_PATH_MIN_PER_CHANNEL * channels
 
 
+def in_file_order(order: list) -> Iterator[tuple[object, int]]:
+    """``(key, i)`` for each message of a chunk in file order: ``order`` holds each
+    message's key (channel or topic), ``i`` is its place among that key's messages."""
+    at: dict = {}
+    for key in order:
+        i = at.get(key, 0)
+        at[key] = i + 1
+        yield key, i
+
+
 def _merge_by_topic(per, order, topic):
-    """Channels of the same topic merged in file order: ``({topic: (times, [(channel,
-    payload), ...])}, order)``."""
+    """Channels of the same topic merged in file order: ``{topic: (times, [(channel,
+    payload), ...])}``."""
     merged: dict[str, tuple[list[int], list]] = {}
-    at = dict.fromkeys(per, 0)
-    for cid in order:
-        i = at[cid]
-        at[cid] = i + 1
+    for cid, i in in_file_order(order):
         times, msgs = merged.setdefault(topic[cid], ([], []))
         times.append(per[cid][0][i])
         msgs.append((cid, per[cid][1][i]))
-    return merged, order
+    return merged
 
 
 def read_messages(path: str | os.PathLike, topics: Iterable[str] | None = None, *,
