@@ -4,12 +4,19 @@ how much memory replay, ``log info`` and ``plot`` take on a 1 and a 10 min log.
 Records ``hopper-rt run --driver sim --fast --duration 60`` once (the writer's layout: the
 control topics, ``/state`` and ``/sim/truth`` in chunks of their own), and a copy in the
 layout before the chunk groups (every topic in every chunk: rewritten by ``log recover``,
-which chunks in file order). Then, in the same process, best of ``repeat``:
+which chunks in file order). Then, in the same process, best of ``repeat`` rounds (a
+round replays every log once):
 
 - the replay of each (decode, controller, bit-for-bit comparison), as x real time;
 - baseline 1: our own read of the topics replay needs (``read_messages`` of
   ``/sensors/raw`` and ``/command``), no controller;
-- baseline 2: mcap-py's reader over the same topics, each message decoded with orjson.
+- baseline 2: mcap-py's reader over the same topics, each message decoded with orjson;
+- baseline 3, the one the aims are stated against: the code issue 16 was measured on
+  (commit ``PRIOR_REV``, extracted by :mod:`hopper_rt.bench.prior`) records a log in its
+  own layout and replays it; the current code replays that log and the split one. The
+  issue measured the prior code at ``ISSUE_PRIOR_X`` x real time on its machine and aimed
+  at ``AIMS_X``; ``speedup_*`` over the prior code is the figure that travels between
+  machines, and ``*_issue_scale_x`` is ``ISSUE_PRIOR_X`` times it.
 
 Memory: a 10 min log is recorded too, and replay, ``log info`` and ``plot`` (its default
 2 s window) each run in a fresh process on the 1 and the 10 min log; the figure is that
@@ -20,6 +27,7 @@ ratio.
 
 from __future__ import annotations
 
+import contextlib
 import subprocess
 import sys
 import tempfile
@@ -27,10 +35,14 @@ import time
 from pathlib import Path
 
 from hopper_rt.bench import BenchResult
+from hopper_rt.bench.prior import PriorProcess, prior_code
 
 DURATION_S = 60.0
 LONG_S = 600.0
 TOPICS = ("/sensors/raw", "/command")
+PRIOR_REV = "d8e0817"  # main before issue 16's reader, writer groups and lean tick
+ISSUE_PRIOR_X = 28.0  # issue 16: the prior code replayed a 60 s log at 28x on its machine
+AIMS_X = {"prior_layout": 100.0, "split": 120.0}  # issue 16's done-when
 
 _PEAK = """
 import sys
@@ -49,6 +61,27 @@ else:
 # exec on Linux, so in a child it reports the forking parent's size.
 with open("/proc/self/status") as fh:
     print(next(line.split()[1] for line in fh if line.startswith("VmHWM:")))
+"""
+
+
+# On the prior code, a command a line: "record PATH SECONDS" records a log in its layout;
+# "replay PATH" answers "SECONDS IDENTICAL" for one replay (a first call warms it up).
+_PRIOR = """
+import sys, time
+from pathlib import Path
+from hopper_rt.config import load_config
+from hopper_rt.run import RunOptions, execute
+from replay import replay
+for line in sys.stdin:
+    what, path, *rest = line.split()
+    if what == "record":
+        execute(load_config(), RunOptions(driver="sim", fast=True, duration_s=float(rest[0]),
+                                          log_path=Path(path), print_hops=False))
+        print("ok", flush=True)
+    else:
+        start = time.perf_counter()
+        report = replay(path)
+        print(time.perf_counter() - start, int(report.identical), flush=True)
 """
 
 
@@ -94,27 +127,69 @@ def _peak_kb(what: str, path: Path, tmp: str) -> float:
     return float(out.split()[-1])
 
 
+def _time_layouts(logs: dict[str, Path], repeat: int, figures: dict[str, float],
+                  prior: PriorProcess | None) -> None:
+    """The current replay of each log, with our read and mcap-py's read as baselines;
+    rounds of the prior code's replay of its own log interleaved with ours."""
+    from replay import replay
+
+    best = dict.fromkeys(logs, float("inf"))
+    prior_best = float("inf")
+    if prior is not None:
+        prior.ask(f"replay {logs['prior_layout']}")  # its imports and first-call set-up
+    for _ in range(repeat):
+        for name, log in logs.items():
+            start = time.perf_counter()
+            report = replay(log)
+            best[name] = min(best[name], time.perf_counter() - start)
+            figures[f"replay_{name}_identical"] = float(report.identical)
+        if prior is not None:
+            seconds, identical = prior.ask(f"replay {logs['prior_layout']}").split()
+            prior_best = min(prior_best, float(seconds))
+            figures["prior_code_identical"] = float(identical)
+    for name, log in logs.items():
+        figures[f"replay_{name}_s"] = best[name]
+        figures[f"replay_{name}_x_realtime"] = DURATION_S / best[name]
+        figures[f"own_read_{name}_s"] = _best(repeat, lambda log=log: _own_read(log))[0]
+        figures[f"mcap_py_read_{name}_s"] = _best(
+            repeat, lambda log=log: _mcap_py_read(log))[0]
+        figures[f"replay_{name}_over_own_read"] = best[name] / figures[f"own_read_{name}_s"]
+    figures["ticks"] = float(report.ticks)
+    if prior is not None:
+        _against_prior(prior_best, figures)
+
+
+def _against_prior(prior_s: float, figures: dict[str, float]) -> None:
+    """The current code's speed-up over the prior code's replay of its own log."""
+    figures["prior_code_replay_s"] = prior_s
+    figures["prior_code_x_realtime"] = DURATION_S / prior_s
+    for name, aim in AIMS_X.items():
+        speedup = prior_s / figures[f"replay_{name}_s"]
+        figures[f"speedup_{name}"] = speedup
+        figures[f"speedup_{name}_aim"] = aim / ISSUE_PRIOR_X
+        figures[f"replay_{name}_issue_scale_x"] = ISSUE_PRIOR_X * speedup
+
+
 def bench_replay(repeat: int) -> BenchResult:
     """See the module docstring (best of ``repeat`` for each timing)."""
     from hopper_rt.mcaplog import recover
-    from replay import replay
 
     figures: dict[str, float] = {}
-    with tempfile.TemporaryDirectory() as tmp:
+    notes: list[str] = []
+    with (tempfile.TemporaryDirectory() as tmp, prior_code(PRIOR_REV) as (tree, why),
+          contextlib.ExitStack() as stack):
         split = Path(tmp) / "run.mcap"
         _record(split, DURATION_S)
-        mixed = Path(tmp) / "mixed.mcap"
-        recover(split, mixed)  # one chunk builder: every topic in every chunk
-        for name, log in (("split", split), ("mixed", mixed)):
-            best, report = _best(repeat, lambda log=log: replay(log))
-            figures[f"replay_{name}_s"] = best
-            figures[f"replay_{name}_x_realtime"] = DURATION_S / best
-            figures[f"replay_{name}_identical"] = float(report.identical)
-            figures[f"own_read_{name}_s"] = _best(repeat, lambda log=log: _own_read(log))[0]
-            figures[f"mcap_py_read_{name}_s"] = _best(
-                repeat, lambda log=log: _mcap_py_read(log))[0]
-            figures[f"replay_{name}_over_own_read"] = best / figures[f"own_read_{name}_s"]
-        figures["ticks"] = float(report.ticks)
+        logs = {"split": split, "mixed": Path(tmp) / "mixed.mcap"}
+        recover(split, logs["mixed"])  # one chunk builder: every topic in every chunk
+        prior = None
+        if tree is not None:
+            prior = stack.enter_context(PriorProcess(tree, _PRIOR))
+            logs["prior_layout"] = Path(tmp) / "prior.mcap"
+            prior.ask(f"record {logs['prior_layout']} {DURATION_S}")
+        else:
+            notes.append(why)
+        _time_layouts(logs, repeat, figures, prior)
         figures["log_mb"] = split.stat().st_size / 1e6
         long = Path(tmp) / "long.mcap"
         _record(long, LONG_S)
@@ -127,6 +202,7 @@ def bench_replay(repeat: int) -> BenchResult:
         name="replay",
         figures=figures,
         notes=[
+            *notes,
             f"a {DURATION_S:g} s lockstep sim log (1 kHz, sim truth included), replayed with "
             "no override: decode, controller, bit-for-bit comparison; split = the writer's "
             "chunk groups, mixed = every topic in every chunk (the layout before them)",
@@ -134,6 +210,10 @@ def bench_replay(repeat: int) -> BenchResult:
             "mcap.reader iter_messages of the same, orjson per message",
             f"peak memory: a fresh process each, on the 60 s and a {LONG_S:g} s log; plot "
             "draws its default 5-7 s window",
+            f"prior code: commit {PRIOR_REV} (before issue 16), replaying the log it "
+            f"recorded in its own layout (prior_layout); speedup_* = its time over ours, "
+            f"aim = issue 16's aim over its {ISSUE_PRIOR_X:g}x; *_issue_scale_x = "
+            f"{ISSUE_PRIOR_X:g} x speedup",
             f"best of {repeat} runs each",
         ],
     )

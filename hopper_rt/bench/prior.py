@@ -1,0 +1,94 @@
+"""The project's own code at an earlier commit, as a benchmark's baseline in the same run.
+
+An issue states its aims on the machine it was measured on ("replay 28x real time today,
+aim 100x"); this machine may be slower or faster by far more than the change being
+measured (the 2-core VMs here have swung 1.8x in a day). Timing the code the issue was
+measured on, on this machine, in the same run, turns the aim into a speed-up that travels:
+``aim / issue's figure``.
+
+:func:`prior_code` extracts a commit's tree with ``git archive`` (read-only: no worktree,
+no checkout, the repository untouched) into a temporary folder; :class:`PriorProcess`
+runs a script there with the same interpreter, so the prior code uses the same installed
+dependencies, and keeps that process open, handing it one command line at a time, so a
+benchmark can interleave its own runs with the prior code's (the machine's speed drifts
+within minutes: measured back to back, the first of two may run on a faster machine than
+the second). Outside a git checkout of the project (an
+installed wheel), there is no prior code, and the benchmark says so in a note instead of
+the figure.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import subprocess
+import sys
+import tarfile
+import tempfile
+from collections.abc import Iterator
+from pathlib import Path
+
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
+
+
+@contextlib.contextmanager
+def prior_code(rev: str, root: Path = PROJECT_ROOT) -> Iterator[tuple[Path | None, str]]:
+    """The tree of the git checkout ``root`` at ``rev``, extracted: ``(folder, "")``, or
+    ``(None, why)`` when it cannot be had (not a git checkout, no git, an unknown
+    commit, a shallow clone without it)."""
+    if not (root / ".git").exists():
+        yield None, f"no prior-code baseline: {root} is not a git checkout"
+        return
+    with tempfile.TemporaryDirectory(prefix=f"hopper-rt-{rev}-") as tmp:
+        archive = Path(tmp) / "tree.tar"
+        try:
+            subprocess.run(["git", "-C", str(root), "archive", "-o", str(archive), rev],
+                           check=True, capture_output=True, text=True)
+        except FileNotFoundError:
+            yield None, "no prior-code baseline: git is not installed"
+            return
+        except subprocess.CalledProcessError as err:
+            why = (err.stderr.strip().splitlines() or ["git archive failed"])[-1]
+            yield None, f"no prior-code baseline: commit {rev}: {why}"
+            return
+        tree = Path(tmp) / "tree"
+        with tarfile.open(archive) as tar:
+            tar.extractall(tree, filter="data")
+        yield tree, ""
+
+
+class PriorProcess:
+    """One long-lived Python process on the prior code in ``tree``, running ``script``:
+    the script reads one command a line from stdin and answers one line on stdout.
+
+    Use as a context manager; :meth:`ask` sends a line and returns the answer.
+    """
+
+    def __init__(self, tree: Path, script: str) -> None:
+        env = dict(os.environ, PYTHONPATH=str(tree))
+        self._proc = subprocess.Popen([sys.executable, "-c", script], cwd=tree, env=env,
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                                      stderr=subprocess.PIPE, text=True, bufsize=1)
+
+    def ask(self, line: str) -> str:
+        assert self._proc.stdin is not None and self._proc.stdout is not None
+        self._proc.stdin.write(line + "\n")
+        self._proc.stdin.flush()
+        answer = self._proc.stdout.readline()
+        if not answer:
+            self._proc.wait()
+            tail = (self._proc.stderr.read().strip().splitlines() or ["(no output)"])[-1]
+            raise RuntimeError(f"the prior code's process ended: {tail}")
+        return answer.strip()
+
+    def __enter__(self) -> PriorProcess:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._proc.stdin is not None:
+            self._proc.stdin.close()
+        try:
+            self._proc.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()

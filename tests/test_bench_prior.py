@@ -1,0 +1,57 @@
+"""The prior-code baseline of the benchmarks (hopper_rt.bench.prior): a commit's tree
+extracted without touching the checkout, and a process on it answering line by line."""
+
+from __future__ import annotations
+
+import subprocess
+
+import pytest
+
+from hopper_rt.bench.prior import PROJECT_ROOT, PriorProcess, prior_code
+
+PRE_ISSUE_16 = "d8e0817"
+
+
+def _has_commit(rev: str) -> bool:
+    done = subprocess.run(["git", "-C", str(PROJECT_ROOT), "cat-file", "-e", f"{rev}^{{commit}}"],
+                          capture_output=True)
+    return done.returncode == 0
+
+
+@pytest.mark.skipif(not _has_commit(PRE_ISSUE_16), reason="a shallow clone without it")
+def test_the_prior_tree_is_that_commit_and_its_code_is_what_runs():
+    status_before = subprocess.run(["git", "-C", str(PROJECT_ROOT), "status", "--porcelain"],
+                                   capture_output=True, text=True).stdout
+    with prior_code(PRE_ISSUE_16) as (tree, why):
+        assert why == ""
+        # The prior tree has no executor seam yet (issue 17): it is that commit's tree.
+        assert (tree / "hopper_rt" / "controller.py").is_file()
+        assert not (tree / "hopper_rt" / "executor.py").exists()
+        script = ("import sys, hopper_rt\n"
+                  "for line in sys.stdin:\n"
+                  "    print(line.strip().upper(), hopper_rt.__file__, flush=True)\n")
+        with PriorProcess(tree, script) as prior:
+            word, where = prior.ask("ping").split()
+            assert word == "PING"
+            assert where.startswith(str(tree))  # its own package, not the installed one
+            assert prior.ask("again").split()[0] == "AGAIN"
+    assert not tree.exists()  # cleaned up
+    after = subprocess.run(["git", "-C", str(PROJECT_ROOT), "status", "--porcelain"],
+                           capture_output=True, text=True).stdout
+    assert after == status_before  # the checkout untouched
+
+
+def test_no_prior_tree_outside_a_checkout_or_for_an_unknown_commit(tmp_path):
+    with prior_code(PRE_ISSUE_16, root=tmp_path) as (tree, why):
+        assert tree is None
+        assert why == f"no prior-code baseline: {tmp_path} is not a git checkout"
+    with prior_code("0" * 40) as (tree, why):
+        assert tree is None
+        assert why.startswith(f"no prior-code baseline: commit {'0' * 40}: ")
+
+
+def test_a_prior_process_that_dies_is_one_line(tmp_path):
+    with PriorProcess(tmp_path, "import sys\nsys.stdin.readline()\nraise SystemExit('gone')"
+                      ) as prior, pytest.raises(RuntimeError,
+                                                match="the prior code's process ended: gone"):
+        prior.ask("x")
