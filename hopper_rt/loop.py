@@ -31,6 +31,7 @@ import ctypes.util
 import gc
 import os
 import signal
+import threading
 import time
 from array import array
 from collections import deque
@@ -221,7 +222,14 @@ class ControlLoop:
         swallowed."""
         result = LoopResult()
         restore_scheduling = lambda: None  # noqa: E731
-        previous = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS}
+        previous = {}
+        if threading.current_thread() is threading.main_thread():
+            previous = {sig: signal.signal(sig, self._on_signal) for sig in STOP_SIGNALS}
+        elif self.realtime:  # Python runs signal handlers in the main thread only
+            raise RuntimeError("a real-time run must be in the main thread: its stop signals "
+                               "and tick watchdog are signal handlers")
+        # (A lockstep run in another thread, a Dask worker's, say: stop signals are the
+        # worker process's to handle; the sim has no valves to null.)
         if self.realtime:  # the tick watchdog: a backend call stuck past stuck_tick_s
             previous[signal.SIGALRM] = signal.signal(signal.SIGALRM, self._on_alarm)
         try:

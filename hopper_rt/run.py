@@ -23,7 +23,7 @@ from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
 from hopper_rt.controller import HopperController, TickOutput
 from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_demand
-from hopper_rt.loop import STOP_SIGNALS, ControlLoop, LoopResult
+from hopper_rt.loop import STOP_SIGNALS, ControlLoop, LoopResult, Sink
 from hopper_rt.mcaplog import LogError, LogStats, LogWriter, run_topics
 from hopper_rt.metrics import TrackingStats, tracking
 from hopper_rt.provenance import provenance
@@ -57,6 +57,8 @@ class RunOptions:
     warn: Callable[[str], None] | None = None
     calibration: dict = field(default_factory=dict)
     live: tuple[str, int] | None = None  # serve the run live (Foxglove WebSocket) here
+    #: False: no log at all (a sim study's point that asked for none; never on a rig).
+    log: bool = True
     say: Callable[[str], None] | None = None  # informational lines (the live view's URL)
 
 
@@ -212,18 +214,14 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     backend = _backend(cfg, opts, seed)
     belt = opts.treadmill_speed_m_s or 0.0
     controller = HopperController(cfg, demand, belt_speed_m_s=belt)
-    path = opts.log_path or default_log_path(cfg, opts.driver)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as err:
-        raise LogError(f"{path.parent}: cannot make the log folder: "
-                       f"{err.strerror or err}") from err
-    writer = LogWriter(path, _metadata(cfg, opts, seed, spec, demand),
-                       run_topics(sim=opts.driver == "sim", link=opts.driver == "serial"),
-                       chunk_size=cfg.log.chunk_size_bytes,
-                       flush_interval_s=cfg.log.flush_interval_s, print_hops=opts.print_hops,
-                       wait_when_full=opts.fast, stall_s=cfg.log.writer_stall_s,
-                       fault_on_drop=cfg.log.on_overflow == "fault", live=opts.live)
+    if opts.log:
+        path = opts.log_path or default_log_path(cfg, opts.driver)
+        writer = _log_writer(cfg, opts, path, _metadata(cfg, opts, seed, spec, demand))
+    else:
+        if opts.driver != "sim" or opts.live is not None:
+            raise LogError("a run without a log is for the sim only (a rig run is always "
+                           "logged, and the live view serves the log's channels)")
+        path, writer = Path(""), _Unlogged()
     writer.start()
     if opts.live is not None and opts.say is not None:
         opts.say(f"live view: ws://{opts.live[0]}:{writer.live_port} (Foxglove: Open "
@@ -248,7 +246,7 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                     if opts.say is not None:
                         opts.say(backend.timing_note)
             scenario = _Scenario(backend, controller, writer, opts.events,
-                                 cfg.log.truth and opts.driver == "sim")
+                                 cfg.log.truth and opts.driver == "sim" and opts.log)
             loop = ControlLoop(backend, controller, cfg.loop, writer, realtime=not opts.fast,
                                after_tick=scenario, keep_timings=opts.keep_timings)
             result = loop.run(max_ticks=max_ticks, max_hops=max_hops, warn=opts.warn)
@@ -299,13 +297,42 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         timing |= {f"compute_{k}": v for k, v in _percentiles(result.compute_ns).items()}
     return RunSummary(
         driver=opts.driver, clock="lockstep" if opts.fast else "realtime",
-        log_path=str(path), ticks=result.ticks, hops=max(result.hops - 1, 0),
+        log_path=str(path) if opts.log else "", ticks=result.ticks,
+        hops=max(result.hops - 1, 0),
         sim_time_s=sim_time - scenario_start_s, overruns=result.overruns,
         tracking=tracking(result.hop_records, SCORED_FROM_HOP, STEP_TOLERANCE_S),
         fault=result.fault, exit_code=exit_code, dropped_records=stats.dropped,
         warnings=result.warnings, timing_us=timing, loop=result, link=link,
         law=cfg.controller.hop.law, safe_state=safe_state, writer_cpu_s=stats.cpu_s,
     )
+
+
+def _log_writer(cfg: Config, opts: RunOptions, path: Path, metadata: dict) -> LogWriter:
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise LogError(f"{path.parent}: cannot make the log folder: "
+                       f"{err.strerror or err}") from err
+    return LogWriter(path, metadata,
+                     run_topics(sim=opts.driver == "sim", link=opts.driver == "serial"),
+                     chunk_size=cfg.log.chunk_size_bytes,
+                     flush_interval_s=cfg.log.flush_interval_s, print_hops=opts.print_hops,
+                     wait_when_full=opts.fast, stall_s=cfg.log.writer_stall_s,
+                     fault_on_drop=cfg.log.on_overflow == "fault", live=opts.live)
+
+
+class _Unlogged(Sink):
+    """The writer of a run that keeps no log (:attr:`RunOptions.log` False): records go
+    nowhere, nothing can be lost, and closing gives empty stats."""
+
+    path = ""
+    stats = None
+
+    def start(self) -> _Unlogged:
+        return self
+
+    def close(self, timeout_s: float = 0.0) -> LogStats:
+        return LogStats("", ended="closed")
 
 
 def _safe_state_text(backend: Backend, close_error: Exception | None, cfg: Config) -> str:

@@ -126,14 +126,35 @@ def load_config(override: Path | str | tuple | list | None = None) -> Config:
     ConfigError
         With one line naming the file, the key, the value and what is allowed.
     """
+    overrides = [] if override is None else (
+        list(override) if isinstance(override, tuple | list) else [override])
+    return _resolve([(read_toml(Path(path)), str(path)) for path in overrides])
+
+
+def config_from_text(text: str, where: str) -> Config:
+    """A config from TOML text (any subset of keys over the defaults, or a whole dumped
+    config), validated as a file would be; ``where`` names it in errors.
+
+    Raises
+    ------
+    ConfigError
+        Not TOML, or a key or value a config file may not have (one line).
+    """
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise ConfigError(f"{where}: not valid TOML: {err}") from err
+    return _resolve([(data, where)])
+
+
+def _resolve(layers: list[tuple[dict[str, Any], str]]) -> Config:
+    """The defaults with each ``(data, source)`` layer merged on top, in order, validated."""
     merged: dict[str, Any] = {}
     sources: Sources = {}
     for path in default_files():
         _merge(merged, read_toml(path), str(path), sources)
-    overrides = [] if override is None else (
-        list(override) if isinstance(override, tuple | list) else [override])
-    for path in overrides:
-        _merge(merged, read_toml(Path(path)), str(path), sources)
+    for data, source in layers:
+        _merge(merged, data, source, sources)
     names = {f.name for f in fields(Config)}
     for name in merged:
         if name not in names:
