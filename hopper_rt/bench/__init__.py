@@ -74,10 +74,29 @@ def machine_info() -> dict[str, str]:
     }
 
 
-def run_benchmark(name: str, repeat: int) -> BenchResult:
-    """Run the benchmark called ``name`` (``repeat`` times; the best time counts)."""
+#: Where the benchmarks that fan out (tracking, robustness) run their runs: None for local
+#: processes, or a Dask scheduler's address (``hopper-rt bench --scheduler``).
+_scheduler: str | None = None
+
+
+def fan_out(tasks: int):
+    """The executor a fanning-out benchmark hands its ``tasks`` runs to (local processes,
+    one per CPU, or the cluster ``bench --scheduler`` named)."""
+    from hopper_rt.executor import open_executor
+
+    return open_executor(scheduler=_scheduler, max_useful=tasks)
+
+
+def run_benchmark(name: str, repeat: int, scheduler: str | None = None) -> BenchResult:
+    """Run the benchmark called ``name`` (``repeat`` times; the best time counts); the
+    ones that fan out send their runs to ``scheduler`` when given (a Dask cluster)."""
+    global _scheduler
     if name not in REGISTRY:
         known = ", ".join(sorted(REGISTRY))
         raise HopperError(f"unknown benchmark {name!r}; known: {known}")
     module, func = REGISTRY[name].split(":")
-    return getattr(importlib.import_module(module), func)(repeat)
+    _scheduler = scheduler
+    try:
+        return getattr(importlib.import_module(module), func)(repeat)
+    finally:
+        _scheduler = None

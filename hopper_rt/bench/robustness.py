@@ -19,13 +19,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing as mp
-import os
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from hopper_rt.bench import BenchResult
+from hopper_rt.bench import BenchResult, fan_out
 
 LAWS = ("model", "paper")
 SEEDS = (1, 2, 3)
@@ -95,10 +92,9 @@ def bench_robustness(repeat: int) -> BenchResult:
 
     names = [v.name for v in VARIANTS]
     jobs = [(n, law, seed) for n in names for law in LAWS for seed in SEEDS]
-    workers = max(1, min(os.cpu_count() or 1, len(jobs)))
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
+    with fan_out(len(jobs)) as pool:
         probes = {p["variant"]: p["period_s"] for p in pool.map(_probe, names)}
-        rows = list(pool.map(_run, jobs))
+        rows = pool.map(_run, jobs)
     figures: dict[str, float] = {}
     table = []
     per = {n: {law: _law_figures([r for r in rows if r["variant"] == n and r["law"] == law])

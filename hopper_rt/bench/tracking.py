@@ -29,13 +29,10 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import multiprocessing as mp
-import os
 import tempfile
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
-from hopper_rt.bench import BenchResult
+from hopper_rt.bench import BenchResult, fan_out
 
 SOFT_AT, HARD_AT = 20, 40
 HOPS = 60
@@ -148,9 +145,8 @@ def bench_tracking(repeat: int) -> BenchResult:
             for name, demand, seed, extra in _scenarios()]
     jobs += [("paper", "random_eq21_flipped", "random:0.38:0.57", s, {"flip_adapt": True})
              for s in TUNE_SEEDS]
-    workers = max(1, min(os.cpu_count() or 1, len(jobs)))
-    with ProcessPoolExecutor(workers, mp_context=mp.get_context("spawn")) as pool:
-        rows = list(pool.map(_one, jobs))
+    with fan_out(len(jobs)) as pool:
+        rows = pool.map(_one, jobs)
     figures: dict[str, float] = {}
     names = list(dict.fromkeys(s[0] for s in _scenarios()))
     for law in LAWS:

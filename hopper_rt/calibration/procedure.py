@@ -62,14 +62,12 @@ import contextlib
 import dataclasses
 import itertools
 import math
+import multiprocessing
 import os
 import signal
 import time
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field
-from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -94,6 +92,7 @@ from hopper_rt.control.lookup import SteadyStateLookup
 from hopper_rt.controller import HopperController, make_lookup
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.errors import HopperError
+from hopper_rt.executor import open_executor, worker_died
 from hopper_rt.loop import STOP_SIGNALS, ControlLoop, Sink
 from hopper_rt.records import HopRecord
 from hopper_rt.run import MAX_HOP_S
@@ -177,6 +176,9 @@ class CalibrationSettings:
         Hops after which an offset run gives up.
     jobs : int
         Worker processes (sim only; 1 runs in this process).
+    scheduler : str or None
+        A Dask scheduler's address: the points run on that cluster instead of local
+        processes (:mod:`hopper_rt.executor`; sim only).
     realtime : bool or None
         Clock; None: lockstep on the sim, real time on any other driver.
     driver_options : dict
@@ -210,6 +212,7 @@ class CalibrationSettings:
     offset_kp_v_per_s: float = 0.0
     offset_max_hops: int = 80
     jobs: int = 1
+    scheduler: str | None = None
     realtime: bool | None = None
     driver_options: dict = field(default_factory=dict)
     log_dir: Path | None = None
@@ -249,6 +252,8 @@ class CalibrationSettings:
             out.append(f"jobs = {self.jobs}: must be >= 1")
         if self.jobs > 1 and self.driver != "sim":
             out.append(f"jobs = {self.jobs}: parallel points need --driver sim (one rig)")
+        if self.scheduler is not None and self.driver != "sim":
+            out.append("--scheduler: points on a cluster need --driver sim (one rig)")
         if self.realtime is False and self.driver != "sim":
             out.append("lockstep runs on sim time: only with --driver sim")
         need = self.settle.skip + self.settle.window
@@ -704,6 +709,10 @@ def _task(job: tuple) -> SteadyPoint | SpeedPoint:
     if _worker_stopped is not None:
         raise CalibrationInterrupted("calibration stopped", _worker_stopped)
     kind, cfg, settings, args = job
+    if settings.log_dir is not None and multiprocessing.current_process().daemon:
+        raise CalibrationError("--log-dir on a cluster needs workers that may start the "
+                               "log writer's process: start them with "
+                               "DASK_DISTRIBUTED__WORKER__DAEMON=False")
     fn = measure_steady_point if kind == "steady" else measure_speed_point
     try:
         return fn(cfg, settings, *args)
@@ -723,7 +732,7 @@ def _run_jobs(kind: str, jobs: list[tuple], settings: CalibrationSettings,
     total = len(jobs)
     results: list = [None] * total
     workers = min(settings.jobs, total)
-    if workers <= 1:
+    if workers <= 1 and settings.scheduler is None:
         for i, job in enumerate(jobs):
             if prompt is not None and prompts[i] is not None:
                 prompt(prompts[i])
@@ -733,26 +742,26 @@ def _run_jobs(kind: str, jobs: list[tuple], settings: CalibrationSettings,
             if progress is not None:
                 progress(kind, i + 1, total, results[i])
         return results
-    # Spawned workers: no inherited MuJoCo or writer state, nothing forked mid-thread.
-    with ProcessPoolExecutor(max_workers=workers, mp_context=get_context("spawn"),
-                             initializer=_worker_init) as pool:
+    # Spawned workers (or a cluster's): no inherited MuJoCo or writer state, nothing forked
+    # mid-thread.
+    with open_executor(None if settings.scheduler else workers, settings.scheduler,
+                       initializer=_worker_init) as pool:
         futures = {pool.submit(_task, job): i for i, job in enumerate(jobs)}
-        pending = set(futures)
         try:
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for fut in done:
-                    i = futures[fut]
-                    try:
-                        results[i] = fut.result()
-                    except BrokenProcessPool as err:
-                        raise CalibrationError(
-                            f"a calibration worker process died ({err}); run again with "
-                            "--jobs 1 to see why") from err
-                    if progress is not None:
-                        progress(kind, sum(r is not None for r in results), total, results[i])
+            for fut in pool.as_completed(futures):
+                i = futures.pop(fut)
+                try:
+                    results[i] = fut.result()
+                except Exception as err:
+                    if not worker_died(err):
+                        raise
+                    raise CalibrationError(
+                        f"a calibration worker process died ({err}); run again with "
+                        "--jobs 1 to see why") from err
+                if progress is not None:
+                    progress(kind, sum(r is not None for r in results), total, results[i])
         except BaseException:
-            for fut in pending:
+            for fut in futures:
                 fut.cancel()
             raise
     return results

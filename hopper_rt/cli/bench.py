@@ -24,13 +24,16 @@ def format_table(rows: list[dict[str, str]]) -> list[str]:
 @click.option("--repeat", type=click.IntRange(1, 100), default=3, show_default=True,
               help="Runs of each measurement; the best counts.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
-def bench(name: str, repeat: int, as_json: bool) -> None:
+@click.option("--scheduler", metavar="ADDRESS", default=None,
+              help="The benchmarks that fan out (tracking, robustness): run their runs on "
+                   "this Dask scheduler (tcp://HOST:8786) instead of local processes.")
+def bench(name: str, repeat: int, as_json: bool, scheduler: str | None) -> None:
     """Run benchmark NAME and print what it measured, with the machine it ran on.
 
     Times are in seconds; *_ratio figures compare against the baseline measured in the
     same run. BENCHMARKS.md keeps the latest results.
     """
-    result = run_benchmark(name, repeat)
+    result = run_benchmark(name, repeat, scheduler)
     if as_json:
         click.echo(json.dumps({"name": result.name, "figures": result.figures,
                                "notes": result.notes, "table": result.table,

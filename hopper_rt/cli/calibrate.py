@@ -12,6 +12,7 @@ import click
 
 from drivers import RIG_BACKENDS
 from hopper_rt.cli.config_cmd import config_option
+from hopper_rt.cli.executor_options import scheduler_option
 from hopper_rt.cli.paths import check_writable, png_path
 from hopper_rt.errors import HopperError
 
@@ -185,6 +186,7 @@ def _summary(result, out: Path, plot: Path | None) -> str:
 @click.option("--jobs", type=click.IntRange(1, 64), default=None,
               help="Worker processes for the points (sim only). Default: the CPUs on the "
                    "sim, 1 on a rig.")
+@scheduler_option
 @click.option("--max-hops", type=click.IntRange(14, 10000), default=None,
               help="Hops after which a steady point gives up settling. Default: 60.")
 @click.option("--fit-all", is_flag=True,
@@ -201,7 +203,7 @@ def _summary(result, out: Path, plot: Path | None) -> str:
               help="Hops of the transient stage. Default: 60.")
 @config_option
 def calibrate(driver, points, demanded, speeds, reference_s, ground, output, plot_path,
-              jobs, max_hops, fit_all, seed, log_dir, no_transient, transient_hops,
+              jobs, scheduler, max_hops, fit_all, seed, log_dir, no_transient, transient_hops,
               config_path) -> None:
     """Calibrate the feed-forward of the hop controller (Figs. 12 and 16).
 
@@ -216,10 +218,14 @@ def calibrate(driver, points, demanded, speeds, reference_s, ground, output, plo
     running foot sweep (controller.stance.sweep_s) the foot is dragged at belt speed, and
     the offsets say so.
     """
+    if jobs is not None and scheduler is not None:
+        raise click.UsageError("--jobs and --scheduler: choose one (the cluster decides how "
+                               "many points run at once)")
     try:
         _calibrate(driver, points, demanded, speeds, reference_s, ground, output, plot_path,
                    jobs, max_hops, fit_all, seed, log_dir, config_path,
-                   transient=not no_transient, transient_hops=transient_hops)
+                   transient=not no_transient, transient_hops=transient_hops,
+                   scheduler=scheduler)
     except KeyboardInterrupt:
         click.echo("hopper-rt: calibration interrupted; valves nulled and disarmed", err=True)
         sys.exit(130)
@@ -234,7 +240,7 @@ def calibrate(driver, points, demanded, speeds, reference_s, ground, output, plo
 
 def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, plot_path,
                jobs, max_hops, fit_all, seed, log_dir, config_path, *, transient=True,
-               transient_hops=None) -> None:
+               transient_hops=None, scheduler=None) -> None:
     from hopper_rt.calibration import procedure as proc
     from hopper_rt.calibration.file import (
         calibration_document,
@@ -260,6 +266,7 @@ def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, pl
         ground=ground, seed=seed, max_hops=max_hops or defaults.max_hops, fit_all=fit_all,
         jobs=jobs or proc.default_jobs(driver, len(points)), log_dir=log_dir,
         transient=transient, transient_hops=transient_hops or defaults.transient_hops,
+        scheduler=scheduler,
     )
     problems = settings.problems()
     if problems:
@@ -268,7 +275,9 @@ def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, pl
     click.echo(f"calibrate: driver {driver} ({clock}), ground "
                f"{ground or cfg.sim.ground.initial}, {len(points)} steady points, "
                f"{len(settings.speeds())} speeds, "
-               f"{'a' if transient else 'no'} transient stage, {settings.jobs} worker(s)",
+               f"{'a' if transient else 'no'} transient stage, "
+               + (f"points on the Dask cluster at {scheduler}" if scheduler else
+                  f"{settings.jobs} worker(s)"),
                err=True)
 
     def prompt(message: str) -> None:

@@ -3,13 +3,12 @@
 from __future__ import annotations
 
 import json
-import multiprocessing
-import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import click
+
+from hopper_rt.cli.executor_options import open_chosen_executor, scheduler_option
 
 #: Exit statuses: all identical (or replayed with a change), a plain replay differs, bad input.
 OK, DIFFERS, BAD_INPUT = 0, 1, 2
@@ -84,7 +83,9 @@ def _status(report, error: str | None) -> int:
                    "the sim with the new config; compare period errors (-o: that run's log).")
 @click.option("--jobs", type=click.IntRange(1, 256), default=None,
               help="Replay in a pool of N processes (default: one per log, at most the CPUs).")
-def replay(logs, config_path, calibration_path, output, as_json, on_sim, jobs) -> None:
+@scheduler_option
+def replay(logs, config_path, calibration_path, output, as_json, on_sim, jobs,
+           scheduler) -> None:
     """Feed each LOG's recorded sensor samples to a fresh controller rebuilt from the
     log's metadata and compare its commands with the recorded ones, bit for bit.
 
@@ -100,17 +101,20 @@ def replay(logs, config_path, calibration_path, output, as_json, on_sim, jobs) -
         raise click.UsageError("-o/--output takes one LOG")
     config = None if config_path is None else str(config_path)
     calibration = None if calibration_path is None else str(calibration_path)
+    if on_sim and scheduler is not None:
+        raise click.UsageError("--scheduler replays recorded logs; --sim runs locally")
     if on_sim:
         sys.exit(_whatif(logs, config, calibration, output, as_json))
     keep = output is not None
-    args = [(str(p), config, calibration, keep) for p in logs]
-    if len(logs) > 1 or jobs is not None:
-        workers = jobs or min(len(logs), os.cpu_count() or 1)
-        # Spawned, not forked: a fork inherits a BLAS thread pool without its threads, and
-        # the child's first scipy solve then spins for ever (seen after a serial run).
-        spawn = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(max_workers=workers, mp_context=spawn) as pool:
-            results = list(pool.map(_replay_one, *zip(*args, strict=True)))
+    args = [(str(Path(p).absolute()) if scheduler else str(p), config, calibration, keep)
+            for p in logs]
+    if len(logs) > 1 or jobs is not None or scheduler is not None:
+        # Local processes are spawned, not forked: a fork inherits a BLAS thread pool
+        # without its threads, and the child's first scipy solve then spins for ever
+        # (seen after a serial run). On a cluster the logs must be where its workers see
+        # them (a shared folder): each task is the path.
+        with open_chosen_executor(jobs, scheduler, max_useful=len(logs)) as pool:
+            results = pool.map(_replay_one, *zip(*args, strict=True))
     else:
         results = [_replay_one(*args[0])]
     status = OK
@@ -142,5 +146,6 @@ def replay(logs, config_path, calibration_path, output, as_json, on_sim, jobs) -
             click.echo(f"Error: {err}", err=True)
             status = BAD_INPUT
     if as_json:
-        click.echo(json.dumps(rows[0] if len(rows) == 1 and jobs is None else rows, indent=1))
+        click.echo(json.dumps(rows[0] if len(rows) == 1 and jobs is None and scheduler is None
+                               else rows, indent=1))
     sys.exit(status)

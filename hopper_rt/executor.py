@@ -1,0 +1,198 @@
+"""Where batch work runs: local processes or a Dask cluster, behind one small seam.
+
+``sweep``, ``calibrate``, ``replay`` and the benches that fan out hand their tasks to an
+:class:`Executor`: ``submit(fn, *args)`` gives a future (``result()``, ``cancel()``), and
+:meth:`Executor.as_completed` yields futures as they finish, in the style of
+:mod:`concurrent.futures`. :func:`open_executor` picks the backend by what the user asked:
+
+- ``scheduler=None``: local worker processes (:class:`LocalExecutor`), started with
+  *spawn*, so a worker inherits no real-time scheduling, no MuJoCo state, no BLAS thread
+  pool half-forked; ``jobs`` of them (default: the CPUs).
+- ``scheduler="tcp://HOST:8786"``: the tasks go to that Dask distributed scheduler
+  (:class:`DaskExecutor`, the optional extra ``pip install 'hopper-rt[cluster]'``); any
+  worker with the same hopper-rt installed runs them.
+
+A task is a module-level function and picklable, self-contained arguments (a config as
+TOML text, a seed, a scenario), so its result is the same bit for bit whichever executor
+ran it. Transport failures become :class:`ExecutorError`, one line each.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import multiprocessing
+import os
+import re
+from collections.abc import Callable, Iterable, Iterator
+from typing import Any
+
+from hopper_rt.errors import HopperError
+
+#: How long to wait for a Dask scheduler to answer, s.
+CONNECT_TIMEOUT_S = 10.0
+CLUSTER_EXTRA = "pip install 'hopper-rt[cluster]'"
+_ADDRESS = re.compile(r"^(tcp|tls|inproc|ws|wss)://[^\s/]+(:\d+)?/?$")
+
+
+class ExecutorError(HopperError):
+    """The executor cannot run the work: no Dask installed, no scheduler, a dead worker."""
+
+
+class Executor:
+    """What every executor offers (see the module docstring).
+
+    Attributes
+    ----------
+    description : str
+        For progress lines: ``"2 local processes"``, ``"Dask at tcp://...: 4 workers"``.
+    workers : int
+        How many tasks can run at once (for an ETA).
+    """
+
+    description = ""
+    workers = 1
+
+    def submit(self, fn: Callable, /, *args: Any):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def as_completed(self, futures: Iterable) -> Iterator:  # pragma: no cover
+        raise NotImplementedError
+
+    def map(self, fn: Callable, *iterables: Iterable) -> list:
+        """``[fn(*args) ...]`` in order (the first task's error is raised)."""
+        futures = [self.submit(fn, *args) for args in zip(*iterables, strict=True)]
+        try:
+            return [f.result() for f in futures]
+        except BaseException:
+            for f in futures:
+                f.cancel()
+            raise
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> Executor:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
+class LocalExecutor(Executor):
+    """Worker processes on this machine (spawned), or the calling process for ``jobs=1``.
+
+    Parameters
+    ----------
+    jobs : int
+        Worker processes; 1 runs each task in the caller at ``submit`` (no pool: the
+        simplest to debug, and what the tests' mocks can see).
+    initializer : callable, optional
+        Run once in each worker process (signal handlers).
+    """
+
+    def __init__(self, jobs: int, initializer: Callable[[], None] | None = None) -> None:
+        self.workers = max(1, int(jobs))
+        self._pool = None
+        if self.workers > 1:
+            self._pool = cf.ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=initializer)
+            self.description = f"{self.workers} local processes"
+        else:
+            self.description = "this process"
+
+    def submit(self, fn: Callable, /, *args: Any) -> cf.Future:
+        if self._pool is not None:
+            return self._pool.submit(fn, *args)
+        future: cf.Future = cf.Future()
+        try:
+            future.set_result(fn(*args))
+        except Exception as err:  # the caller sees it from result(), as from a pool
+            future.set_exception(err)
+        return future
+
+    def as_completed(self, futures: Iterable) -> Iterator:
+        return cf.as_completed(list(futures))
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True, cancel_futures=True)
+            self._pool = None
+
+
+class DaskExecutor(Executor):
+    """Tasks on a Dask distributed cluster, through its scheduler at ``address``.
+
+    Raises
+    ------
+    ExecutorError
+        ``dask.distributed`` is not installed (the ``cluster`` extra), the address is
+        malformed, or the scheduler does not answer within ``timeout_s``.
+    """
+
+    def __init__(self, address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+        if not _ADDRESS.match(address):
+            raise ExecutorError(f"--scheduler {address}: not a Dask scheduler address "
+                                "(expected tcp://HOST:PORT, e.g. tcp://10.0.0.5:8786)")
+        try:
+            import distributed
+        except ImportError as err:
+            raise ExecutorError(f"--scheduler needs Dask's distributed client, which is not "
+                                f"installed: {CLUSTER_EXTRA}") from err
+        self._distributed = distributed
+        try:
+            self._client = distributed.Client(address, timeout=timeout_s,
+                                              set_as_default=False)
+        except (OSError, TimeoutError) as err:
+            raise ExecutorError(f"--scheduler {address}: no Dask scheduler answered within "
+                                f"{timeout_s:g} s ({err}); start one with `dask scheduler` "
+                                "and workers with `dask worker ADDRESS`") from err
+        self.workers = max(1, sum(w.get("nthreads", 1) for w in
+                                  self._client.scheduler_info()["workers"].values()))
+        self.description = f"Dask at {address}: {self.workers} worker thread(s)"
+
+    def submit(self, fn: Callable, /, *args: Any):
+        # pure=False: two equal tasks (the same point asked twice) are two runs, not one
+        # cached result.
+        return self._client.submit(fn, *args, pure=False)
+
+    def as_completed(self, futures: Iterable) -> Iterator:
+        return self._distributed.as_completed(list(futures), loop=self._client.loop)
+
+    def close(self) -> None:
+        self._client.close()
+
+
+def open_executor(jobs: int | None = None, scheduler: str | None = None,
+                  initializer: Callable[[], None] | None = None,
+                  max_useful: int | None = None) -> Executor:
+    """The executor the user asked for (see the module docstring).
+
+    Parameters
+    ----------
+    jobs : int, optional
+        Local worker processes (default: the CPUs, at most ``max_useful``).
+    scheduler : str, optional
+        A Dask scheduler's address; then ``jobs`` must be None.
+    initializer : callable, optional
+        Run in each local worker process (not on Dask workers, which the cluster owns).
+    max_useful : int, optional
+        The number of tasks: no more local workers than that.
+    """
+    if scheduler is not None:
+        if jobs is not None:
+            raise ExecutorError("--jobs and --scheduler: choose one (the cluster decides "
+                                "how many tasks run at once)")
+        return DaskExecutor(scheduler)
+    if jobs is None:
+        jobs = os.cpu_count() or 1
+        if max_useful is not None:
+            jobs = max(1, min(jobs, max_useful))
+    return LocalExecutor(jobs, initializer)
+
+
+def worker_died(err: BaseException) -> bool:
+    """Whether ``err`` says a worker process died (not that the task raised)."""
+    if isinstance(err, cf.process.BrokenProcessPool):
+        return True
+    return type(err).__name__ == "KilledWorker"  # distributed's, without importing it
