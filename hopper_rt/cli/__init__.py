@@ -19,6 +19,7 @@ from hopper_rt.cli.paper import paper
 from hopper_rt.cli.plot import plot
 from hopper_rt.cli.replay import replay
 from hopper_rt.cli.run import run
+from hopper_rt.cli.sweep import sweep
 from hopper_rt.errors import HopperError
 
 
@@ -63,6 +64,7 @@ cli.add_command(paper)
 cli.add_command(plot)
 cli.add_command(replay)
 cli.add_command(calibrate)
+cli.add_command(sweep)
 cli.add_command(bench)
 cli.add_command(config_group)
 cli.add_command(emulate)

@@ -1,0 +1,274 @@
+"""``hopper-rt sweep``: spec files, rows, failures, --resume, and the same rows on local
+processes and on a Dask LocalCluster (the executor seam, hopper_rt.executor)."""
+
+from __future__ import annotations
+
+import json
+import math
+import textwrap
+
+import pytest
+from click.testing import CliRunner
+
+from hopper_rt.cli import cli
+from hopper_rt.executor import LocalExecutor
+from hopper_rt.run import execute as REAL_EXECUTE
+from hopper_rt.sweep import load_spec, run_sweep
+from hopper_rt.sweep.task import FIGURES
+
+SPEC = """
+[sweep]
+seeds = [1, 2]
+figures = ["rms_period_error_s", "max_period_error_s", "hops", "scored_hops"]
+plot = "rms_period_error_s"
+
+[run]
+hops = 9
+
+[grid]
+controller.hop.law = ["paper", "model"]
+"controller.hop.kp_v_per_s" = [20.0, 40.0]
+"""
+
+
+def write_spec(tmp_path, text=SPEC, name="spec.toml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text))
+    return path
+
+
+def without_wall(rows):
+    return [{k: v for k, v in r.items() if k != "wall_s"} for r in rows]
+
+
+@pytest.fixture(scope="module")
+def cluster():
+    """A Dask LocalCluster of two single-threaded worker processes that may start
+    processes of their own (a logged point's writer)."""
+    dask = pytest.importorskip("dask")
+    distributed = pytest.importorskip("distributed")
+    with dask.config.set({"distributed.worker.daemon": False}), distributed.LocalCluster(
+            n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+            silence_logs=50) as c:
+        yield c.scheduler_address
+
+
+def test_the_spec_expands_to_every_combination_in_order(tmp_path):
+    spec = load_spec(write_spec(tmp_path))
+    assert len(spec.points) == 2 * 2 * 2
+    assert spec.swept_keys == ["controller.hop.law", "controller.hop.kp_v_per_s"]
+    first = spec.points[0]
+    assert (first.overrides, first.seed, first.scenario) == (
+        {"controller.hop.law": "paper", "controller.hop.kp_v_per_s": 20.0}, 1, "default")
+    assert [p.seed for p in spec.points[:2]] == [1, 2]
+    # Each point's config is the whole resolved config: the override is in its text.
+    assert 'law = "model"' in spec.points[-1].config_toml
+    assert len({p.key for p in spec.points}) == 8
+
+
+def test_a_sweep_on_local_processes_and_on_a_dask_cluster_gives_the_same_rows(
+        tmp_path, cluster):
+    spec = load_spec(write_spec(tmp_path))
+    with LocalExecutor(2) as local:
+        here = run_sweep(spec, tmp_path / "local", local)
+    from hopper_rt.executor import DaskExecutor
+
+    with DaskExecutor(cluster) as dask:
+        there = run_sweep(spec, tmp_path / "dask", dask)
+    assert here.failed == there.failed == 0
+    assert without_wall(here.rows) == without_wall(there.rows)
+    for row in here.rows:  # real runs: 9 hops each, periods met to within tens of ms
+        assert row["hops"] >= 9 and row["scored_hops"] >= 3
+        assert 0.0 < row["rms_period_error_s"] < 0.05
+        assert row["fault"] is None and row["error"] is None and row["wall_s"] > 0
+    # The paper law's gain matters; the model law does not use K_P.
+    by = {(r["controller.hop.law"], r["controller.hop.kp_v_per_s"], r["seed"]): r
+          for r in here.rows}
+    assert by["paper", 20.0, 1]["rms_period_error_s"] != by["paper", 40.0, 1][
+        "rms_period_error_s"]
+    assert by["model", 20.0, 1]["rms_period_error_s"] == by["model", 40.0, 1][
+        "rms_period_error_s"]
+    csv_lines = (tmp_path / "local" / "results.csv").read_text().splitlines()
+    assert csv_lines[0].startswith("index,scenario,seed,controller.hop.law,"
+                                   "controller.hop.kp_v_per_s,rms_period_error_s")
+    assert len(csv_lines) == 9
+    jsonl = [json.loads(line) for line in
+             (tmp_path / "dask" / "results.jsonl").read_text().splitlines()]
+    assert without_wall(jsonl) == without_wall(there.rows)
+    assert here.plot is not None and here.plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_logged_point_on_the_cluster_writes_a_log_that_replays(tmp_path, cluster):
+    spec = load_spec(write_spec(tmp_path, """
+        [sweep]
+        seeds = [3]
+        log = true
+        [run]
+        hops = 6
+        """))
+    from hopper_rt.executor import DaskExecutor
+    from replay import replay
+
+    with DaskExecutor(cluster) as dask:
+        out = run_sweep(spec, tmp_path / "out", dask)
+    [row] = out.rows
+    assert row["error"] is None
+    assert row["log"] == str(tmp_path / "out" / "logs" / "point-00000.mcap")
+    report = replay(row["log"])
+    assert report.identical and report.ticks > 2000
+
+
+def test_replay_and_calibrate_take_the_same_seam_to_the_cluster(tmp_path, cluster):
+    from hopper_rt.config import load_config
+    from hopper_rt.run import RunOptions, execute
+
+    logs = []
+    for seed in (1, 2):
+        path = tmp_path / f"run{seed}.mcap"
+        execute(load_config(), RunOptions(driver="sim", fast=True, hops=6, seed=seed,
+                                          log_path=path, print_hops=False))
+        logs.append(str(path))
+    runner = CliRunner()
+    res = runner.invoke(cli, ["replay", *logs, "--scheduler", cluster, "--json"])
+    assert res.exit_code == 0, res.output
+    rows = json.loads(res.stdout)
+    assert [r["identical"] for r in rows] == [True, True]
+    files = {}
+    for how, args in (("local", ["--jobs", "2"]), ("dask", ["--scheduler", cluster])):
+        out = tmp_path / f"cal-{how}.toml"
+        res = runner.invoke(cli, ["calibrate", "--points", "4,5,6", "--speeds", "none",
+                                  "--no-transient", "--max-hops", "40", "-o", str(out),
+                                  *args])
+        assert res.exit_code == 0, res.output
+        files[how] = [line for line in out.read_text().splitlines()
+                      if not line.startswith(("# hopper-rt calibration, written by",
+                                              "date = "))]
+    assert files["local"] == files["dask"]
+    assert any(line.startswith("coefficients") for line in files["dask"])
+
+
+def _failing_execute(fail_seed, calls):
+    real = REAL_EXECUTE
+
+    def execute(cfg, opts):
+        calls.append(opts.seed)
+        if opts.seed == fail_seed:
+            raise RuntimeError(f"seed {fail_seed} broke")
+        return real(cfg, opts)
+    return execute
+
+
+def test_a_failed_point_is_a_row_with_its_error_and_resume_runs_only_what_is_left(
+        tmp_path, monkeypatch):
+    spec_path = write_spec(tmp_path, """
+        [sweep]
+        seeds = [1, 2, 3]
+        figures = ["rms_period_error_s"]
+        [run]
+        hops = 6
+        """)
+    out = tmp_path / "out"
+    calls: list[int] = []
+    monkeypatch.setattr("hopper_rt.run.execute", _failing_execute(2, calls))
+    res = CliRunner().invoke(cli, ["sweep", str(spec_path), "-o", str(out), "--jobs", "1"])
+    assert res.exit_code == 1  # a point failed; the sweep went on
+    assert "point 1 (seed 2, default): RuntimeError: seed 2 broke" in res.stderr
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert [r["seed"] for r in rows] == [1, 2, 3] and calls == [1, 2, 3]
+    assert rows[1]["error"] == "RuntimeError: seed 2 broke"
+    assert rows[1]["rms_period_error_s"] is None
+    assert rows[0]["error"] is None and math.isfinite(rows[0]["rms_period_error_s"])
+    assert "RuntimeError: seed 2 broke" in (out / "results.csv").read_text()
+
+    # Again without --resume: refused in one line, nothing run.
+    res = CliRunner().invoke(cli, ["sweep", str(spec_path), "-o", str(out), "--jobs", "1"])
+    assert res.exit_code == 2
+    assert res.stderr.strip().splitlines()[-1] == (
+        f"Error: {out}: already holds results.jsonl: --resume to go on with it, or -o "
+        "another folder")
+
+    # --resume: only the failed point runs again (now it works); a line cut by a kill
+    # is skipped with a warning and its point runs again too.
+    with open(out / "results.jsonl", "a") as fh:
+        fh.write('{"index": 0, "key": "cut')
+    calls.clear()
+    monkeypatch.setattr("hopper_rt.run.execute", _failing_execute(None, calls))
+    res = CliRunner().invoke(cli, ["sweep", str(spec_path), "-o", str(out), "--jobs", "1",
+                                   "--resume"])
+    assert res.exit_code == 0, res.output
+    assert calls == [2]
+    assert "1 unreadable line(s)" in res.stderr
+    assert "resumed: 2 point(s) already done, 1 run now" in res.stderr
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert [(r["seed"], r["error"]) for r in rows] == [(1, None), (2, None), (3, None)]
+
+
+def test_a_logged_point_on_a_daemonic_worker_says_how_to_start_workers(monkeypatch):
+    from hopper_rt.sweep import task
+
+    class Daemonic:
+        daemon = True
+
+    monkeypatch.setattr(task.multiprocessing, "current_process", lambda: Daemonic())
+    row = task.run_point({"index": 0, "config_toml": "", "seed": 1, "run": {},
+                          "figures": ["hops"], "log_path": "/tmp/x.mcap"})
+    assert row["error"].startswith("RuntimeError: this worker may not start the log writer")
+    assert "DASK_DISTRIBUTED__WORKER__DAEMON=False" in row["error"]
+
+
+BAD_SPECS = [
+    ("[sweeps]\n", "top level: unknown key 'sweeps'; allowed: sweep, run, grid, points, "
+                   "scenarios"),
+    ("[sweep]\nseed = [1]\n", "[sweep]: unknown key 'seed'; allowed: base_config, seeds, "
+                              "figures, plot, log"),
+    ("[sweep]\nseeds = [1, -2]\n", "[sweep] seeds = [1, -2]: must be a non-empty list of "
+                                   "integers >= 0"),
+    ("[sweep]\nfigures = ['rms']\n", "[sweep] figures: unknown figure 'rms'; the run "
+                                     "summary has: rms_period_error_s, "),
+    ("[sweep]\nfigures = ['hops']\nplot = 'ticks'\n",
+     "[sweep] plot = 'ticks': must be one of the collected figures (hops)"),
+    ("[grid]\ncontroller.hop.kp_v_per_s = 30\n",
+     "[grid] controller.hop.kp_v_per_s = 30: must be a non-empty list of values"),
+    ("[run]\nhops = 5\nduration_s = 3.0\n",
+     "[run]: hops and duration_s: give one (a run stops at either)"),
+    ("[run]\nhops = 0\n", "[run] hops = 0: must be an integer 1-100000"),
+    ("[run]\ndemand = 'random:0.5'\n", "[run]: "),
+    ("[run]\nvariant = 'stiff'\n", "variant 'stiff': unknown; known: nominal, "),
+    ("[run]\nspeed = 1\n", "[run]: unknown key 'speed'; allowed: hops, duration_s, "),
+    ("[[scenarios]]\nground = 'soft'\n", "[[scenarios]] 1: needs a name of its own"),
+    ("x = \n", "not valid TOML: "),
+]
+
+
+@pytest.mark.parametrize(("text", "expected"), BAD_SPECS)
+def test_a_bad_spec_is_one_line_naming_the_file(tmp_path, text, expected):
+    path = write_spec(tmp_path, text)
+    res = CliRunner().invoke(cli, ["sweep", str(path), "-o", str(tmp_path / "o")])
+    assert res.exit_code == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"Error: {path}: {expected}"), lines
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_config_key_or_value_a_config_may_not_have_is_one_line(tmp_path):
+    for grid, expected in (
+            ("controller.hop.kp = [1.0]", "unknown key controller.hop.kp"),
+            ("controller.hop.kp_v_per_s = [30.0, -5.0]", "controller.hop.kp_v_per_s = -5.0: "
+                                                         "must be ")):
+        path = write_spec(tmp_path, f"[grid]\n{grid}\n")
+        res = CliRunner().invoke(cli, ["sweep", str(path), "-o", str(tmp_path / "o")])
+        assert res.exit_code == 2
+        [line] = res.stderr.strip().splitlines()
+        assert line.startswith(f"Error: {path}: override set ") and expected in line, line
+    res = CliRunner().invoke(cli, ["sweep", str(tmp_path / "none.toml")])
+    assert res.stderr.strip() == f"Error: {tmp_path / 'none.toml'}: no such sweep spec file"
+
+
+def test_the_collectable_figures_are_the_run_summarys_numbers():
+    from hopper_rt.config import load_config
+    from hopper_rt.run import RunOptions, execute
+
+    summary = execute(load_config(), RunOptions(driver="sim", fast=True, hops=6, seed=1,
+                                                print_hops=False, log=False)).as_dict()
+    for name in FIGURES:
+        assert isinstance(summary[name], int | float), name
