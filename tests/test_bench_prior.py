@@ -4,25 +4,27 @@ extracted without touching the checkout, and a process on it answering line by l
 from __future__ import annotations
 
 import subprocess
+from pathlib import Path
 
 import pytest
 
-from hopper_rt.bench.prior import PROJECT_ROOT, PriorProcess, prior_code
+from hopper_rt.bench.prior import PriorProcess, prior_code
 
 PRE_ISSUE_16 = "d8e0817"
+REPO = Path(__file__).resolve().parents[1]  # the checkout the tests run in
 
 
 def _has_commit(rev: str) -> bool:
-    done = subprocess.run(["git", "-C", str(PROJECT_ROOT), "cat-file", "-e", f"{rev}^{{commit}}"],
+    done = subprocess.run(["git", "-C", str(REPO), "cat-file", "-e", f"{rev}^{{commit}}"],
                           capture_output=True)
     return done.returncode == 0
 
 
 @pytest.mark.skipif(not _has_commit(PRE_ISSUE_16), reason="a shallow clone without it")
 def test_the_prior_tree_is_that_commit_and_its_code_is_what_runs():
-    status_before = subprocess.run(["git", "-C", str(PROJECT_ROOT), "status", "--porcelain"],
+    status_before = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain"],
                                    capture_output=True, text=True).stdout
-    with prior_code(PRE_ISSUE_16) as (tree, why):
+    with prior_code(PRE_ISSUE_16, root=REPO) as (tree, why):
         assert why == ""
         # The prior tree has no executor seam yet (issue 17): it is that commit's tree.
         assert (tree / "hopper_rt" / "controller.py").is_file()
@@ -36,7 +38,7 @@ def test_the_prior_tree_is_that_commit_and_its_code_is_what_runs():
             assert where.startswith(str(tree))  # its own package, not the installed one
             assert prior.ask("again").split()[0] == "AGAIN"
     assert not tree.exists()  # cleaned up
-    after = subprocess.run(["git", "-C", str(PROJECT_ROOT), "status", "--porcelain"],
+    after = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain"],
                            capture_output=True, text=True).stdout
     assert after == status_before  # the checkout untouched
 
@@ -45,7 +47,7 @@ def test_no_prior_tree_outside_a_checkout_or_for_an_unknown_commit(tmp_path):
     with prior_code(PRE_ISSUE_16, root=tmp_path) as (tree, why):
         assert tree is None
         assert why == f"no prior-code baseline: {tmp_path} is not a git checkout"
-    with prior_code("0" * 40) as (tree, why):
+    with prior_code("0" * 40, root=REPO) as (tree, why):
         assert tree is None
         assert why.startswith(f"no prior-code baseline: commit {'0' * 40}: ")
 

@@ -27,6 +27,7 @@ REGISTRY: dict[str, str] = {
     "serial": "hopper_rt.bench.serial:bench_serial",
     "sim": "hopper_rt.bench.sim:bench_sim",
     "sim-fidelity": "hopper_rt.bench.sim_fidelity:bench_sim_fidelity",
+    "sweep": "hopper_rt.bench.sweep:bench_sweep",
     "tick": "hopper_rt.bench.tick:bench_tick",
     "tracking": "hopper_rt.bench.tracking:bench_tracking",
 }

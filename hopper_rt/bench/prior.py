@@ -31,11 +31,21 @@ from pathlib import Path
 PROJECT_ROOT = Path(__file__).resolve().parents[2]
 
 
+def _checkout() -> Path:
+    """The project's git checkout: the one this package runs from (an editable install),
+    else the current folder (a checkout with the package installed from it)."""
+    for candidate in (PROJECT_ROOT, Path.cwd()):
+        if (candidate / ".git").exists() and (candidate / "hopper_rt").is_dir():
+            return candidate
+    return PROJECT_ROOT
+
+
 @contextlib.contextmanager
-def prior_code(rev: str, root: Path = PROJECT_ROOT) -> Iterator[tuple[Path | None, str]]:
-    """The tree of the git checkout ``root`` at ``rev``, extracted: ``(folder, "")``, or
-    ``(None, why)`` when it cannot be had (not a git checkout, no git, an unknown
-    commit, a shallow clone without it)."""
+def prior_code(rev: str, root: Path | None = None) -> Iterator[tuple[Path | None, str]]:
+    """The tree of the git checkout ``root`` (default: the project's) at ``rev``,
+    extracted: ``(folder, "")``, or ``(None, why)`` when it cannot be had (not a git
+    checkout, no git, an unknown commit, a shallow clone without it)."""
+    root = _checkout() if root is None else root
     if not (root / ".git").exists():
         yield None, f"no prior-code baseline: {root} is not a git checkout"
         return
