@@ -634,3 +634,14 @@ def test_the_treadmill_offset_has_fig_16s_sign(fidelity_rows):
     belt = next(r for r in fidelity_rows if r["quantity"].startswith("treadmill"))
     # Measured +0.94 V at 0.37 m/s and +1.80 V at 0.71 m/s.
     assert belt["status"] == "validated: holds"
+
+
+def test_the_noise_stream_is_numpys_for_the_seed_drawn_a_block_at_a_time():
+    # Block draws (SimBackend._normal) must give the values one standard_normal() call
+    # each gives, in order, across a block's end: a seed's trajectory stays what it was.
+    from drivers.sim.backend import NORMAL_BLOCK, SimBackend
+
+    with SimBackend(load_config(), seed=11) as sim:
+        drawn = [sim._normal() for _ in range(NORMAL_BLOCK + 5)]
+    rng = np.random.default_rng(11)
+    assert drawn == [rng.standard_normal() for _ in range(NORMAL_BLOCK + 5)]

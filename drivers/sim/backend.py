@@ -28,6 +28,7 @@ from drivers.sim.hydraulics import CylinderParams, HydraulicActuator, SupplyPara
 from hopper_rt.config.schema import Config, GroundPresetConfig, SimNoiseConfig
 
 STATUS_DISARMED = 0x01  #: RawSample.status bit: the valve drivers are not armed
+NORMAL_BLOCK = 1024  #: noise normals drawn per numpy call (see SimBackend._normal)
 
 
 # Slotted, not frozen: built every tick when the truth is logged (a frozen dataclass sets
@@ -216,6 +217,9 @@ class SimBackend(Backend):
         self.set_ground(self._initial_ground)
         self.set_belt_speed(self._belt)
         self._rng = np.random.default_rng(self.seed)
+        self._normals: list[float] = []
+        self._pot_noise_v = cfg.sim.noise.stringpot_v
+        self._accel_noise_m_s2 = cfg.sim.noise.accel_m_s2
         self._seq = 0
         self._u = (0.0, 0.0)
         mujoco.mj_forward(m, d)
@@ -237,25 +241,38 @@ class SimBackend(Backend):
                         ("imu", "foot_touch", "hip_pos", "hip_vel", "foot_pos", "foot_vel",
                          "foot_angvel")}
         self._foot_radius = float(m.geom("foot").size[0])
+        a = self._sensor  # truth()'s sensordata indices, in SimTruth's order
+        self._truth_sensors = (a["hip_pos"] + 2, a["hip_vel"] + 2, a["hip_pos"],
+                               a["foot_pos"] + 2, a["foot_touch"], a["foot_pos"],
+                               a["foot_vel"], a["foot_angvel"] + 1)
 
     def _activate(self) -> None:
         pass
 
     # per tick ----------------------------------------------------------------------------
+    def _normal(self) -> float:
+        """The noise stream's next standard normal. Drawn a block at a time (one numpy call
+        costs what a block's list does): the same values in the same order as one
+        ``standard_normal()`` call each, so a seed gives the trajectory it always gave."""
+        if not self._normals:
+            self._normals = self._rng.standard_normal(NORMAL_BLOCK).tolist()
+            self._normals.reverse()  # popped from the end: first drawn, first used
+        return self._normals.pop()
+
     def _read(self) -> RawSample:
         d, s = self.data, self.scaling
         noise = self.noise_scale
-        hip, knee = s.encoder_counts(float(d.qpos[self._q_hip]), float(d.qpos[self._q_knee]))
-        pot_v = s.stringpot_volts(float(d.qpos[self._q_beam]))
-        pot_v += noise * self.config.sim.noise.stringpot_v * self._rng.standard_normal()
+        q = d.qpos.tolist()  # one conversion, not a numpy scalar per joint
+        hip, knee = s.encoder_counts(q[self._q_hip], q[self._q_knee])
+        pot_v = s.stringpot_volts(q[self._q_beam])
+        pot_v += noise * self._pot_noise_v * self._normal()
         accel = self._true_accel() if self._mount is None else self._mount.output()
-        accel += noise * self.config.sim.noise.accel_m_s2 * self._rng.standard_normal()
+        accel += noise * self._accel_noise_m_s2 * self._normal()
         status = 0 if self.last_command.armed else STATUS_DISARMED
-        sample = RawSample(
-            board_time_us=round(d.time * 1e6), seq=self._seq & 0xFFFFFFFF,
-            hip_counts=hip, knee_counts=knee, stringpot_counts=s.stringpot_counts(pot_v),
-            accel_counts=s.accel_counts(accel), status=status,
-        )
+        # board_time_us, seq, hip, knee, string pot, accelerometer, status (positional:
+        # this runs every tick).
+        sample = RawSample(round(d.time * 1e6), self._seq & 0xFFFFFFFF, hip, knee,
+                           s.stringpot_counts(pot_v), s.accel_counts(accel), status)
         self._seq += 1
         return sample
 
@@ -281,15 +298,16 @@ class SimBackend(Backend):
         m, d = self.model, self.data
         (t_hip, t_knee), (act_hip, act_knee) = self._tendons, self.hydraulics
         low_hip, low_knee = self._stroke_low
-        length, velocity, ctrl = d.ten_length, d.ten_velocity, d.ctrl
+        ctrl = d.ctrl
         u_hip, u_knee = u
         last = self.steps_per_tick - 1
         for i in range(self.steps_per_tick):
-            v_hip, v_knee = float(velocity[t_hip]), float(velocity[t_knee])
-            act_hip.step(u_hip, float(length[t_hip]) - low_hip, v_hip)
-            act_knee.step(u_knee, float(length[t_knee]) - low_knee, v_knee)
-            ctrl[0] = act_hip.force(v_hip)
-            ctrl[1] = act_knee.force(v_knee)
+            # Two list conversions, not four numpy scalars (this runs every physics step).
+            length, velocity = d.ten_length.tolist(), d.ten_velocity.tolist()
+            v_hip, v_knee = velocity[t_hip], velocity[t_knee]
+            act_hip.step(u_hip, length[t_hip] - low_hip, v_hip)
+            act_knee.step(u_knee, length[t_knee] - low_knee, v_knee)
+            ctrl[:2] = (act_hip.force(v_hip), act_knee.force(v_knee))
             mujoco.mj_step2(m, d)
             if i < last:
                 mujoco.mj_step1(m, d)
@@ -344,33 +362,22 @@ class SimBackend(Backend):
 
     def truth(self) -> SimTruth:
         """The full ground truth at the current sim time."""
-        d, s = self.data, self._sensor
-        # Two list conversions, then plain Python floats: indexing numpy arrays one value
-        # at a time costs more than the whole record (this runs every logged tick).
-        sd, q = d.sensordata.tolist(), d.qpos.tolist()
+        d = self.data
+        # List conversions, then plain Python floats: indexing numpy arrays one value at a
+        # time costs more than the whole record (this runs every logged tick); the fields
+        # positionally, in SimTruth's order (keywords cost a third more here).
+        sd, q, length = d.sensordata.tolist(), d.qpos.tolist(), d.ten_length.tolist()
+        hip_z, hip_vz, hip_x, foot_z, touch, foot_x, foot_vx, foot_wy = self._truth_sensors
+        (t_hip, t_knee), (low_hip, low_knee) = self._tendons, self._stroke_low
         hip, knee = self.hydraulics
+        r = self._foot_radius
         return SimTruth(
-            t_s=float(d.time),
-            hip_height_m=sd[s["hip_pos"] + 2],
-            hip_speed_m_s=sd[s["hip_vel"] + 2],
-            hip_x_m=sd[s["hip_pos"]],
-            foot_height_m=sd[s["foot_pos"] + 2] - self._foot_radius,
-            foot_force_n=sd[s["foot_touch"]],
-            foot_x_m=sd[s["foot_pos"]],
+            d.time, sd[hip_z], sd[hip_vz], sd[hip_x], sd[foot_z] - r, sd[touch], sd[foot_x],
             # The contact point's speed: the centre's plus ω × (0, 0, -r).
-            foot_speed_x_m_s=sd[s["foot_vel"]] - self._foot_radius * sd[s["foot_angvel"] + 1],
-            beam_rad=q[self._q_beam],
-            hip_rad=q[self._q_hip],
-            knee_rad=q[self._q_knee],
-            foot_spring_m=q[self._q_foot],
-            hip_cyl_m=self._extension(0),
-            knee_cyl_m=self._extension(1),
-            hip_a_pa=hip.pa_pa,
-            hip_b_pa=hip.pb_pa,
-            knee_a_pa=knee.pa_pa,
-            knee_b_pa=knee.pb_pa,
-            ground_stiffness_n_m=self.ground.stiffness_n_m,
-            ground_damping_n_s_m=self.ground.damping_n_s_m,
-            ground=self.ground_name,
-            belt_speed_m_s=self.belt_speed_m_s,
+            sd[foot_vx] - r * sd[foot_wy],
+            q[self._q_beam], q[self._q_hip], q[self._q_knee], q[self._q_foot],
+            length[t_hip] - low_hip, length[t_knee] - low_knee,
+            hip.pa_pa, hip.pb_pa, knee.pa_pa, knee.pb_pa,
+            self.ground.stiffness_n_m, self.ground.damping_n_s_m, self.ground_name,
+            self.belt_speed_m_s,
         )
