@@ -272,3 +272,72 @@ def test_the_collectable_figures_are_the_run_summarys_numbers():
                                                 print_hops=False, log=False)).as_dict()
     for name in FIGURES:
         assert isinstance(summary[name], int | float), name
+
+
+def test_base_config_variant_scenarios_and_points_make_each_points_config(tmp_path):
+    (tmp_path / "base.toml").write_text("[controller.hop]\nki_v_per_s = 7.5\n")
+    spec = load_spec(write_spec(tmp_path, """
+        [sweep]
+        base_config = "base.toml"
+        seeds = [4]
+        [run]
+        duration_s = 3.0
+        variant = "foot-stiffness-30"
+        [[points]]
+        "controller.hop.kp_v_per_s" = 25.0
+        [[points]]
+        controller.hop.law = "paper"
+        [[scenarios]]
+        name = "hard"
+        [[scenarios]]
+        name = "soft-belt"
+        ground = "soft"
+        treadmill_speed_m_s = 0.37
+        hops = 12
+        """))
+    from hopper_rt.config import config_from_text, load_config
+
+    nominal = load_config()
+    assert [(p.scenario, p.overrides) for p in spec.points] == [
+        ("hard", {"controller.hop.kp_v_per_s": 25.0}), ("hard", {"controller.hop.law": "paper"}),
+        ("soft-belt", {"controller.hop.kp_v_per_s": 25.0}),
+        ("soft-belt", {"controller.hop.law": "paper"})]
+    cfg = config_from_text(spec.points[0].config_toml, "point 0")
+    assert cfg.controller.hop.ki_v_per_s == 7.5  # the base config
+    assert cfg.controller.hop.kp_v_per_s == 25.0  # the point's override
+    assert cfg.rig.foot.stiffness_n_m == pytest.approx(0.7 * nominal.rig.foot.stiffness_n_m)
+    # A scenario's hops replace [run]'s duration; its keys go on top of [run]'s.
+    assert spec.points[0].run == {"duration_s": 3.0}
+    assert spec.points[2].run == {"ground": "soft", "treadmill_speed_m_s": 0.37, "hops": 12}
+    assert spec.swept_keys == ["controller.hop.kp_v_per_s", "controller.hop.law"]
+    assert spec.scenarios == ["hard", "soft-belt"]
+
+
+def test_a_point_a_stop_signal_cut_short_is_an_error_row_that_resume_runs_again(
+        monkeypatch):
+    from hopper_rt.sweep import task
+
+    class Stopped:  # what execute returns when Ctrl-C reached the worker's loop
+        def __init__(self, summary):
+            self.summary = summary
+
+        def as_dict(self):
+            return {**self.summary, "exit_code": 130}
+
+    def execute(cfg, opts):
+        return Stopped(REAL_EXECUTE(cfg, opts).as_dict())
+
+    monkeypatch.setattr("hopper_rt.run.execute", execute)
+    spec_toml = load_spec_text("[run]\nhops = 4\n").points[0].config_toml
+    row = task.run_point({"index": 0, "config_toml": spec_toml, "seed": 1,
+                          "run": {"hops": 4}, "figures": ["hops"], "log_path": None})
+    assert row["error"] == ("stopped by a signal before its end (exit status 130); "
+                            "--resume runs it again")
+
+
+def load_spec_text(text):
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        return load_spec(write_spec(Path(tmp), text))

@@ -20,6 +20,9 @@ from hopper_rt.sweep.results import ResultsFolder
 from hopper_rt.sweep.spec import SweepPoint, SweepSpec
 from hopper_rt.sweep.task import point_task, run_point
 
+#: At most one progress line this often, s (and one at the end).
+PROGRESS_EVERY_S = 1.0
+
 
 @dataclass
 class SweepOutcome:
@@ -75,6 +78,7 @@ def run_sweep(spec: SweepSpec, folder: Path, executor: Executor, *, resume: bool
     logs = folder / "logs" if spec.log else None
     futures = {}
     failed = 0
+    said = -PROGRESS_EVERY_S
     try:
         for point in todo:
             log_path = None if logs is None else (logs / f"point-{point.index:05d}.mcap")
@@ -89,7 +93,9 @@ def run_sweep(spec: SweepSpec, folder: Path, executor: Executor, *, resume: bool
                 result = {"error": f"{what}: {type(err).__name__}: {one_line(err)}"}
             failed += result.get("error") is not None
             results.add(_row(point, result))
-            if say is not None:
+            now = time.monotonic()
+            if say is not None and (n == len(todo) or now - said >= PROGRESS_EVERY_S):
+                said = now
                 say(_progress_line(n, len(todo), failed, start))
     finally:
         for future in futures:

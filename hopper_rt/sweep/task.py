@@ -65,6 +65,9 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
         summary = execute(cfg, _options(task)).as_dict()
         row.update({k: summary[k] for k in task["figures"]})
         row.update(fault=summary["fault"], log=summary["log"] or None)
+        if summary["exit_code"] > 128:  # Ctrl-C reached the worker: not the point's result
+            row["error"] = (f"stopped by a signal before its end (exit status "
+                            f"{summary['exit_code']}); --resume runs it again")
     except Exception as err:  # the point's failure is its row, not the sweep's end
         row["error"] = f"{type(err).__name__}: {one_line(err)}"
     row["wall_s"] = time.perf_counter() - start
