@@ -173,16 +173,30 @@ class Backend(ABC):
         self._guarded(self._activate)
         self.state = State.ACTIVE
 
+    # read() and write() run every tick: _require and _guarded written out (two calls
+    # fewer each), the same checks and the same wrapping.
     def read(self) -> RawSample:
         """The raw sample of this tick."""
-        self._require(State.ACTIVE, "read")
-        self._latest = self._guarded(self._read)
+        if self.state is not State.ACTIVE:
+            self._require(State.ACTIVE, "read")
+        try:
+            self._latest = self._read()
+        except DriverError:
+            raise
+        except Exception as err:  # wrap at the boundary, keep the cause
+            raise DriverError(f"{self.name}: {type(err).__name__}: {err}") from err
         return self._latest
 
     def write(self, command: ValveCommand) -> None:
         """Send this tick's valve command."""
-        self._require(State.ACTIVE, "write")
-        self._guarded(self._write, command)
+        if self.state is not State.ACTIVE:
+            self._require(State.ACTIVE, "write")
+        try:
+            self._write(command)
+        except DriverError:
+            raise
+        except Exception as err:
+            raise DriverError(f"{self.name}: {type(err).__name__}: {err}") from err
         self.last_command = command
 
     def deactivate(self) -> None:

@@ -304,10 +304,8 @@ class SimBackend(Backend):
         for i in range(self.steps_per_tick):
             # Two list conversions, not four numpy scalars (this runs every physics step).
             length, velocity = d.ten_length.tolist(), d.ten_velocity.tolist()
-            v_hip, v_knee = velocity[t_hip], velocity[t_knee]
-            act_hip.step(u_hip, length[t_hip] - low_hip, v_hip)
-            act_knee.step(u_knee, length[t_knee] - low_knee, v_knee)
-            ctrl[:2] = (act_hip.force(v_hip), act_knee.force(v_knee))
+            ctrl[:2] = (act_hip.step(u_hip, length[t_hip] - low_hip, velocity[t_hip]),
+                        act_knee.step(u_knee, length[t_knee] - low_knee, velocity[t_knee]))
             mujoco.mj_step2(m, d)
             if i < last:
                 mujoco.mj_step1(m, d)

@@ -271,8 +271,10 @@ class HydraulicActuator:
             - self._fv * v_m_s
         )
 
-    def step(self, u: float, x_m: float, v_m_s: float) -> None:
-        """Advance the spool and both chamber pressures by ``dt_s``.
+    def step(self, u: float, x_m: float, v_m_s: float) -> float:
+        """Advance the spool and both chamber pressures by ``dt_s``; returns the rod force
+        at the new pressures, :meth:`force` of ``v_m_s`` (the multibody step needs it at
+        once: one call, not two).
 
         Parameters
         ----------
@@ -372,3 +374,5 @@ class HydraulicActuator:
         # The valve flows the step used (frozen conductances, end-of-step pressures).
         self._qa = gas * (ps - pa) + gat * (pt - pa)
         self._qb = gbs * (ps - pb) + gbt * (pt - pb)
+        return (pa * self._aa - pb * self._ab
+                - self._fc * math.tanh(v_m_s * self._inv_vs) - self._fv * v_m_s)
