@@ -1,9 +1,10 @@
 """Where batch work runs: local processes or a Dask cluster, behind one small seam.
 
 ``sweep``, ``calibrate``, ``replay`` and the benches that fan out hand their tasks to an
-:class:`Executor`: ``submit(fn, *args)`` gives a future (``result()``, ``cancel()``), and
-:meth:`Executor.as_completed` yields futures as they finish, in the style of
-:mod:`concurrent.futures`. :func:`open_executor` picks the backend by what the user asked:
+:class:`Executor`: ``submit(fn, *args)`` gives a future (``result()``, ``cancel()``),
+:meth:`Executor.as_completed` yields futures as they finish and :meth:`Executor.wait_first`
+returns those done so far (waiting for one), in the style of :mod:`concurrent.futures`.
+:func:`open_executor` picks the backend by what the user asked:
 
 - ``scheduler=None``: local worker processes (:class:`LocalExecutor`), started with
   *spawn*, so a worker inherits no real-time scheduling, no MuJoCo state, no BLAS thread
@@ -56,6 +57,10 @@ class Executor:
         raise NotImplementedError
 
     def as_completed(self, futures: Iterable) -> Iterator:  # pragma: no cover
+        raise NotImplementedError
+
+    def wait_first(self, futures: Iterable) -> set:  # pragma: no cover
+        """The futures of ``futures`` that are done, after waiting for at least one."""
         raise NotImplementedError
 
     def map(self, fn: Callable, *iterables: Iterable) -> list:
@@ -114,6 +119,9 @@ class LocalExecutor(Executor):
     def as_completed(self, futures: Iterable) -> Iterator:
         return cf.as_completed(list(futures))
 
+    def wait_first(self, futures: Iterable) -> set:
+        return cf.wait(list(futures), return_when=cf.FIRST_COMPLETED).done
+
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True, cancel_futures=True)
@@ -158,6 +166,13 @@ class DaskExecutor(Executor):
 
     def as_completed(self, futures: Iterable) -> Iterator:
         return self._distributed.as_completed(list(futures), loop=self._client.loop)
+
+    def wait_first(self, futures: Iterable) -> set:
+        futures = list(futures)
+        done = {f for f in futures if f.done()}
+        if not done:  # (distributed.wait would look for a default client: there is none)
+            done = {next(iter(self.as_completed(futures)))}
+        return done | {f for f in futures if f.done()}
 
     def close(self) -> None:
         self._client.close()

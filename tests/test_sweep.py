@@ -31,6 +31,20 @@ controller.hop.law = ["paper", "model"]
 """
 
 
+def three_seeds(figure: str, hops: int) -> str:
+    return f"[sweep]\nseeds = [1, 2, 3]\nfigures = [{figure!r}]\n[run]\nhops = {hops}\n"
+
+
+class StoppedRun:
+    """What execute returns when Ctrl-C reached the run's loop: its summary, exit 130."""
+
+    def __init__(self, summary: dict) -> None:
+        self.summary = summary
+
+    def as_dict(self) -> dict:
+        return {**self.summary, "exit_code": 130}
+
+
 def write_spec(tmp_path, text=SPEC, name="spec.toml"):
     path = tmp_path / name
     path.write_text(textwrap.dedent(text))
@@ -160,13 +174,7 @@ def _failing_execute(fail_seed, calls):
 
 def test_a_failed_point_is_a_row_with_its_error_and_resume_runs_only_what_is_left(
         tmp_path, monkeypatch):
-    spec_path = write_spec(tmp_path, """
-        [sweep]
-        seeds = [1, 2, 3]
-        figures = ["rms_period_error_s"]
-        [run]
-        hops = 6
-        """)
+    spec_path = write_spec(tmp_path, three_seeds("rms_period_error_s", hops=6))
     out = tmp_path / "out"
     calls: list[int] = []
     monkeypatch.setattr("hopper_rt.run.execute", _failing_execute(2, calls))
@@ -222,7 +230,15 @@ BAD_SPECS = [
     ("[sweep]\nseed = [1]\n", "[sweep]: unknown key 'seed'; allowed: base_config, seeds, "
                               "figures, plot, log"),
     ("[sweep]\nseeds = [1, -2]\n", "[sweep] seeds = [1, -2]: must be a non-empty list of "
-                                   "integers >= 0"),
+                                   "integers 0 to 9223372036854775807"),
+    ("[sweep]\nseeds = [18446744073709551616]\n", "[sweep] seeds = [18446744073709551616]: "
+                                                  "must be a non-empty list of integers 0 to "),
+    ("[sweep]\nfigures = ['hops', 'hops']\n", "[sweep] figures = ['hops', 'hops']: a figure "
+                                              "is listed twice"),
+    ("[grid]\nrun.seed = [1, 2]\n", "run.seed: a point's seed is [sweep] seeds (every point "
+                                     "runs once per seed), not an override"),
+    ("[grid]\ncontroller.hop.law = ['paper']\n[[points]]\n'controller.hop.law' = 'paper'\n",
+     "override set 2 of scenario 'default', seed 1: the same run as point 0 (listed twice)"),
     ("[sweep]\nfigures = ['rms']\n", "[sweep] figures: unknown figure 'rms'; the run "
                                      "summary has: rms_period_error_s, "),
     ("[sweep]\nfigures = ['hops']\nplot = 'ticks'\n",
@@ -317,15 +333,8 @@ def test_a_point_a_stop_signal_cut_short_is_an_error_row_that_resume_runs_again(
         monkeypatch):
     from hopper_rt.sweep import task
 
-    class Stopped:  # what execute returns when Ctrl-C reached the worker's loop
-        def __init__(self, summary):
-            self.summary = summary
-
-        def as_dict(self):
-            return {**self.summary, "exit_code": 130}
-
     def execute(cfg, opts):
-        return Stopped(REAL_EXECUTE(cfg, opts).as_dict())
+        return StoppedRun(REAL_EXECUTE(cfg, opts).as_dict())
 
     monkeypatch.setattr("hopper_rt.run.execute", execute)
     spec_toml = load_spec_text("[run]\nhops = 4\n").points[0].config_toml
@@ -341,3 +350,67 @@ def load_spec_text(text):
 
     with tempfile.TemporaryDirectory() as tmp:
         return load_spec(write_spec(Path(tmp), text))
+
+
+def test_a_spec_that_is_not_utf8_text_is_one_line(tmp_path):
+    path = tmp_path / "binary.toml"
+    path.write_bytes(b"\xff\xfe[run]\n")
+    res = CliRunner().invoke(cli, ["sweep", str(path)])
+    assert res.exit_code == 2
+    assert res.stderr.strip() == f"Error: {path}: not valid TOML: not UTF-8 text (byte 0)"
+
+
+def test_a_demand_file_is_found_beside_the_spec_and_sent_as_an_absolute_path(tmp_path,
+                                                                          monkeypatch):
+    (tmp_path / "d.csv").write_text("period_s\n0.45\n0.5\n")
+    spec_path = write_spec(tmp_path, "[run]\ndemand = 'd.csv'\nhops = 3\n")
+    monkeypatch.chdir(tmp_path.parent)  # not the spec's folder
+    spec = load_spec(spec_path.relative_to(tmp_path.parent))
+    assert spec.points[0].run["demand"] == str(tmp_path / "d.csv")
+
+
+def test_with_one_job_each_row_is_kept_as_its_point_ends_and_ctrl_c_stops_the_sweep(
+        tmp_path, monkeypatch):
+    spec = load_spec(write_spec(tmp_path, three_seeds("hops", hops=4)))
+    out = tmp_path / "out"
+    seen_rows = []
+
+    def execute(cfg, opts):
+        # What the folder holds when each point starts: the rows of those before it.
+        path = out / "results.jsonl"
+        seen_rows.append(len(path.read_text().splitlines()) if path.exists() else 0)
+        summary = REAL_EXECUTE(cfg, opts)
+        return StoppedRun(summary.as_dict()) if opts.seed == 2 else summary
+
+    monkeypatch.setattr("hopper_rt.run.execute", execute)
+    with pytest.raises(KeyboardInterrupt), LocalExecutor(1) as inline:
+        run_sweep(spec, out, inline)
+    assert seen_rows == [0, 1]  # point 3 never ran
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines()]
+    assert [(r["seed"], r["error"] is None, r["hops"]) for r in rows] == [
+        (1, True, rows[0]["hops"]), (2, False, None)]  # the cut-short run: no figures
+    assert rows[0]["hops"] >= 4
+    assert (out / "results.csv").read_text().count("\n") == 3  # header + 2 rows
+
+
+def test_resume_runs_a_point_again_when_its_run_changed_and_keeps_rows_it_no_longer_has(
+        tmp_path, monkeypatch):
+    calls: list[int] = []
+    monkeypatch.setattr("hopper_rt.run.execute", _failing_execute(None, calls))
+    out = tmp_path / "out"
+    first = load_spec(write_spec(tmp_path, "[sweep]\nseeds = [1, 2]\nfigures = ['hops']\n"
+                                           "[run]\nhops = 3\n"))
+    with LocalExecutor(1) as inline:
+        run_sweep(first, out, inline)
+    changed = load_spec(write_spec(tmp_path, "[sweep]\nseeds = [1]\nfigures = ['hops']\n"
+                                             "[run]\nhops = 5\n"))
+    calls.clear()
+    with LocalExecutor(1) as inline:
+        outcome = run_sweep(changed, out, inline, resume=True)
+    assert calls == [1] and outcome.resumed == 0  # hops changed: not the same run
+    assert outcome.rows[0]["hops"] >= 5
+    assert outcome.warnings == [
+        f"{out / 'results.jsonl'}: 2 row(s) of points this spec no longer has (or whose "
+        "config or run keys changed): kept there, left out of results.csv and the plot"]
+    assert len((out / "results.jsonl").read_text().splitlines()) == 3
+    assert (out / "results.csv").read_text().count("\n") == 2

@@ -264,7 +264,8 @@ def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, pl
         demanded_s=demanded or defaults.demanded_s,
         reference_period_s=reference_s or defaults.reference_period_s,
         ground=ground, seed=seed, max_hops=max_hops or defaults.max_hops, fit_all=fit_all,
-        jobs=jobs or proc.default_jobs(driver, len(points)), log_dir=log_dir,
+        jobs=jobs or proc.default_jobs(driver, len(points)),
+        log_dir=None if log_dir is None else log_dir.absolute(),  # as a worker sees it
         transient=transient, transient_hops=transient_hops or defaults.transient_hops,
         scheduler=scheduler,
     )

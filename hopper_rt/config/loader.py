@@ -53,6 +53,8 @@ def read_toml(path: Path, error: type[ConfigError] = ConfigError,
         raise error(f"{path}: cannot read: {err.strerror}") from err
     except tomllib.TOMLDecodeError as err:
         raise error(f"{path}: not valid TOML: {err}") from err
+    except UnicodeDecodeError as err:
+        raise error(f"{path}: not valid TOML: not UTF-8 text (byte {err.start})") from err
 
 
 def _merge(base: dict, over: dict, source: str, sources: Sources, prefix: str = "") -> None:

@@ -38,8 +38,8 @@ def plot_sweep(spec: SweepSpec, rows: list[dict], folder: Path) -> Path | None:
     """Draw ``spec.plot`` against the swept keys into ``folder/FIGURE.png``; None when
     no row has that figure (every point failed)."""
     figure = spec.plot
-    rows = [r for r in rows if isinstance(r.get(figure), int | float)
-            and math.isfinite(r[figure])]
+    rows = [r for r in rows if r.get("error") is None
+            and isinstance(r.get(figure), int | float) and math.isfinite(r[figure])]
     if not rows:
         return None
     import matplotlib

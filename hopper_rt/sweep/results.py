@@ -47,6 +47,7 @@ class ResultsFolder:
         self.folder = Path(folder)
         self.path = self.folder / JSONL
         self.rows: dict[str, dict] = {}
+        self.stale: list[dict] = []
         self.skipped_lines = 0
         if self.path.exists() and not resume:
             raise ResultsError(f"{self.folder}: already holds {JSONL}: --resume to go on "
@@ -82,12 +83,15 @@ class ResultsFolder:
         self._out.flush()
 
     def finish(self, keys: list[str], columns: list[str]) -> list[dict]:
-        """The rows of ``keys`` in that order; ``results.jsonl`` rewritten with them (one
-        a point: a resumed point's older row gone) and ``results.csv`` written."""
+        """The rows of ``keys`` in that order, written to ``results.csv``;
+        ``results.jsonl`` rewritten with one row a point (a resumed point's older row
+        gone), the rows of points no longer in the spec kept after them (:attr:`stale`)."""
         self._out.close()
         rows = [self.rows[k] for k in keys if k in self.rows]
+        wanted = set(keys)
+        self.stale = [row for key, row in self.rows.items() if key not in wanted]
         with atomic_output(self.path) as fh:
-            for row in rows:
+            for row in rows + self.stale:
                 fh.write(orjson.dumps(row) + b"\n")
         text = io.StringIO()
         writer = csv.DictWriter(text, fieldnames=columns, extrasaction="ignore",

@@ -9,6 +9,7 @@ cancels what has not started and leaves the rows so far in ``results.jsonl`` for
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -22,6 +23,8 @@ from hopper_rt.sweep.task import point_task, run_point
 
 #: At most one progress line this often, s (and one at the end).
 PROGRESS_EVERY_S = 1.0
+#: Tasks handed to the executor ahead of the ones running, per worker.
+IN_FLIGHT_PER_WORKER = 2
 
 
 @dataclass
@@ -58,6 +61,15 @@ def _progress_line(done: int, total: int, failed: int, start: float) -> str:
             f"sweep: {done}/{total} points done{fails} in {elapsed:.1f} s")
 
 
+def _result(future) -> dict:
+    """A finished task's row, or the row of a task that could not be run."""
+    try:
+        return future.result()
+    except Exception as err:  # the worker died, or the transport failed
+        what = "its worker died" if worker_died(err) else "it could not be run"
+        return {"error": f"{what}: {type(err).__name__}: {one_line(err)}"}
+
+
 def run_sweep(spec: SweepSpec, folder: Path, executor: Executor, *, resume: bool = False,
               say: Callable[[str], None] | None = None) -> SweepOutcome:
     """Run every point of ``spec`` not already done in ``folder`` (see the module docs).
@@ -75,32 +87,43 @@ def run_sweep(spec: SweepSpec, folder: Path, executor: Executor, *, resume: bool
                         "(cut by a kill?): their points run again")
     todo = [p for p in spec.points if not results.done(p.key)]
     resumed = len(spec.points) - len(todo)
-    logs = folder / "logs" if spec.log else None
-    futures = {}
+    logs = folder.absolute() / "logs" if spec.log else None  # as a worker elsewhere sees it
+    tasks = ((p, point_task(p, spec.figures, None if logs is None else
+                            logs / f"point-{p.index:05d}.mcap")) for p in todo)
     failed = 0
     said = -PROGRESS_EVERY_S
+    pending: dict = {}
     try:
-        for point in todo:
-            log_path = None if logs is None else (logs / f"point-{point.index:05d}.mcap")
-            task = point_task(point, spec.figures, log_path)
-            futures[executor.submit(run_point, task)] = point
-        for n, future in enumerate(executor.as_completed(futures), start=1):
-            point = futures.pop(future)
-            try:
-                result = future.result()
-            except Exception as err:  # the worker died, or the transport failed
-                what = "its worker died" if worker_died(err) else "it could not be run"
-                result = {"error": f"{what}: {type(err).__name__}: {one_line(err)}"}
-            failed += result.get("error") is not None
-            results.add(_row(point, result))
-            now = time.monotonic()
-            if say is not None and (n == len(todo) or now - said >= PROGRESS_EVERY_S):
-                said = now
-                say(_progress_line(n, len(todo), failed, start))
+        # A few tasks in flight a worker, more as each finishes: every row is kept the
+        # moment its point ends (also in this process, jobs = 1), and Ctrl-C cancels little.
+        window = IN_FLIGHT_PER_WORKER * executor.workers if executor.workers > 1 else 1
+        for point, task in itertools.islice(tasks, window):
+            pending[executor.submit(run_point, task)] = point
+        n = 0
+        while pending:
+            for future in executor.wait_first(pending):
+                point = pending.pop(future)
+                result = _result(future)
+                stopped = result.pop("stopped_by_signal", False)
+                n += 1
+                failed += result.get("error") is not None
+                results.add(_row(point, result))
+                now = time.monotonic()
+                if say is not None and (n == len(todo) or now - said >= PROGRESS_EVERY_S):
+                    said = now
+                    say(_progress_line(n, len(todo), failed, start))
+                if stopped:  # Ctrl-C reached a run in this process: the sweep stops too
+                    raise KeyboardInterrupt
+                for point, task in itertools.islice(tasks, 1):
+                    pending[executor.submit(run_point, task)] = point
     finally:
-        for future in futures:
+        for future in pending:
             future.cancel()
         rows = results.finish([p.key for p in spec.points], columns(spec))
+    if results.stale:
+        warnings.append(f"{results.path}: {len(results.stale)} row(s) of points this spec no "
+                        "longer has (or whose config or run keys changed): kept there, left "
+                        "out of results.csv and the plot")
     outcome = SweepOutcome(rows, len(todo), failed, resumed, time.monotonic() - start,
                            Path(folder), warnings=warnings)
     from hopper_rt.sweep.plot import plot_sweep

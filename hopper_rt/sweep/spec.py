@@ -35,6 +35,7 @@ the whole config as TOML text (:mod:`hopper_rt.sweep.task`).
 
 from __future__ import annotations
 
+import hashlib
 import itertools
 import json
 import math
@@ -53,6 +54,7 @@ RUN_KEYS = ("hops", "duration_s", "demand", "ground", "treadmill_speed_m_s", "at
 TABLES = ("sweep", "run", "grid", "points", "scenarios")
 DEFAULT_PLOT = "rms_period_error_s"
 MAX_POINTS = 100_000
+MAX_SEED = 2**63 - 1  # what a row's JSON keeps as an integer
 
 
 class SweepSpecError(ConfigError):
@@ -141,10 +143,10 @@ def _seeds(path: Path, value: Any, default: int) -> list[int]:
     if value is None:
         return [default]
     if (not isinstance(value, list) or not value
-            or not all(isinstance(s, int) and not isinstance(s, bool) and s >= 0
+            or not all(isinstance(s, int) and not isinstance(s, bool) and 0 <= s <= MAX_SEED
                        for s in value)):
         raise _fail(path, f"[sweep] seeds = {value!r}: must be a non-empty list of integers "
-                          ">= 0")
+                          f"0 to {MAX_SEED}")
     if len(set(value)) != len(value):
         raise _fail(path, f"[sweep] seeds = {value!r}: a seed is listed twice")
     return list(value)
@@ -155,6 +157,8 @@ def _figures(path: Path, sweep: dict) -> tuple[list[str], str]:
     if not isinstance(figures, list) or not figures or not all(
             isinstance(f, str) for f in figures):
         raise _fail(path, "[sweep] figures: must be a non-empty list of figure names")
+    if len(set(figures)) != len(figures):
+        raise _fail(path, f"[sweep] figures = {figures!r}: a figure is listed twice")
     for name in figures:
         if name not in FIGURES:
             raise _fail(path, f"[sweep] figures: unknown figure {name!r}; the run summary "
@@ -186,6 +190,8 @@ def _check_run(path: Path, where: str, run: dict) -> None:
         if "demand" in run:
             if not isinstance(run["demand"], str):
                 raise DemandError("must be a string, e.g. 'random:0.38:0.57'")
+            if run["demand"].lower().endswith(".csv"):  # as base_config: the spec's folder
+                run["demand"] = str((path.parent / run["demand"]).absolute())
             parse_demand(run["demand"], seed=0, hops=10, step_hops=3, random_hold=1,
                          start_hops=3)
         at = run.get("at", [])
@@ -222,12 +228,15 @@ def _scenarios(path: Path, data: dict) -> list[tuple[str, dict]]:
 
 def _override_sets(path: Path, data: dict) -> tuple[list[dict[str, Any]], list[str]]:
     grid = _flatten(data.get("grid", {}))
+    listed = [_flatten(p) for p in data.get("points", [])]
+    if "run.seed" in grid or any("run.seed" in p for p in listed):
+        raise _fail(path, "run.seed: a point's seed is [sweep] seeds (every point runs once "
+                          "per seed), not an override")
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise _fail(path, f"[grid] {key} = {values!r}: must be a non-empty list of values")
     combos = [dict(zip(grid, values, strict=True))
               for values in itertools.product(*grid.values())] if grid else []
-    listed = [_flatten(p) for p in data.get("points", [])]
     sets = combos + listed
     keys = list(grid) + [k for p in listed for k in p if k not in grid]
     return (sets or [{}]), list(dict.fromkeys(keys))
@@ -249,6 +258,15 @@ def _config(path: Path, base: Config, variant: str | None, overrides: dict,
         return with_overrides(cfg, overrides, source=f"{path}: {label}")
     except ConfigError as err:
         raise SweepSpecError(str(err)) from err
+
+
+def _key(overrides: dict, scenario: str, seed: int, config_toml: str, run: dict) -> str:
+    """A point's identity for ``--resume``: what it varies, readable, and a digest of
+    everything it runs with (the whole config and the run keys), so a point whose base
+    config, variant or run keys changed since its row was written is run again."""
+    digest = hashlib.sha256(json.dumps([config_toml, run], sort_keys=True).encode())
+    return json.dumps({"overrides": overrides, "scenario": scenario, "seed": seed,
+                       "run": digest.hexdigest()[:16]}, sort_keys=True)
 
 
 def load_spec(path: str | Path) -> SweepSpec:
@@ -280,15 +298,19 @@ def load_spec(path: str | Path) -> SweepSpec:
     if total > MAX_POINTS:
         raise _fail(path, f"{total} points: at most {MAX_POINTS} in one sweep")
     points: list[SweepPoint] = []
+    seen: dict[str, int] = {}
     for name, run in scenarios:
         variant = run.get("variant")
         for n, overrides in enumerate(sets):
             label = f"override set {n + 1} of scenario {name!r}"
             toml = dump_config(_config(path, base, variant, overrides, label))
+            keys = {k: v for k, v in run.items() if k != "variant"}
             for seed in seeds:
-                key = json.dumps({"overrides": overrides, "scenario": name, "seed": seed},
-                                 sort_keys=True)
-                points.append(SweepPoint(len(points), key, dict(overrides), name, seed,
-                                         {k: v for k, v in run.items() if k != "variant"},
+                key = _key(overrides, name, seed, toml, keys)
+                if key in seen:
+                    raise _fail(path, f"{label}, seed {seed}: the same run as point "
+                                      f"{seen[key]} (listed twice)")
+                seen[key] = len(points)
+                points.append(SweepPoint(len(points), key, dict(overrides), name, seed, keys,
                                          toml))
     return SweepSpec(path, points, swept, figures, plot, log, [n for n, _ in scenarios])

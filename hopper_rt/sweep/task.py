@@ -68,7 +68,10 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
         if summary["exit_code"] > 128:  # Ctrl-C reached the worker: not the point's result
             row["error"] = (f"stopped by a signal before its end (exit status "
                             f"{summary['exit_code']}); --resume runs it again")
+            row["stopped_by_signal"] = True  # for the runner, not the row
     except Exception as err:  # the point's failure is its row, not the sweep's end
         row["error"] = f"{type(err).__name__}: {one_line(err)}"
+    if row["error"] is not None:  # a cut-short run's figures are no result
+        row.update(dict.fromkeys(task["figures"]), fault=None)
     row["wall_s"] = time.perf_counter() - start
     return row
