@@ -1,11 +1,9 @@
 """The ``--jobs`` / ``--scheduler`` options of the commands that fan out (sweep,
-calibrate, replay), and the executor they choose (:mod:`hopper_rt.executor`)."""
+calibrate, replay); :func:`hopper_rt.executor.open_executor` turns them into an executor."""
 
 from __future__ import annotations
 
 import click
-
-from hopper_rt.executor import Executor, open_executor
 
 SCHEDULER_HELP = ("Run on a Dask cluster instead: its scheduler's address "
                   "(tcp://HOST:8786; needs `pip install 'hopper-rt[cluster]'`).")
@@ -23,9 +21,3 @@ def executor_options(fn):
     return click.option("--jobs", type=click.IntRange(1, 1024), default=None,
                         help="Local worker processes (default: one per CPU, at most one "
                              "per task).")(fn)
-
-
-def open_chosen_executor(jobs: int | None, scheduler: str | None,
-                         max_useful: int | None = None, initializer=None) -> Executor:
-    """The executor for ``--jobs``/``--scheduler`` (ExecutorError: one line)."""
-    return open_executor(jobs, scheduler, initializer=initializer, max_useful=max_useful)

@@ -7,7 +7,8 @@ from pathlib import Path
 
 import click
 
-from hopper_rt.cli.executor_options import executor_options, open_chosen_executor
+from hopper_rt.cli.executor_options import executor_options
+from hopper_rt.executor import open_executor
 
 
 @click.command(short_help="Run a parameter study: lockstep sim runs over a grid, seeds and "
@@ -37,7 +38,7 @@ def sweep(spec_path: Path, output: Path | None, resume: bool, jobs: int | None,
     spec = load_spec(spec_path)
     folder = output or Path(f"sweep-{spec_path.stem}")
     say = lambda line: click.echo(line, err=True)  # noqa: E731
-    with open_chosen_executor(jobs, scheduler, max_useful=len(spec.points)) as executor:
+    with open_executor(jobs, scheduler, max_useful=len(spec.points)) as executor:
         say(f"sweep {spec_path}: {len(spec.points)} points on {executor.description}; "
             f"results in {folder}")
         outcome = run_sweep(spec, folder, executor, resume=resume, say=say)

@@ -190,8 +190,6 @@ def _check_run(path: Path, where: str, run: dict) -> None:
         if "demand" in run:
             if not isinstance(run["demand"], str):
                 raise DemandError("must be a string, e.g. 'random:0.38:0.57'")
-            if run["demand"].lower().endswith(".csv"):  # as base_config: the spec's folder
-                run["demand"] = str((path.parent / run["demand"]).absolute())
             parse_demand(run["demand"], seed=0, hops=10, step_hops=3, random_hold=1,
                          start_hops=3)
         at = run.get("at", [])
@@ -216,6 +214,10 @@ def _scenarios(path: Path, data: dict) -> list[tuple[str, dict]]:
             raise _fail(path, f"{where}: needs a name of its own (name = \"...\")")
         names.add(name)
         run = {**base, **{k: v for k, v in table.items() if k != "name"}}
+        demand = run.get("demand")
+        if isinstance(demand, str) and demand.lower().endswith(".csv"):
+            # Found as base_config is, beside the spec; sent absolute, for any worker.
+            run["demand"] = str((path.parent / demand).absolute())
         if "hops" in table:
             run.pop("duration_s", None)
         if "duration_s" in table:
