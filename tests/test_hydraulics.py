@@ -281,3 +281,12 @@ def test_meaningless_parameters_are_refused(change):
     params[which] = dataclasses.replace(params[which], **fields)
     with pytest.raises(ModelError):
         HydraulicActuator(**params, dt_s=DT, x0_m=0.04)
+
+
+def test_the_force_step_returns_is_force_at_the_new_pressures_bit_for_bit():
+    # The sim couples with step()'s return (one call a physics step); force() is the
+    # formula's other home: the two must never drift apart.
+    act = actuator()
+    for k in range(200):
+        u, v = math.sin(k / 7.0), 0.05 * math.cos(k / 5.0)
+        assert act.step(u, 0.04 + 0.01 * math.sin(k / 11.0), v) == act.force(v)
