@@ -154,6 +154,21 @@ class HopperController:
         self._check_freeze, self._phase_update = self.freeze_watch.check, self.phase.update
         self._estimate = self.estimator.update
 
+    def derived_constants(self) -> dict[str, float]:
+        """Every constant derived from the config at start-up, by name: the estimator's
+        gains, the leg's and the ZVD's, the envelope, the hop law's (its prior), the
+        sensor scaling. The log records them (``derived``); replay derives them again and
+        names any that differ (:mod:`hopper_rt.derived`)."""
+        s = self.scaling
+        return {
+            "scaling.encoder_lsb_rad": s.encoder_lsb_rad,
+            "scaling.stringpot_lsb_v": s.stringpot_lsb_v, "scaling.dac_lsb_v": s.dac_lsb_v,
+            **self.estimator.derived(), **self.leg.derived(),
+            "envelope.lo_s": self.envelope[0], "envelope.hi_s": self.envelope[1],
+            "home_drop_m": self._home_drop_m, "v_c_start_v": self.v_c,
+            **self.hop_controller.derived(),
+        }
+
     def _clip(self, period_s: float) -> tuple[float, bool]:
         return self.lookup.clip(period_s, self.envelope)
 

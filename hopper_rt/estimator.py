@@ -28,9 +28,6 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
-from scipy.linalg import solve_discrete_are
-
 from drivers.scaling import ScaledSample
 from hopper_rt.config.schema import EstimatorConfig, RigConfig
 from hopper_rt.records import StateRecord
@@ -39,15 +36,26 @@ from hopper_rt.records import StateRecord
 def steady_kalman_gain(dt_s: float, accel_noise: float, height_noise: float) -> tuple:
     """Steady-state Kalman gain ``(k_z, k_v)`` for ``[z, ż]`` with an acceleration input
     of white noise ``accel_noise`` (m/s²) and height measurements of noise
-    ``height_noise`` (m)."""
-    a = np.array([[1.0, dt_s], [0.0, 1.0]])
-    b = np.array([[0.5 * dt_s * dt_s], [dt_s]])
-    q = b @ b.T * accel_noise**2
-    h = np.array([[1.0, 0.0]])
-    r = np.array([[height_noise**2]])
-    p = solve_discrete_are(a.T, h.T, q, r)
-    k = p @ h.T / (h @ p @ h.T + r)
-    return float(k[0, 0]), float(k[1, 0])
+    ``height_noise`` (m), sampled every ``dt_s`` (s); ``k_z`` is dimensionless, ``k_v`` in
+    1/s.
+
+    Notes
+    -----
+    For this filter (predict with a piecewise-constant acceleration, correct with the
+    height) the steady gains are the alpha-beta filter's (Kalata 1984): with the tracking
+    index ``λ = σ_a dt² / σ_z`` and ``r = (4 + λ - sqrt(λ² + 8 λ)) / 4``,
+
+    .. math:: α = 1 - r^2, \\qquad β = 2 (1 - r)^2, \\qquad k_z = α, \\quad k_v = β / dt .
+
+    ``λ`` is small (1.7e-3 by default), so ``1 - r`` is written without the cancellation:
+    ``d = 1 - r = 2 λ / (sqrt(λ² + 8 λ) + λ)``, ``α = d (2 - d)``, ``β = 2 d²``. Only
+    ``+ - × ÷ √`` remain, which IEEE 754 rounds the same on every machine (no LAPACK, whose
+    bits change with the BLAS kernels: replay relies on it), and the result is within an
+    ulp of the exact gains (a test checks it against a 80-digit Riccati iteration).
+    """
+    lam = accel_noise * dt_s * dt_s / height_noise
+    d = 2.0 * lam / (math.sqrt(lam * (lam + 8.0)) + lam)
+    return d * (2.0 - d), 2.0 * d * d / dt_s
 
 
 class StateEstimator:
@@ -77,6 +85,11 @@ class StateEstimator:
         self._v = 0.0
         self._theta1 = self._theta2 = math.nan  # last joint angles, rad
         self._rate1 = self._rate2 = 0.0  # filtered joint rates, rad/s
+
+    def derived(self) -> dict[str, float]:
+        """The constants derived at start-up (the log's ``derived`` record)."""
+        return {"estimator.k_z": self._kz, "estimator.k_v_per_s": self._kv,
+                "estimator.joint_rate_alpha": self._alpha}
 
     def hip_height(self, beam_rad: float) -> float:
         """Hip joint height above the ground surface for a beam angle, m."""

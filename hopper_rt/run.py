@@ -23,6 +23,7 @@ from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
 from hopper_rt.controller import HopperController, TickOutput
 from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_demand
+from hopper_rt.derived import replay_records
 from hopper_rt.loop import STOP_SIGNALS, ControlLoop, LoopResult, Sink
 from hopper_rt.mcaplog import LogError, LogStats, LogWriter, run_topics
 from hopper_rt.metrics import TrackingStats, tracking
@@ -137,7 +138,7 @@ def _backend(cfg: Config, opts: RunOptions, seed: int) -> Backend:
 
 
 def _metadata(cfg: Config, opts: RunOptions, seed: int, demand: str,
-              schedule: DemandSchedule) -> dict:
+              schedule: DemandSchedule, controller: HopperController) -> dict:
     return {
         "hopper-rt": {
             # The wall-clock anchor (Unix ns when the run was set up: log time 0 is its
@@ -157,6 +158,9 @@ def _metadata(cfg: Config, opts: RunOptions, seed: int, demand: str,
         },
         "config": {"toml": dump_config(cfg)},
         **({"calibration": dict(opts.calibration)} if opts.calibration else {}),
+        # What replay checks first when a command differs: the machine and libraries,
+        # and every constant the controller derived at start-up, as exact hex floats.
+        **replay_records(controller),
     }
 
 
@@ -216,7 +220,8 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     controller = HopperController(cfg, demand, belt_speed_m_s=belt)
     if opts.log:
         path = opts.log_path or default_log_path(cfg, opts.driver)
-        writer = _log_writer(cfg, opts, path, _metadata(cfg, opts, seed, spec, demand))
+        writer = _log_writer(cfg, opts, path, _metadata(cfg, opts, seed, spec, demand,
+                                                            controller))
     else:
         if opts.driver != "sim" or opts.live is not None:
             raise LogError("a run without a log is for the sim only (a rig run is always "

@@ -11,7 +11,10 @@ compares every tick's :class:`~hopper_rt.records.CommandRecord` with the recorde
 JSON round-trips doubles exactly).
 
 Without a change the controller is deterministic, so the report is ``identical`` (with the
-tick count) or names the first differing tick and field. With a change it lists per hop
+tick count: said only when every command is the recording's bit for bit) or names the
+first differing tick and field, and, in one line (:mod:`replay.cause`), how: the recorded
+start-up constants and environment fields that are not this replay's, the largest
+difference in volts, and whether any discrete decision changed. With a change it lists per hop
 the recorded and replayed ``V_c`` and its terms, touchdowns and lift-offs that moved, and
 how the valve commands differ. Replay is open loop: it shows what the controller would have
 commanded on the recorded sensor data, not how the leg would have moved.
@@ -29,6 +32,7 @@ from pathlib import Path
 from hopper_rt.controller import HopperController
 from hopper_rt.mcaplog.errors import LogError
 from hopper_rt.records import FLIGHT, CommandRecord, HopRecord
+from replay.cause import Cause, find_cause
 from replay.log import RunLog, open_run_log
 
 CAVEAT = ("replay shows what the controller would have commanded on the recorded sensor "
@@ -121,6 +125,9 @@ class ReplayReport:
     recorded_end: tuple[int, str, bool] | None = None
     hip: ChannelDiff = field(default_factory=ChannelDiff)
     knee: ChannelDiff = field(default_factory=ChannelDiff)
+    v_c_max_v: float = 0.0  # the largest difference of a tick's V_c
+    clamp_ticks: int = 0  # ticks whose clamped flag differs
+    cause: Cause = field(default_factory=Cause)
     valve_ticks: int = 0  # ticks where hip_v or knee_v differ
     hops: list[HopDiff] = field(default_factory=list)
     moved_events: list[MovedEvent] = field(default_factory=list)
@@ -178,6 +185,11 @@ class ReplayReport:
         if not self.changed:
             if self.first_diff is not None:
                 out.append(self.first_diff.line())
+                out.append(self.cause.line())
+            elif self.cause.constants:  # identical commands, yet a constant moved
+                out.append("note: identical commands, but " + self.cause.line()[7:])
+            elif self.cause.unchecked_line() is not None:
+                out.append(f"note: {self.cause.unchecked_line()}")
             return out
         changes = (self.config_override, self.calibration)
         out.append(f"changed: {', '.join(x for x in changes if x)}")
@@ -213,7 +225,7 @@ class ReplayReport:
                       "hip_max_v": self.hip.max_v, "hip_mean_v": self.hip.mean_v(n),
                       "knee_max_v": self.knee.max_v, "knee_mean_v": self.knee.mean_v(n)},
             "ticks_per_s": _json(self.ticks_per_s), "realtime_factor": _json(self.realtime_factor),
-            "wall_s": self.wall_s, "warnings": self.warnings,
+            "wall_s": self.wall_s, "warnings": self.warnings, "cause": self.cause.as_dict(),
         }
         if self.changed:
             d["hops"] = [{"hop": h.hop, "changed": h.changed,
@@ -259,13 +271,17 @@ def replay(log_path: str | os.PathLike, config_override: Path | str | None = Non
     report = ReplayReport(log.path, None if config_override is None else str(config_override),
                           None if calibration is None else str(calibration),
                           complete=log.complete)
-    replayed_phase = _run(log, report, keep_records)
+    controller = HopperController(log.config, log.demand, belt_speed_m_s=log.belt_speed_m_s)
+    derived = controller.derived_constants()
+    replayed_phase, refusals = _run(log, report, keep_records, controller)
     if report.ticks == 0:  # nothing was compared: "identical" would be a lie
         why = next((text for _, text in log.end_events), "it holds no /sensors/raw")
         raise LogError(f"{log.path}: no tick to replay ({why})")
     report.warnings.extend(log.warnings)
     _compare_hops(log, report)
     _compare_phase_events(log.phase_events, replayed_phase, report)
+    report.cause = find_cause(log.metadata, derived, code=not report.identical)
+    _count_decisions(log, report, refusals)
     report.wall_s = time.perf_counter() - start
     return report
 
@@ -284,8 +300,10 @@ def _ended(report: ReplayReport, log: RunLog, index: int, tick, fault: str | Non
     report.recorded_end = (index, text, fault is not None)
 
 
-def _run(log: RunLog, report: ReplayReport, keep: bool) -> list[tuple[str, float]]:
-    controller = HopperController(log.config, log.demand, belt_speed_m_s=log.belt_speed_m_s)
+def _run(log: RunLog, report: ReplayReport, keep: bool, controller: HopperController
+         ) -> tuple[list[tuple[str, float]], dict[int, bool]]:
+    """Feed every recorded tick; returns the replayed phase events and, per model update,
+    whether the replayed law refused it."""
     pending = sorted(log.events, key=lambda e: e.hop)
     phase_events: list[tuple[str, float]] = []
     hops: list[tuple[int, HopRecord]] = report.replayed_hops
@@ -295,7 +313,9 @@ def _run(log: RunLog, report: ReplayReport, keep: bool) -> list[tuple[str, float
     pack = _FLOATS.pack
     index = 0
     first = None
-    differing = valve = 0
+    differing = valve = clamp = 0
+    v_c_max = 0.0
+    refusals: dict[int, bool] = {}
     ticks = log.ticks()
     for tick in ticks:
         out = step(tick.raw)
@@ -335,10 +355,14 @@ def _run(log: RunLog, report: ReplayReport, keep: bool) -> list[tuple[str, float
                     knee.ticks += 1
                     knee.sum_v += dk
                     knee.max_v = max(knee.max_v, dk)
+                v_c_max = max(v_c_max, abs(rec.v_c - c["v_c"]))
+                clamp += rec.clamped is not c["clamped"]
         if out.events:
             phase_events.extend((e.text, e.t_s) for e in out.events if e.kind == "phase")
         if out.hop is not None:
             hops.append((tick.t_ns, out.hop))
+        if out.model is not None:
+            refusals[out.model.hop] = out.model.refused
         if keep:
             commands.append((tick.t_ns, rec))
         while (pending and controller.hops >= pending[0].hop and out.state is not None
@@ -356,7 +380,24 @@ def _run(log: RunLog, report: ReplayReport, keep: bool) -> list[tuple[str, float
     report.first_diff = first
     report.differing_ticks = differing
     report.valve_ticks = valve
-    return phase_events
+    report.v_c_max_v, report.clamp_ticks = v_c_max, clamp
+    return phase_events, refusals
+
+
+def _count_decisions(log: RunLog, report: ReplayReport, refusals: dict[int, bool]) -> None:
+    """The cause's size and decisions: the largest command difference in volts, and how
+    many phase switches, hop saturations, tick clampings and model refusals differ."""
+    cause = report.cause
+    cause.max_command_v = max(report.hip.max_v, report.knee.max_v, report.v_c_max_v)
+    d = cause.decisions
+    d["phase_switches"] = len(report.moved_events)
+    d["saturations"] = sum(1 for h in report.hops if h.recorded is None or h.replayed is None
+                           or h.recorded.get("saturated") != h.replayed["saturated"])
+    d["clampings"] = report.clamp_ticks
+    recorded = {int(m["hop"]): bool(m["refused"]) for m in log.models
+                if isinstance(m.get("hop"), int) and "refused" in m}
+    d["model_refusals"] = sum(1 for n in recorded.keys() | refusals.keys()
+                              if recorded.get(n) != refusals.get(n))
 
 
 def _compare_hops(log: RunLog, report: ReplayReport) -> None:

@@ -41,6 +41,7 @@ from hopper_rt.mcaplog.errors import one_line
 from hopper_rt.mcaplog.info import in_file_order
 
 RAW, COMMAND, HOP, EVENTS = "/sensors/raw", "/command", "/hop", "/events"
+MODEL = "/controller/model"
 REQUIRED_TOPICS = (RAW, COMMAND)
 RUN_METADATA = "hopper-rt"
 _RAW_FIELDS = ("board_time_us", "seq", "hip_counts", "knee_counts", "stringpot_counts",
@@ -184,9 +185,9 @@ class RunLog:
         Treadmill speed at the start.
     topics : dict of str to int
         Messages per topic (for a cut file: before the cut).
-    hops, phase_events : list
-        Filled while :meth:`ticks` runs: the recorded ``/hop`` messages and the ``/events``
-        messages of kind ``phase``.
+    hops, phase_events, models : list
+        Filled while :meth:`ticks` runs: the recorded ``/hop`` messages, the ``/events``
+        messages of kind ``phase`` and the ``/controller/model`` messages.
     warnings : list of str
         One line each (a cut file, ticks that could not be paired).
     """
@@ -204,6 +205,7 @@ class RunLog:
     problem: str | None = None
     hops: list[dict] = field(default_factory=list)
     phase_events: list[dict] = field(default_factory=list)
+    models: list[dict] = field(default_factory=list)
     end_events: list[tuple[int, str]] = field(default_factory=list)  # fault/stop: (t, text)
     warnings: list[str] = field(default_factory=list)
 
@@ -212,6 +214,9 @@ class RunLog:
         hops = per_topic.get(HOP)
         if hops:
             self.hops.extend(hops[1])
+        models = per_topic.get(MODEL)
+        if models:
+            self.models.extend(models[1])
         events = per_topic.get(EVENTS)
         if events:
             for t_ns, msg in zip(*events, strict=True):
@@ -225,8 +230,9 @@ class RunLog:
         way (:attr:`hops`, :attr:`phase_events`)."""
         self.hops.clear()
         self.phase_events.clear()
+        self.models.clear()
         self.end_events.clear()
-        messages = read_messages(self.path, (RAW, COMMAND, HOP, EVENTS))
+        messages = read_messages(self.path, (RAW, COMMAND, HOP, EVENTS, MODEL))
         raw_fields = itemgetter(*_RAW_FIELDS)
         raws: deque[tuple[int, dict]] = deque()
         commands: deque[tuple[int, dict]] = deque()

@@ -91,6 +91,7 @@ from hopper_rt.config.schema import Config
 from hopper_rt.control.lookup import SteadyStateLookup
 from hopper_rt.controller import HopperController, make_lookup
 from hopper_rt.demand import DemandSchedule
+from hopper_rt.derived import replay_records
 from hopper_rt.errors import HopperError
 from hopper_rt.executor import open_executor, worker_died
 from hopper_rt.loop import STOP_SIGNALS, ControlLoop, Sink
@@ -520,6 +521,8 @@ class HopSession:
         try:
             sink = Sink()
             writer = None
+            demand = DemandSchedule((self.demand_s,), 1, 0, f"{self.demand_s}")
+            self.controller = HopperController(cfg, demand, belt_speed_m_s=self.belt)
             if s.log_dir is not None:
                 from hopper_rt.mcaplog import LogWriter, run_topics
 
@@ -530,7 +533,8 @@ class HopSession:
                                    "seed": str(seed), "command": "calibrate",
                                    "clock": "lockstep" if s.lockstep else "realtime",
                                    "demand": f"{self.demand_s}", "events": ""},
-                     "config": {"toml": dump_config(cfg)}},
+                     "config": {"toml": dump_config(cfg)},
+                     **replay_records(self.controller)},
                     run_topics(sim=sim), chunk_size=cfg.log.chunk_size_bytes,
                     flush_interval_s=cfg.log.flush_interval_s)
                 writer.start()
@@ -540,8 +544,6 @@ class HopSession:
             if sim:
                 options.update(seed=seed, ground=s.ground, belt_speed_m_s=self.belt)
             backend = self._stack.enter_context(open_backend(s.driver, cfg, **options))
-            demand = DemandSchedule((self.demand_s,), 1, 0, f"{self.demand_s}")
-            self.controller = HopperController(cfg, demand, belt_speed_m_s=self.belt)
             after = None
             if writer is not None and sim and cfg.log.truth and hasattr(backend, "truth"):
                 after = _Truth(backend, writer)

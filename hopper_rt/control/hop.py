@@ -201,6 +201,11 @@ class HopController:
         self._offset = speed_offset
         self.reset()
 
+    def derived(self) -> dict[str, float]:
+        """The constants derived at start-up: none (the gains and lookup are the
+        config's own)."""
+        return {}
+
     def reset(self) -> None:
         """Forget every hop: the next touchdown is hop 0, ``K_P`` and the integral restart."""
         self._hop = 0

@@ -41,6 +41,11 @@ class HopLaw(Protocol):
     model_record: ModelRecord | None
     events: tuple[EventRecord, ...]
 
+    def derived(self) -> dict[str, float]:
+        """The constants the law derived at start-up, by name (the log's ``derived``
+        record; replay recomputes and compares them)."""
+        ...
+
     def on_touchdown(self, t_s: float, next_demand_s: float, belt_speed_m_s: float = 0.0,
                      touchdown_speed_m_s: float = float("nan"),
                      following_demand_s: float = float("nan")) -> HopRecord:

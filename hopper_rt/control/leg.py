@@ -90,6 +90,13 @@ class LegController:
             else None
         self.shaper_reset(rig.home.hip_rad)
 
+    def derived(self) -> dict[str, float]:
+        """The constants derived at start-up: the home pose's foot depth and the ZVD's."""
+        out = {"leg.home_z_m": self._home_z}
+        if self.shaper is not None:
+            out |= {f"leg.zvd.{k}": v for k, v in self.shaper.derived().items()}
+        return out
+
     def shaper_reset(self, hip_rad: float) -> None:
         """Start the shaper from the hip angle now (at lift-off), so only the step from
         there to home is shaped."""

@@ -11,6 +11,10 @@ period range it was fitted over (its *valid range*), and derives the *performanc
 envelope* the paper recommends limiting demands to (Sec. 5.1): the periods whose
 steady-state command stays inside the valve's usable range.
 
+Everything here is plain Python floats in a fixed order (Horner's rule, bisection; no
+numpy or LAPACK): the envelope the controller derives at start-up has the same bits on
+every machine, which replay relies on.
+
 Evaluating the polynomial (``__call__``) never clips: outside the valid range it
 extrapolates, and limiting demands is the caller's job (:meth:`SteadyStateLookup.clip`).
 """
@@ -20,8 +24,6 @@ from __future__ import annotations
 import itertools
 import math
 from collections.abc import Sequence
-
-import numpy as np
 
 from hopper_rt.errors import ModelError
 
@@ -105,21 +107,14 @@ class SteadyStateLookup:
     def is_monotonic(self) -> bool:
         """Whether ``f_ss`` is monotonic (non-strictly) over the valid range.
 
-        The derivative's real roots inside the range split it into pieces; the function
-        is monotonic when the derivative has one sign (or is zero) on all of them.
+        The derivative's real roots inside the range (:func:`real_roots`) split it into
+        pieces; the function is monotonic when the derivative has one sign (or is zero) on
+        all of them.
         """
-        deriv = np.polyder(np.asarray(self._coeffs, dtype=float))
-        cuts = [self._t_min, self._t_max]
-        if deriv.size > 1 and np.any(deriv != 0.0):
-            for r in np.roots(deriv):
-                if abs(r.imag) <= 1e-9 * max(1.0, abs(r.real)) and (
-                    self._t_min < r.real < self._t_max
-                ):
-                    cuts.append(float(r.real))
-        cuts.sort()
-        mids = np.array([0.5 * (a + b) for a, b in itertools.pairwise(cuts)])
-        slopes = np.polyval(deriv, mids)
-        return bool(np.all(slopes >= 0.0) or np.all(slopes <= 0.0))
+        deriv = derivative(self._coeffs)
+        cuts = [self._t_min, *real_roots(deriv, self._t_min, self._t_max), self._t_max]
+        slopes = [horner(deriv, 0.5 * (a + b)) for a, b in itertools.pairwise(cuts)]
+        return all(v >= 0.0 for v in slopes) or all(v <= 0.0 for v in slopes)
 
     # --- performance envelope ---------------------------------------------------------
 
@@ -155,23 +150,22 @@ class SteadyStateLookup:
         """
         if not (math.isfinite(v_min) and math.isfinite(v_max) and v_min <= v_max):
             raise ModelError(f"envelope bounds [{v_min!r}, {v_max!r}] V: need v_min <= v_max")
-        grid = np.linspace(self._t_min, self._t_max, ENVELOPE_GRID_POINTS)
-        values = np.polyval(np.asarray(self._coeffs, dtype=float), grid)
-        ok = (values >= v_min) & (values <= v_max)
-        if not ok.any():
+        grid = _linspace(self._t_min, self._t_max, ENVELOPE_GRID_POINTS)
+        ok = [v_min <= self(t) <= v_max for t in grid]
+        if not any(ok):
             raise ModelError(
                 f"no period in [{self._t_min}, {self._t_max}] s has f_ss within "
                 f"[{v_min}, {v_max}] V"
             )
         # Feasible runs of grid indices [start, stop].
-        edges = np.flatnonzero(np.diff(ok.astype(np.int8)))
+        edges = [i for i in range(len(ok) - 1) if ok[i] != ok[i + 1]]
         starts = [0] if ok[0] else []
         stops: list[int] = []
         for e in edges:
             if ok[e]:  # e feasible, e + 1 not: a run ends at e
-                stops.append(int(e))
+                stops.append(e)
             else:  # a run starts at e + 1
-                starts.append(int(e) + 1)
+                starts.append(e + 1)
         if ok[-1]:
             stops.append(len(grid) - 1)
         runs = []
@@ -191,8 +185,6 @@ class SteadyStateLookup:
 
     def _edge(self, t_out: float, t_in: float, v_min: float, v_max: float) -> float:
         """Bisect between an infeasible and a feasible period for the bound crossed."""
-        t_out = float(t_out)
-        t_in = float(t_in)
         bound = v_max if self(t_out) > v_max else v_min
         above_in = self(t_in) > bound  # the feasible side; f(t_out) is on the other
         if self(t_in) == bound:
@@ -230,3 +222,59 @@ class SteadyStateLookup:
         if period_s > hi:
             return (hi, True)
         return (period_s, False)
+
+
+def horner(coeffs_high_first: Sequence[float], x: float) -> float:
+    """The polynomial at ``x`` by Horner's rule (the bits of numpy's ``polyval``)."""
+    v = 0.0
+    for c in coeffs_high_first:
+        v = v * x + c
+    return v
+
+
+def derivative(coeffs_high_first: Sequence[float]) -> tuple[float, ...]:
+    """The derivative's coefficients, highest power first (``(0.0,)`` for a constant)."""
+    n = len(coeffs_high_first) - 1
+    return tuple(c * (n - i) for i, c in enumerate(coeffs_high_first[:-1])) or (0.0,)
+
+
+def real_roots(coeffs_high_first: Sequence[float], lo: float, hi: float) -> list[float]:
+    """The real roots of a polynomial strictly inside ``(lo, hi)`` where it changes sign,
+    ascending, each bisected to the last bit.
+
+    Between two neighbouring roots of the derivative a polynomial is monotonic, so it
+    has at most one root there, found by bisection: the roots of the derivative, found
+    the same way, split the range (a root where the sign does not change, a double root,
+    is not listed: it is no cut for :meth:`SteadyStateLookup.is_monotonic`).
+    """
+    coeffs = list(coeffs_high_first)
+    while len(coeffs) > 1 and coeffs[0] == 0.0:
+        coeffs.pop(0)
+    if len(coeffs) < 2:
+        return []
+    cuts = [lo, *real_roots(derivative(coeffs), lo, hi), hi]
+    roots = []
+    for a, b in itertools.pairwise(cuts):
+        fa, fb = horner(coeffs, a), horner(coeffs, b)
+        if (fa < 0.0 < fb) or (fb < 0.0 < fa):
+            roots.append(_bisect_root(coeffs, a, b, fa < 0.0))
+    return [r for r in roots if lo < r < hi]
+
+
+def _bisect_root(coeffs: Sequence[float], a: float, b: float, rising: bool) -> float:
+    for _ in range(_BISECTION_STEPS + 20):
+        mid = 0.5 * (a + b)
+        if mid in (a, b):
+            break
+        if (horner(coeffs, mid) < 0.0) == rising:
+            a = mid
+        else:
+            b = mid
+    return 0.5 * (a + b)
+
+
+def _linspace(start: float, stop: float, num: int) -> list[float]:
+    """``num`` evenly spaced points from ``start`` to ``stop``, as numpy's ``linspace``
+    computes them (``start + i * step``, the last point ``stop``)."""
+    step = (stop - start) / (num - 1)
+    return [*(i * step + start for i in range(num - 1)), stop]

@@ -206,6 +206,16 @@ class ModelLaw:
             params.huber_k)
         self.reset()
 
+    def derived(self) -> dict[str, float]:
+        """The constants derived at start-up: the scaling, the forgetting and both
+        models' (scaled) priors and weights."""
+        out = dict(zip(("model.v0_v", "model.vs_v", "model.s0_m_s", "model.ss_m_s"),
+                       self._scale, strict=True))
+        out["model.forgetting"] = 1.0 - 1.0 / self.params.memory_hops
+        for name, model in (("period", self.period_model), ("speed", self.speed_model)):
+            out |= {f"model.{name}.{k}": v for k, v in model.derived().items()}
+        return out
+
     def reset(self) -> None:
         """Forget every hop; the models go back to the prior."""
         self.hops = 0

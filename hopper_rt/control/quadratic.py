@@ -162,8 +162,23 @@ def fit(points: Sequence[tuple[float, float]], values: Sequence[float]) -> tuple
     return tuple(solve_spd(info, rhs))
 
 
+def dot(xs: Sequence[float], ys: Sequence[float]) -> float:
+    """``Σ x_k y_k``, added left to right from ``0.0``: one rounding a step, in a fixed order.
+
+    Not the builtin ``sum()``: since Python 3.12 it adds floats with compensation
+    (Neumaier), so the same terms gave other bits under 3.11 than under 3.12 and 3.13.
+    This is 3.11's ``sum()`` exactly (old logs replay bit for bit).
+    """
+    acc = 0.0
+    for x, y in zip(xs, ys, strict=True):
+        acc += x * y
+    return acc
+
+
 def solve_spd(matrix: list[list[float]], rhs: Sequence[float]) -> list[float]:
     """Solve ``matrix x = rhs`` for a symmetric positive definite ``matrix`` (Cholesky).
+
+    Every inner product is :func:`dot` (a fixed order, the same bits on any Python).
 
     Raises
     ------
@@ -173,20 +188,22 @@ def solve_spd(matrix: list[list[float]], rhs: Sequence[float]) -> list[float]:
     n = len(rhs)
     low = [[0.0] * n for _ in range(n)]
     for i in range(n):
+        row = low[i]
         for j in range(i + 1):
-            acc = matrix[i][j] - sum(low[i][k] * low[j][k] for k in range(j))
+            acc = matrix[i][j] - dot(row[:j], low[j][:j])
             if i == j:
                 if not acc > 1e-300:
                     raise ValueError("the points do not determine a quadratic")
-                low[i][i] = math.sqrt(acc)
+                row[i] = math.sqrt(acc)
             else:
-                low[i][j] = acc / low[j][j]
+                row[j] = acc / low[j][j]
     y = [0.0] * n
     for i in range(n):
-        y[i] = (rhs[i] - sum(low[i][k] * y[k] for k in range(i))) / low[i][i]
+        y[i] = (rhs[i] - dot(low[i][:i], y[:i])) / low[i][i]
     x = [0.0] * n
     for i in reversed(range(n)):
-        x[i] = (y[i] - sum(low[k][i] * x[k] for k in range(i + 1, n))) / low[i][i]
+        column = [low[k][i] for k in range(i + 1, n)]
+        x[i] = (y[i] - dot(column, x[i + 1:])) / low[i][i]
     return x
 
 
@@ -234,6 +251,12 @@ class AnchoredEstimator:
         self._info = [row[:] for row in self._info_prior]
         self._b = self._b_prior[:]
 
+    def derived(self) -> dict[str, float]:
+        """The constants derived at start-up: the prior, its information and the noise
+        variance."""
+        out = {f"prior.{i}": c for i, c in enumerate(self._prior)}
+        return out | {"info_prior": self._info_prior[0][0], "noise_var": self._noise_var}
+
     @property
     def prior(self) -> tuple[float, ...]:
         return self._prior
@@ -252,8 +275,8 @@ class AnchoredEstimator:
         b = [lam * v + keep * p for v, p in zip(self._b, self._b_prior, strict=True)]
         phi = features(u, z)
         theta = solve_spd(info, b)
-        spread = sum(p * g for p, g in zip(phi, solve_spd(info, phi), strict=True))
-        innovation = y - sum(t * p for t, p in zip(theta, phi, strict=True))
+        spread = dot(phi, solve_spd(info, phi))
+        innovation = y - dot(theta, phi)
         scale = math.sqrt(spread + self._noise_var)
         weight = 1.0
         if abs(innovation) > self._k * scale:

@@ -90,7 +90,7 @@ class ZVDShaper:
                 f"dt_s = {dt_s!r} s: the impulses cannot be separated"
             )
         k = math.exp(-zeta * math.pi / root)
-        norm = (1.0 + k) ** 2
+        norm = (1.0 + k) * (1.0 + k)  # a product, not pow(): exact on every libm
         self._a0 = 1.0 / norm
         self._a1 = 2.0 * k / norm
         self._a2 = k * k / norm
@@ -137,6 +137,10 @@ class ZVDShaper:
         for j in range(self._len):
             buf[j] = value
         self._i = 0
+
+    def derived(self) -> dict[str, float]:
+        """The constants derived at start-up: the amplitudes and the middle delay."""
+        return {"a0": self._a0, "a1": self._a1, "a2": self._a2, "n1_samples": self._n1}
 
     @property
     def impulses(self) -> list[tuple[float, float]]:
