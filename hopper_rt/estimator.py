@@ -51,7 +51,8 @@ def steady_kalman_gain(dt_s: float, accel_noise: float, height_noise: float) -> 
     ``d = 1 - r = 2 λ / (sqrt(λ² + 8 λ) + λ)``, ``α = d (2 - d)``, ``β = 2 d²``. Only
     ``+ - × ÷ √`` remain, which IEEE 754 rounds the same on every machine (no LAPACK, whose
     bits change with the BLAS kernels: replay relies on it), and the result is within an
-    ulp of the exact gains (a test checks it against a 80-digit Riccati iteration).
+    ulp of the exact gains at the defaults and a few ulps over the config's ranges (tests
+    check both against an 80-digit Riccati iteration; SciPy's solver was thousands off).
     """
     lam = accel_noise * dt_s * dt_s / height_noise
     d = 2.0 * lam / (math.sqrt(lam * (lam + 8.0)) + lam)
