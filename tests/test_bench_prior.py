@@ -57,3 +57,29 @@ def test_a_prior_process_that_dies_is_one_line(tmp_path):
                       ) as prior, pytest.raises(RuntimeError,
                                                 match="the prior code's process ended: gone"):
         prior.ask("x")
+
+
+def test_without_the_data_filter_only_files_inside_the_tree_are_unpacked(tmp_path, monkeypatch):
+    """Python 3.11.2 (Debian 12's) has no ``extractall(filter=...)``: the fallback keeps
+    regular files and folders inside the tree and drops links and escaping paths."""
+    import io
+    import tarfile
+
+    from hopper_rt.bench import prior
+
+    archive = tmp_path / "a.tar"
+    with tarfile.open(archive, "w") as tar:
+        for name, data in (("pkg/mod.py", b"x = 1\n"), ("../escape.txt", b"no")):
+            info = tarfile.TarInfo(name)
+            info.size = len(data)
+            tar.addfile(info, io.BytesIO(data))
+        link = tarfile.TarInfo("pkg/link")
+        link.type, link.linkname = tarfile.SYMTYPE, "/etc/passwd"
+        tar.addfile(link)
+    monkeypatch.delattr(tarfile, "data_filter", raising=False)
+    tree = tmp_path / "tree"
+    with tarfile.open(archive) as tar:
+        prior._extract(tar, tree)
+    assert (tree / "pkg" / "mod.py").read_text() == "x = 1\n"
+    assert not (tmp_path / "escape.txt").exists()
+    assert not (tree / "pkg" / "link").exists() and not (tree / "pkg" / "link").is_symlink()

@@ -63,8 +63,22 @@ def prior_code(rev: str, root: Path | None = None) -> Iterator[tuple[Path | None
             return
         tree = Path(tmp) / "tree"
         with tarfile.open(archive) as tar:
-            tar.extractall(tree, filter="data")
+            _extract(tar, tree)
         yield tree, ""
+
+
+def _extract(tar: tarfile.TarFile, tree: Path) -> None:
+    """Unpack ``git archive``'s tarball into ``tree``: with the ``data`` filter where the
+    Python has it (3.11.4 and newer), else only regular files and folders whose paths stay
+    inside ``tree`` (Debian 12's 3.11.2 has no ``filter`` argument)."""
+    if hasattr(tarfile, "data_filter"):
+        tar.extractall(tree, filter="data")
+        return
+    for member in tar.getmembers():
+        target = (tree / member.name).resolve()
+        inside = target == tree.resolve() or tree.resolve() in target.parents
+        if inside and (member.isfile() or member.isdir()):
+            tar.extract(member, tree, set_attrs=False)
 
 
 class PriorProcess:
