@@ -1,26 +1,34 @@
 """The ``hopper-rt`` command line.
 
-Every command lives in its own module here and is added to the group below. Errors of the
-project's own tree (:class:`~hopper_rt.errors.HopperError`) become one line on stderr and
-exit status 2: never a traceback.
+Every command lives in its own module here, named in :data:`COMMANDS` and imported only
+when it runs (click's lazy loading): ``hopper-rt replay`` does not pay for the sim, the
+plots or the calibration's imports. Errors of the project's own tree
+(:class:`~hopper_rt.errors.HopperError`) become one line on stderr and exit status 2:
+never a traceback.
 """
 
 from __future__ import annotations
 
+import importlib
+
 import click
 
 from hopper_rt import __version__
-from hopper_rt.cli.bench import bench
-from hopper_rt.cli.calibrate import calibrate
-from hopper_rt.cli.config_cmd import config_group
-from hopper_rt.cli.emulate import emulate
-from hopper_rt.cli.log_cmd import log_group
-from hopper_rt.cli.paper import paper
-from hopper_rt.cli.plot import plot
-from hopper_rt.cli.replay import replay
-from hopper_rt.cli.run import run
-from hopper_rt.cli.sweep import sweep
 from hopper_rt.errors import HopperError
+
+#: Each command's name and where it lives (``module:attribute``).
+COMMANDS = {
+    "run": "hopper_rt.cli.run:run",
+    "paper": "hopper_rt.cli.paper:paper",
+    "plot": "hopper_rt.cli.plot:plot",
+    "replay": "hopper_rt.cli.replay:replay",
+    "calibrate": "hopper_rt.cli.calibrate:calibrate",
+    "sweep": "hopper_rt.cli.sweep:sweep",
+    "bench": "hopper_rt.cli.bench:bench",
+    "config": "hopper_rt.cli.config_cmd:config_group",
+    "emulate": "hopper_rt.cli.emulate:emulate",
+    "log": "hopper_rt.cli.log_cmd:log_group",
+}
 
 
 class UserError(click.ClickException):
@@ -37,7 +45,17 @@ INTERRUPTED = 130
 class _Group(click.Group):
     """A group that turns the project's errors into one-line messages, and Ctrl-C into
     one line and exit status 130 whatever the command (click would print "Aborted!" and
-    exit 1)."""
+    exit 1); its commands are imported when asked for (:data:`COMMANDS`)."""
+
+    def list_commands(self, ctx: click.Context) -> list[str]:
+        return sorted(COMMANDS)
+
+    def get_command(self, ctx: click.Context, name: str) -> click.Command | None:
+        where = COMMANDS.get(name)
+        if where is None:
+            return None
+        module, attribute = where.split(":")
+        return getattr(importlib.import_module(module), attribute)
 
     def invoke(self, ctx: click.Context):
         try:
@@ -58,17 +76,6 @@ def cli() -> None:
     Units: metres, seconds, volts, newtons, unless an option says otherwise.
     """
 
-
-cli.add_command(run)
-cli.add_command(paper)
-cli.add_command(plot)
-cli.add_command(replay)
-cli.add_command(calibrate)
-cli.add_command(sweep)
-cli.add_command(bench)
-cli.add_command(config_group)
-cli.add_command(emulate)
-cli.add_command(log_group)
 
 
 def main() -> None:
