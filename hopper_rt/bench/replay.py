@@ -18,6 +18,13 @@ round replays every log once):
   at ``AIMS_X``; ``speedup_*`` over the prior code is the figure that travels between
   machines, and ``*_issue_scale_x`` is ``ISSUE_PRIOR_X`` times it.
 
+End to end (issue 23): ``hopper-rt replay LOG`` from the shell, imports included, in a fresh
+process each time, on the 60 s log, against the code before issue 23 (commit
+``CLI_PRIOR_REV``, which imported SciPy for the Kalman gain) replaying the log it recorded
+itself, rounds interleaved; and the imports alone (the CLI and the replay engine). The
+issue measured 1.51-1.58 s (38-40x) before and aimed at 60x: ``cli_speedup`` against the
+aim's ``CLI_AIM_X / CLI_PRIOR_X`` is the figure that travels between machines.
+
 Memory: a 10 min log is recorded too, and replay, ``log info`` and ``plot`` (its default
 2 s window) each run in a fresh process on the 1 and the 10 min log; the figure is that
 process's peak resident set (``VmHWM``: ``resource.getrusage``'s ``ru_maxrss`` survives
@@ -43,6 +50,21 @@ TOPICS = ("/sensors/raw", "/command")
 PRIOR_REV = "d8e0817"  # main before issue 16's reader, writer groups and lean tick
 ISSUE_PRIOR_X = 28.0  # issue 16: the prior code replayed a 60 s log at 28x on its machine
 AIMS_X = {"prior_layout": 100.0, "split": 120.0}  # issue 16's done-when
+CLI_PRIOR_REV = "15ffe79"  # main before issue 23 (SciPy in the control path, eager CLI)
+CLI_PRIOR_X, CLI_AIM_X = 38.8, 60.0  # issue 23: 1.51-1.58 s end to end before; the aim
+
+#: ``hopper-rt`` in a fresh process, on whatever code ``cwd``/``PYTHONPATH`` put first;
+#: with "imports" as its first argument, only the imports replay needs.
+_CLI = """
+import sys
+from hopper_rt.cli import cli, main
+if sys.argv[1] == "imports":
+    getattr(cli, "get_command", lambda ctx, name: None)(None, "replay")
+    import hopper_rt.cli.replay, replay.engine
+else:
+    sys.argv[0] = "hopper-rt"
+    main()
+"""
 
 _PEAK = """
 import sys
@@ -159,6 +181,44 @@ def _time_layouts(logs: dict[str, Path], repeat: int, figures: dict[str, float],
         _against_prior(prior_best, figures)
 
 
+def _cli_seconds(args: list[str], cwd: str, env: dict | None = None) -> float:
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", _CLI, *args], cwd=cwd, env=env, check=False,
+                   capture_output=True)
+    return time.perf_counter() - start
+
+
+def _time_cli(ours: Path, repeat: int, tmp: str, figures: dict[str, float],
+              notes: list[str]) -> None:
+    """``hopper-rt replay`` end to end and the imports alone, ours (on ``ours``) and the
+    code before issue 23 (on the log it records), fresh processes, rounds interleaved."""
+    import os
+
+    with prior_code(CLI_PRIOR_REV) as (tree, why):
+        runs = {"cli": (ours, tmp, None)}
+        if tree is None:
+            notes.append(why.replace("prior-code baseline", "end-to-end baseline"))
+        else:
+            prior_log = Path(tmp) / "prior23.mcap"
+            with PriorProcess(tree, _PRIOR) as prior:
+                prior.ask(f"record {prior_log} {DURATION_S}")
+            runs["prior23_cli"] = (prior_log, str(tree), dict(os.environ, PYTHONPATH=str(tree)))
+        best = {f"{k}_{what}": float("inf") for k in runs for what in ("replay", "imports")}
+        for _ in range(repeat):
+            for name, (log, cwd, env) in runs.items():
+                for what, args in (("replay", ["replay", str(log)]), ("imports", ["imports"])):
+                    key = f"{name}_{what}"
+                    best[key] = min(best[key], _cli_seconds(args, cwd, env))
+    for key, seconds in best.items():
+        figures[f"{key}_s"] = seconds
+    figures["cli_replay_x_realtime"] = DURATION_S / best["cli_replay"]
+    if "prior23_cli_replay" in best:
+        figures["prior23_cli_replay_x_realtime"] = DURATION_S / best["prior23_cli_replay"]
+        figures["cli_speedup"] = best["prior23_cli_replay"] / best["cli_replay"]
+        figures["cli_speedup_aim"] = CLI_AIM_X / CLI_PRIOR_X
+        figures["cli_replay_issue_scale_x"] = CLI_PRIOR_X * figures["cli_speedup"]
+
+
 def _against_prior(prior_s: float, figures: dict[str, float]) -> None:
     """The current code's speed-up over the prior code's replay of its own log."""
     figures["prior_code_replay_s"] = prior_s
@@ -190,6 +250,7 @@ def bench_replay(repeat: int) -> BenchResult:
         else:
             notes.append(why)
         _time_layouts(logs, repeat, figures, prior)
+        _time_cli(split, repeat, tmp, figures, notes)
         figures["log_mb"] = split.stat().st_size / 1e6
         long = Path(tmp) / "long.mcap"
         _record(long, LONG_S)
@@ -214,6 +275,10 @@ def bench_replay(repeat: int) -> BenchResult:
             f"recorded in its own layout (prior_layout); speedup_* = its time over ours, "
             f"aim = issue 16's aim over its {ISSUE_PRIOR_X:g}x; *_issue_scale_x = "
             f"{ISSUE_PRIOR_X:g} x speedup",
+            f"cli: `hopper-rt replay` of the 60 s log from a fresh process, imports "
+            f"included; prior23_cli: the code before issue 23 ({CLI_PRIOR_REV}) on the log "
+            f"it recorded; cli_speedup = its time over ours, aim = {CLI_AIM_X:g}x over the "
+            f"{CLI_PRIOR_X:g}x the issue measured before; *_imports: the imports alone",
             f"best of {repeat} runs each",
         ],
     )

@@ -5,7 +5,9 @@ writer's CPU per tick.
    and a fresh :class:`~hopper_rt.controller.HopperController` steps through them (the
    serial path's work: no sim in the loop), each step timed with ``perf_counter_ns``:
    p50, p99 and max. Baseline in the same run: the estimator alone (scaling and
-   :class:`~hopper_rt.estimator.StateEstimator`), the floor of any tick.
+   :class:`~hopper_rt.estimator.StateEstimator`), the floor of any tick. The touchdown
+   ticks alone (``touchdown_*``: the hop law's once-a-hop work, the model law's update,
+   solve and preview) are the law's cost per hop, against the plain tick's p50.
 2. Writer: the CPU time (user + system) of the log writer's process from the file's
    start to its end, per tick (the process measures itself: ``time.process_time``, its
    start-up imports left out; ``RunSummary.writer_cpu_s``). Baseline: ``orjson.dumps``
@@ -64,6 +66,14 @@ def _estimator_times(log, raws) -> list[int]:
     return out
 
 
+def _touchdown_ticks(log, raws) -> list[int]:
+    """The indices of the ticks at which the controller decided a hop."""
+    from hopper_rt.controller import HopperController
+
+    step = HopperController(log.config, log.demand, belt_speed_m_s=log.belt_speed_m_s).step
+    return [i for i, raw in enumerate(raws) if step(raw).hop is not None]
+
+
 def _encode_floor_s(log, raws) -> float:
     """orjson.dumps of one tick's /sensors/raw, /state and /command records, per tick."""
     import orjson
@@ -105,6 +115,12 @@ def bench_tick(repeat: int) -> BenchResult:
     figures |= {f"estimator_{k}": v for k, v in _percentiles(floor).items()}
     figures["controller_over_estimator_p50"] = (figures["controller_p50_us"]
                                                 / figures["estimator_p50_us"])
+    touchdowns = _touchdown_ticks(log, raws)
+    figures |= {f"touchdown_{k}": v
+                for k, v in _percentiles([steps[i] for i in touchdowns]).items()}
+    figures["touchdown_over_tick_p50"] = (figures["touchdown_p50_us"]
+                                          / figures["controller_p50_us"])
+    figures["hops"] = float(len(touchdowns))
     ticks = summary.ticks
     figures["writer_cpu_us_per_tick"] = writer_cpu_s / ticks * 1e6
     figures["encode_floor_us_per_tick"] = _encode_floor_s(log, raws) * 1e6
@@ -117,7 +133,8 @@ def bench_tick(repeat: int) -> BenchResult:
         notes=[
             f"controller: HopperController.step over the {len(raws)} raw samples of a "
             f"{DURATION_S:g} s lockstep sim log, each step timed (no sim, no log); "
-            "estimator: scaling + StateEstimator.update alone (baseline)",
+            "estimator: scaling + StateEstimator.update alone (baseline); touchdown: the "
+            f"ticks at which the hop law decided ({log.config.controller.hop.law} law)",
             "writer: CPU (user + system) of the log writer process from the file's start "
             "to its end, per tick; encode floor: orjson.dumps of the tick's /sensors/raw, "
             "/state and /command records in this process",
