@@ -175,36 +175,66 @@ def dot(xs: Sequence[float], ys: Sequence[float]) -> float:
     return acc
 
 
-def solve_spd(matrix: list[list[float]], rhs: Sequence[float]) -> list[float]:
-    """Solve ``matrix x = rhs`` for a symmetric positive definite ``matrix`` (Cholesky).
+def cholesky(matrix: list[list[float]]) -> list[list[float]]:
+    """The lower-triangular ``L`` with ``L L^T = matrix``, for a symmetric positive
+    definite ``matrix``.
 
-    Every inner product is :func:`dot` (a fixed order, the same bits on any Python).
+    Every inner product is added left to right from ``0.0`` (:func:`dot`'s order, written
+    out: this runs a few times a hop), so the bits are the same on any Python.
 
     Raises
     ------
     ValueError
         The matrix is not positive definite (the points do not determine the quadratic).
     """
-    n = len(rhs)
+    n = len(matrix)
     low = [[0.0] * n for _ in range(n)]
     for i in range(n):
-        row = low[i]
+        row, given = low[i], matrix[i]
         for j in range(i + 1):
-            acc = matrix[i][j] - dot(row[:j], low[j][:j])
+            other = low[j]
+            acc = 0.0
+            for k in range(j):
+                acc += row[k] * other[k]
+            acc = given[j] - acc
             if i == j:
                 if not acc > 1e-300:
                     raise ValueError("the points do not determine a quadratic")
                 row[i] = math.sqrt(acc)
             else:
-                row[j] = acc / low[j][j]
+                row[j] = acc / other[j]
+    return low
+
+
+def solve_cholesky(low: list[list[float]], rhs: Sequence[float]) -> list[float]:
+    """Solve ``L L^T x = rhs`` by forward and back substitution (:func:`cholesky`'s ``L``),
+    in the same fixed order."""
+    n = len(rhs)
     y = [0.0] * n
     for i in range(n):
-        y[i] = (rhs[i] - dot(low[i][:i], y[:i])) / low[i][i]
+        row = low[i]
+        acc = 0.0
+        for k in range(i):
+            acc += row[k] * y[k]
+        y[i] = (rhs[i] - acc) / row[i]
     x = [0.0] * n
-    for i in reversed(range(n)):
-        column = [low[k][i] for k in range(i + 1, n)]
-        x[i] = (y[i] - dot(column, x[i + 1:])) / low[i][i]
+    for i in range(n - 1, -1, -1):
+        acc = 0.0
+        for k in range(i + 1, n):
+            acc += low[k][i] * x[k]
+        x[i] = (y[i] - acc) / low[i][i]
     return x
+
+
+def solve_spd(matrix: list[list[float]], rhs: Sequence[float]) -> list[float]:
+    """Solve ``matrix x = rhs`` for a symmetric positive definite ``matrix`` (Cholesky).
+
+    Raises
+    ------
+    ValueError
+        The matrix is not positive definite (the points do not determine the quadratic).
+    """
+    return solve_cholesky(cholesky(matrix), rhs)
 
 
 class AnchoredEstimator:
@@ -274,8 +304,9 @@ class AnchoredEstimator:
                 for row, prow in zip(self._info, self._info_prior, strict=True)]
         b = [lam * v + keep * p for v, p in zip(self._b, self._b_prior, strict=True)]
         phi = features(u, z)
-        theta = solve_spd(info, b)
-        spread = dot(phi, solve_spd(info, phi))
+        low = cholesky(info)  # one factorisation for both solves
+        theta = solve_cholesky(low, b)
+        spread = dot(phi, solve_cholesky(low, phi))
         innovation = y - dot(theta, phi)
         scale = math.sqrt(spread + self._noise_var)
         weight = 1.0
