@@ -59,6 +59,8 @@ def test_a_prior_process_that_dies_is_one_line(tmp_path):
         prior.ask("x")
 
 
+# On a Python that has the filter, extracting without it warns of 3.14's default: expected.
+@pytest.mark.filterwarnings("ignore:Python 3.14 will:DeprecationWarning")
 def test_without_the_data_filter_only_files_inside_the_tree_are_unpacked(tmp_path, monkeypatch):
     """Python 3.11.2 (Debian 12's) has no ``extractall(filter=...)``: the fallback keeps
     regular files and folders inside the tree and drops links and escaping paths."""
