@@ -5,9 +5,6 @@ controller and 1-D models (:mod:`hopper_rt.section3`), configuration
 (:mod:`hopper_rt.config`) and the ``hopper-rt`` command line (:mod:`hopper_rt.cli`).
 """
 
-from importlib.metadata import PackageNotFoundError, version
-
-try:
-    __version__ = version("hopper-rt")
-except PackageNotFoundError:  # running from a source tree that was never installed
-    __version__ = "0+unknown"
+# The one place the version is written: pyproject.toml reads it from here (setuptools'
+# dynamic attr), so an import needs no importlib.metadata (tens of ms a command).
+__version__ = "0.1.0"

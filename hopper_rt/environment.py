@@ -11,9 +11,10 @@ not require to be correctly rounded: a different libc may differ in their last b
 BLAS kernel set and numpy's SIMD targets are recorded because they are what changes
 between two CPUs, and a difference there that changes bits would be a bug to report.
 
-Everything here is read without importing numpy, SciPy or MuJoCo (versions from the
-installed distributions' metadata), except the BLAS kernel set, read only when numpy is
-already imported (a run imports it; replay must stay light).
+Everything here is read without importing numpy, SciPy or MuJoCo (versions from the names
+of the installed distributions' ``.dist-info`` folders, without ``importlib.metadata``'s
+imports), except the BLAS kernel set, read only when numpy is already imported (a run
+imports it; replay must stay light).
 """
 
 from __future__ import annotations
@@ -23,7 +24,6 @@ import ctypes
 import os
 import platform
 import sys
-from importlib import metadata
 
 __all__ = ["ENVIRONMENT_METADATA", "differences", "environment"]
 
@@ -41,11 +41,9 @@ def environment() -> dict[str, str]:
     """The record: ``python``, one key per package version, ``libc``, ``machine``,
     ``cpu``, ``simd``, ``blas``, ``numpy_simd`` and the kernel variables that are set."""
     env = {"python": f"{platform.python_version()} {platform.python_implementation()}"}
+    versions = _installed_versions()
     for name in _PACKAGES:
-        try:
-            env[name] = metadata.version(name)
-        except metadata.PackageNotFoundError:
-            env[name] = "not installed"
+        env[name] = versions.get(name.replace("-", "_"), "not installed")
     libc, version = platform.libc_ver()
     env["libc"] = f"{libc} {version}".strip() or "unknown"
     env["machine"] = platform.machine()
@@ -58,6 +56,20 @@ def environment() -> dict[str, str]:
         if name in os.environ:
             env[name] = os.environ[name]
     return env
+
+
+def _installed_versions() -> dict[str, str]:
+    """Each distribution's version by its normalised name (``hopper_rt``), from the first
+    ``NAME-VERSION.dist-info`` folder on ``sys.path`` (the one an import finds)."""
+    versions: dict[str, str] = {}
+    for folder in sys.path:
+        with contextlib.suppress(OSError):
+            for entry in os.listdir(folder or "."):
+                if entry.endswith(".dist-info") and "-" in entry:
+                    name, _, version = entry[:-len(".dist-info")].partition("-")
+                    versions.setdefault(name.lower().replace("-", "_").replace(".", "_"),
+                                        version)
+    return versions
 
 
 def differences(recorded: dict[str, str], here: dict[str, str]) -> list[str]:

@@ -9,7 +9,7 @@ import pytest
 from hopper_rt.config import load_config
 from hopper_rt.mcaplog import LogError, LogWriter, log_info, run_topics
 from hopper_rt.mcaplog.scan import Scan
-from hopper_rt.mcaplog.sink import END_METADATA
+from hopper_rt.mcaplog.topics import END_METADATA
 from hopper_rt.records import EventRecord
 from hopper_rt.run import RunOptions, execute
 

@@ -9,7 +9,6 @@ from pathlib import Path
 import click
 
 from hopper_rt.cli.executor_options import scheduler_option
-from hopper_rt.executor import open_executor
 
 #: Exit statuses: all identical (or replayed with a change), a plain replay differs, bad input.
 OK, DIFFERS, BAD_INPUT = 0, 1, 2
@@ -114,6 +113,8 @@ def replay(logs, config_path, calibration_path, output, as_json, on_sim, jobs,
         # without its threads, and the child's first scipy solve then spins for ever
         # (seen after a serial run). On a cluster the logs must be where its workers see
         # them (a shared folder): each task is the path.
+        from hopper_rt.executor import open_executor
+
         with open_executor(jobs, scheduler, max_useful=len(logs)) as pool:
             results = pool.map(_replay_one, *zip(*args, strict=True))
     else:

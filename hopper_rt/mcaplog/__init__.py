@@ -139,7 +139,6 @@ file.
 
 from hopper_rt.mcaplog.errors import LogError, TruncatedLogError
 from hopper_rt.mcaplog.info import LogInfo, LogMessages, log_info, read_messages
-from hopper_rt.mcaplog.recover import RecoverReport, recover
 from hopper_rt.mcaplog.topics import (
     TOPICS,
     Layout,
@@ -148,7 +147,20 @@ from hopper_rt.mcaplog.topics import (
     layout_of,
     run_topics,
 )
-from hopper_rt.mcaplog.writer import LogStats, LogWriter
+
+#: Imported when first asked for: the writer (shared memory, its process) and recovery are
+#: not a reader's business, and replay should not pay for them.
+_LAZY = {"LogStats": "writer", "LogWriter": "writer", "RecoverReport": "recover",
+         "recover": "recover"}
+
+
+def __getattr__(name: str):
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    import importlib
+
+    return getattr(importlib.import_module(f"{__name__}.{module}"), name)
 
 __all__ = [
     "TOPICS",

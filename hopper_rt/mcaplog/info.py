@@ -18,8 +18,7 @@ from hopper_rt.mcaplog.chunks import indexed_chunk_data, message_index_bytes, ve
 from hopper_rt.mcaplog.errors import LogError, TruncatedLogError, one_line
 from hopper_rt.mcaplog.fastread import chunk_payloads, decode_json_batch, indexed_payloads
 from hopper_rt.mcaplog.scan import DamagedChunk, Scan, open_log, read_summary, scan_messages
-from hopper_rt.mcaplog.sink import END_METADATA
-from hopper_rt.mcaplog.topics import EVENTS, FOXGLOVE_LOG, HOP
+from hopper_rt.mcaplog.topics import END_METADATA, EVENTS, FOXGLOVE_LOG, HOP
 
 RUN_METADATA = "hopper-rt"  #: metadata record with the run's version, driver and seed
 

@@ -35,6 +35,7 @@ from hopper_rt.mcaplog.mcapfile import GroupedWriter
 from hopper_rt.mcaplog.ring import SLOT_HEADER_BYTES, Ring
 from hopper_rt.mcaplog.topics import (
     CHUNK_GROUPS,
+    END_METADATA,
     FOXGLOVE_LOG,
     LOOP,
     LOOP_TICK,
@@ -45,7 +46,6 @@ from hopper_rt.mcaplog.topics import (
 )
 from hopper_rt.stdout import print_or_discard
 
-END_METADATA = "hopper-rt.log"  #: name of the metadata record the writer adds at the end
 HOP_TOPIC = "/hop"
 _POLL_S = 0.002  # idle sleep between ring polls
 _BATCH = 4096

@@ -53,6 +53,8 @@ from hopper_rt.records import (
     TimingRecord,
 )
 
+END_METADATA = "hopper-rt.log"  #: name of the metadata record the writer adds at the end
+
 STR_BYTES = 240  #: bytes of a ``str`` field in the binary layout (UTF-8, NUL-padded)
 JSON_SCHEMA_DIALECT = "http://json-schema.org/draft-07/schema#"
 
