@@ -276,3 +276,25 @@ def test_two_channels_of_one_topic_read_in_file_order(tmp_path):
             w.add_message(a if i % 3 else b, i, orjson.dumps({"x": i}), i)
         w.finish()
     assert [(t, m["x"]) for _, t, m in read_messages(path)] == [(i, i) for i in range(200)]
+
+
+def test_the_fast_summary_is_mcap_pys(sim_log, tmp_path):
+    """The summary read in one go (chunk indexes by struct) equals mcap-py's, record for
+    record; a file whose summary is not what it expects gets None (mcap-py's then)."""
+    from hopper_rt.mcaplog.summary import fast_summary
+
+    with open(sim_log, "rb") as f:
+        fast = fast_summary(f, sim_log.stat().st_size)
+        f.seek(0)
+        plain = make_reader(f).get_summary()
+    assert fast is not None and len(fast.chunk_indexes) > 10
+    for name in ("chunk_indexes", "channels", "schemas", "statistics", "metadata_indexes",
+                 "attachment_indexes"):
+        assert getattr(fast, name) == getattr(plain, name), name
+    data = bytearray(sim_log.read_bytes())
+    opcode_at = len(data) - 8 - 29  # the footer record's opcode
+    data[opcode_at] = 0x01  # a header's opcode where the footer's should be
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with open(bad, "rb") as f:
+        assert fast_summary(f, len(data)) is None

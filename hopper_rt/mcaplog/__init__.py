@@ -139,6 +139,7 @@ file.
 
 from hopper_rt.mcaplog.errors import LogError, TruncatedLogError
 from hopper_rt.mcaplog.info import LogInfo, LogMessages, log_info, read_messages
+from hopper_rt.mcaplog.recover import RecoverReport, recover
 from hopper_rt.mcaplog.topics import (
     TOPICS,
     Layout,
@@ -148,10 +149,9 @@ from hopper_rt.mcaplog.topics import (
     run_topics,
 )
 
-#: Imported when first asked for: the writer (shared memory, its process) and recovery are
-#: not a reader's business, and replay should not pay for them.
-_LAZY = {"LogStats": "writer", "LogWriter": "writer", "RecoverReport": "recover",
-         "recover": "recover"}
+#: Imported when first asked for: the writer (shared memory, its process) is not a
+#: reader's business, and replay should not pay for it.
+_LAZY = {"LogStats": "writer", "LogWriter": "writer"}
 
 
 def __getattr__(name: str):

@@ -21,8 +21,7 @@ from mcap.writer import Writer
 from hopper_rt.atomic import atomic_output
 from hopper_rt.mcaplog.errors import LogError, one_line
 from hopper_rt.mcaplog.scan import DamagedChunk, Scan
-from hopper_rt.mcaplog.sink import compression_type
-from hopper_rt.mcaplog.writer import DEFAULT_CHUNK_SIZE
+from hopper_rt.mcaplog.topics import DEFAULT_CHUNK_SIZE
 
 RECOVERED_METADATA = "hopper-rt.recovered"
 
@@ -106,6 +105,8 @@ def recover(path_in: str | os.PathLike, path_out: str | os.PathLike, *,
 
 def _copy(scan: Scan, first, records, out, src: str, dst: str, chunk_size: int,
           compression: str) -> RecoverReport:
+    from hopper_rt.mcaplog.sink import compression_type  # the writer process's module
+
     writer = Writer(out, chunk_size=chunk_size, compression=compression_type(compression))
     if isinstance(first, Header):
         writer.start(profile=first.profile, library=first.library)

@@ -34,6 +34,7 @@ from mcap.summary import Summary
 
 from hopper_rt.mcaplog.chunks import chunk_records
 from hopper_rt.mcaplog.errors import LogError, one_line
+from hopper_rt.mcaplog.summary import fast_summary
 
 MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_BYTES = 1 + 8 + 20  # opcode, length, summary start, summary offset start, crc
@@ -82,10 +83,14 @@ def read_summary(f: BinaryIO) -> tuple[McapReader, Summary] | None:
     f.seek(size - len(MAGIC) - _FOOTER_BYTES)
     if f.read(1) != bytes([_FOOTER_OPCODE]):
         return None
+    fast = fast_summary(f, size)
     try:
         f.seek(0)
         reader = make_reader(f)
-        summary = reader.get_summary()
+        if fast is not None and getattr(reader, "_summary", False) is None:
+            reader._summary = summary = fast  # mcap-py's SeekingReader caches it there
+        else:
+            summary = reader.get_summary()
     except Exception:  # any damage in the summary: fall back to a scan
         return None
     if summary is None or summary.statistics is None:

@@ -54,6 +54,7 @@ from hopper_rt.records import (
 )
 
 END_METADATA = "hopper-rt.log"  #: name of the metadata record the writer adds at the end
+DEFAULT_CHUNK_SIZE = 256 * 1024  #: bytes of messages a chunk holds before compression
 
 STR_BYTES = 240  #: bytes of a ``str`` field in the binary layout (UTF-8, NUL-padded)
 JSON_SCHEMA_DIALECT = "http://json-schema.org/draft-07/schema#"

@@ -38,11 +38,17 @@ from hopper_rt import __version__
 from hopper_rt.mcaplog.errors import LogError, WriterLost, one_line
 from hopper_rt.mcaplog.ring import MAX_TOPICS, Ring, slot_size_for
 from hopper_rt.mcaplog.sink import WriterJob, compression_type, writer_main
-from hopper_rt.mcaplog.topics import LOOP, LOOP_TICK, Topic, encode_str, run_topics
+from hopper_rt.mcaplog.topics import (
+    DEFAULT_CHUNK_SIZE,
+    LOOP,
+    LOOP_TICK,
+    Topic,
+    encode_str,
+    run_topics,
+)
 
 DEFAULT_RING_SLOTS = 32768
 """6.5 s of 5 records per tick at 1 kHz (16 MiB with the 512-byte slots of /events)."""
-DEFAULT_CHUNK_SIZE = 256 * 1024
 """Chunk size in bytes, before compression; the timed flush usually closes chunks first."""
 
 
