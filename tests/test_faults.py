@@ -40,6 +40,8 @@ from drivers.serial.protocol import (  # noqa: E402
 from hopper_rt.config import load_config  # noqa: E402
 
 CONFIG = load_config()
+#: Longest wait for bytes that must come (a failing test's guard, never a verdict), s.
+GUARD_S = 10.0
 
 
 # --- parser ------------------------------------------------------------------------------
@@ -126,13 +128,26 @@ def test_corrupt_frame_always_fails_the_crc():
 
 
 class Host:
-    """The host end of the pty: hand-sent frames, a raw decoder for what comes back."""
+    """The host end of the pty: hand-sent frames, a raw decoder for what comes back.
+
+    It counts the bytes the board writes, and reads until all of them have come through
+    the pty: never until a quiet spell, which a busy machine's late pty delivery stretches
+    past any settle time (frames of one tick then showed up with the next)."""
 
     def __init__(self, name: str, board: BoardEmulator) -> None:
         self.port = serial.serial_for_url(name, timeout=0)
         self.board = board
         self.decoder = FrameDecoder(BOARD_TO_HOST)
         self.seq = 0
+        self.written = self.received = 0  # bytes: by the board, through to this end
+        write = board.port.write
+
+        def counted(data: bytes) -> int:
+            n = write(data)
+            self.written += n
+            return n
+
+        board.port.write = counted
 
     def send(self, msg) -> None:
         """Send ``msg`` and let the board handle it (step without the clock)."""
@@ -140,26 +155,26 @@ class Host:
         self.seq = (self.seq + 1) & 0xFFFF
         self.port.write(data)
         self.port.flush()
-        deadline = time.monotonic() + 1.0
-        while self.board.port.in_waiting < len(data) and time.monotonic() < deadline:
+        guard = time.monotonic() + GUARD_S
+        while self.board.port.in_waiting < len(data) and time.monotonic() < guard:
             time.sleep(0.0002)
         self.board.step(clock=False)
 
-    def frames(self, settle_s: float = 0.01) -> list:
-        """Every frame received until nothing more came for ``settle_s``."""
+    def frames(self) -> list:
+        """Every frame the board has written since the last call."""
         out = []
-        quiet = time.monotonic() + settle_s
-        while time.monotonic() < quiet:
-            n = self.port.in_waiting
-            if n:
-                out += self.decoder.feed(self.port.read(n))
-                quiet = time.monotonic() + settle_s
+        guard = time.monotonic() + GUARD_S
+        while self.received < self.written and time.monotonic() < guard:
+            data = self.port.read(self.port.in_waiting or 1)
+            if data:
+                self.received += len(data)
+                out += self.decoder.feed(data)
             else:
-                time.sleep(0.0005)
+                time.sleep(0.0002)
         return out
 
-    def samples(self, settle_s: float = 0.01) -> list[tuple[int, Sample]]:
-        return [(f.seq, Sample.unpack(f.payload)) for f in self.frames(settle_s)
+    def samples(self) -> list[tuple[int, Sample]]:
+        return [(f.seq, Sample.unpack(f.payload)) for f in self.frames()
                 if f.type == MsgType.SAMPLE]
 
     def hello(self) -> None:
@@ -356,8 +371,10 @@ def test_disconnect_lockstep_runs_the_clock(link):
     board, host = link(["disconnect@0.002"], lockstep=True)
     host.send(Command(2000, -2000, 1))
     host.send(Command(2000, -2000, 1))  # the tick to 2 ms: its SAMPLE is not sent
-    end = time.monotonic() + 0.06
-    while time.monotonic() < end:
+    # Until the board's clock is past the watchdog's 20 ms (not for a wall-clock spell:
+    # a step that came late would have left it short).
+    guard = time.monotonic() + GUARD_S
+    while board.board_time_us <= 30_000 and time.monotonic() < guard:
         board.step()
         time.sleep(0.0005)
     assert _times_ms(host.samples()) == [1]
@@ -371,7 +388,7 @@ def test_delay_releases_a_burst(link):
     bursts = []
     for _ in range(10):
         board.tick()
-        bursts.append(_times_ms(host.samples(0.003)))
+        bursts.append(_times_ms(host.samples()))
     assert bursts == [[1], [2], [3], [4], [], [], [], [], [5, 6, 7, 8, 9], [10]]
     assert host.decoder.counters.lost == 0  # late, not lost
     assert board.report()["faults"][0]["frames_affected"] == 4
@@ -384,9 +401,9 @@ def test_delay_lockstep_holds_then_releases(link):
     host.send(Command(0, 0, 0))
     t0 = time.monotonic()
     got = []
-    while not got and time.monotonic() < t0 + 1.0:
+    while not got and time.monotonic() < t0 + GUARD_S:
         board.step()
-        got = host.samples(0.001)
+        got = host.samples()
     waited = time.monotonic() - t0
     times = _times_ms(got)
     assert times[0] == 2 and times == list(range(2, 2 + len(times))) and times[-1] >= 22
