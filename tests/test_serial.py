@@ -11,6 +11,7 @@ from __future__ import annotations
 import itertools
 import os
 import time
+import types
 
 import pytest
 
@@ -296,3 +297,65 @@ def test_run_refuses_a_board_with_another_dac_scale_in_one_line(pty, tmp_path):
     lines = [line for line in result.output.splitlines() if "rig.scaling.dac" in line]
     assert len(lines) == 1 and "±10 V in 16 bits" in lines[0], result.output
     assert board.commands_received == 0 and not board.disarms
+
+
+# --- Writes: a write that went through is never a fault ---------------------------------
+
+
+def _jumping_clock():
+    """A clock that moves 1 s on at every reading (this process descheduled between any
+    two lines, as a busy machine may), behind the real one: the times it stamps are
+    still in the past of every later arrival."""
+    ticks = itertools.count(time.monotonic() - 1000.0, 1.0)
+    return lambda: next(ticks)
+
+
+def test_a_write_that_went_through_is_not_a_write_timeout(pty, monkeypatch):
+    """Before, pyserial timed the whole write, and a COMMAND that had gone out was a
+    "write timeout" when this process was descheduled in it (a busy machine). Nor is a
+    write that the board's full buffer held back, then took, however late this process
+    saw the room."""
+    import drivers.serial.backend as backend_module
+
+    master, name = pty
+    board = BoardEmulator(CONFIG, master)
+    backend = _backend(name, 0.5)
+    with board.run_in_thread(), backend:
+        backend.read()
+        with monkeypatch.context() as m:
+            m.setattr(serial.serialutil.Timeout, "TIME", staticmethod(_jumping_clock()))
+            backend.write(ValveCommand(0.5, 0.2, armed=True))
+        assert backend.read().status & Status.ARMED
+        full = [True]
+
+        def write(fd, data):
+            if full.pop() if full else False:
+                raise BlockingIOError
+            return os.write(fd, data)
+
+        with monkeypatch.context() as m:
+            m.setattr(backend_module, "os", types.SimpleNamespace(write=write))
+            m.setattr(backend_module, "time", types.SimpleNamespace(
+                monotonic=_jumping_clock()))
+            backend.write(ValveCommand(0.5, 0.2, armed=True))
+        assert not full and backend.read().status & Status.ARMED
+        assert board.commands_received == 3
+
+
+def test_a_board_that_takes_nothing_is_a_write_timeout(pty, monkeypatch):
+    import drivers.serial.backend as backend_module
+
+    master, name = pty
+    board = BoardEmulator(CONFIG, master)
+    backend = _backend(name, 0.05)
+    with board.run_in_thread(), backend:
+        backend.read()
+
+        def full(fd, data):  # the board's input buffer, for good
+            raise BlockingIOError
+
+        with monkeypatch.context() as m:
+            m.setattr(backend_module, "os", types.SimpleNamespace(write=full))
+            with pytest.raises(DriverError,
+                               match=r"has taken nothing for 50 ms \(write timeout\)"):
+                backend.write(ValveCommand.safe())

@@ -60,15 +60,18 @@ def test_against_the_emulator_the_host_takes_its_link_timing_and_says_so(tmp_pat
     from hopper_rt.config.loader import default_config_dir, read_toml
 
     profile = read_toml(default_config_dir() / "profiles" / "emulator.toml")["serial"]
+    # The board shares this process: on a busy machine its answers can take longer than
+    # the rig's 100 ms handshake timeout, which is not what this test is about.
+    patient = {"handshake_timeout_s": 10.0}
     master, name, slave_fd = open_pty()
     try:
         board = BoardEmulator(load_config(), master)
         with board.run_in_thread():
-            backend = SerialBackend(load_config(), port=name, link_timeout_s=0.4)
+            backend = SerialBackend(load_config(), port=name, link_timeout_s=0.4, **patient)
             backend.configure()
             backend.close()
             kept = SerialBackend(dataclasses.replace(load_config(), serial=dataclasses.replace(
-                load_config().serial, emulator_timing=False)), port=name)
+                load_config().serial, emulator_timing=False)), port=name, **patient)
             kept.configure()
             kept.close()
     finally:

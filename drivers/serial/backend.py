@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import os
 import select
 import time
 
@@ -107,6 +108,7 @@ class SerialBackend(Backend):
         self.disarm_confirmed: bool | None = None
         self._port = None
         self._fd: int | None = None
+        self._write_fd: int | None = None  # a plain device's: written by os.write
         self._decoder = FrameDecoder(BOARD_TO_HOST)
         self._monitor = LinkMonitor(link)
         self._clock = BoardClock()  # the board's u32 microseconds, extended to 64 bits
@@ -150,13 +152,44 @@ class SerialBackend(Backend):
     # transport --------------------------------------------------------------------------
     def _send(self, msg) -> int:
         seq = self._seq
-        try:
-            self._port.write(msg.encode(seq))
-        except serial.SerialTimeoutException:
-            raise LinkFault(f"serial: the board on {self.url} has taken nothing for "
-                            f"{self.link.link_timeout_s * 1e3:g} ms (write timeout)") from None
+        self._put(msg.encode(seq))
         self._seq = (seq + 1) & 0xFFFF
         return seq
+
+    def _put(self, data: bytes) -> None:
+        """Write ``data``; LinkFault once the board has taken none of it for the link
+        timeout. On a plain device the bytes go out by ``os.write``, and a write that went
+        through is never a fault, however long this process was descheduled in it:
+        pyserial's write timeout counts that time too, so on a busy machine a COMMAND that
+        had gone out ended the run as a "write timeout"."""
+        fd = self._write_fd
+        if fd is None:  # loop://, socket://, spy://: pyserial writes (and times) them
+            try:
+                self._port.write(data)
+            except serial.SerialTimeoutException:
+                raise self._write_fault() from None
+            return
+        view, deadline = memoryview(data), None
+        while view:
+            try:
+                view = view[os.write(fd, view):]
+                deadline = None  # the board takes bytes: its timeout starts again
+                continue
+            except BlockingIOError:
+                pass  # the output buffer is full
+            except OSError as err:
+                raise LinkFault(f"serial: writing to the board on {self.url} failed: "
+                                f"{err.strerror or err}") from None
+            now = time.monotonic()
+            if deadline is None:
+                deadline = now + self.link.link_timeout_s
+            elif now >= deadline:  # after one more try: the board took nothing meanwhile
+                raise self._write_fault()
+            select.select((), (fd,), (), deadline - now)
+
+    def _write_fault(self) -> LinkFault:
+        return LinkFault(f"serial: the board on {self.url} has taken nothing for "
+                         f"{self.link.link_timeout_s * 1e3:g} ms (write timeout)")
 
     def _poll(self) -> None:
         """Move the bytes waiting on the port into ``_pending`` (one read of all of them)."""
@@ -223,6 +256,8 @@ class SerialBackend(Backend):
                                            write_timeout=link.link_timeout_s)
         self.low_latency = _ask_low_latency(self._port, link.low_latency)
         self._fd = _fileno(self._port)
+        # Only a plain device: a wrapper (spy://) must see every byte written.
+        self._write_fd = self._fd if type(self._port) is serial.Serial else None
         self._port.reset_input_buffer()
         self._port.write(b"\x00")
         self.board = self._handshake()
