@@ -12,6 +12,7 @@ machine runs.
 from __future__ import annotations
 
 import contextlib
+import itertools
 import os
 import resource
 import signal
@@ -162,6 +163,57 @@ def test_a_lockstep_run_waits_for_a_slow_writer_and_drops_nothing(tmp_path):
         signal.signal(signal.SIGALRM, signal.SIG_DFL)
     assert result.fault is None and result.ticks == 20_000
     assert writer.stats.dropped == 0
+
+
+def test_a_lockstep_run_waits_for_a_writer_the_machine_does_not_schedule(tmp_path,
+                                                                        monkeypatch):
+    """A lockstep run has no deadline: a writer overdue by the wall clock is waited for
+    while it is merely not scheduled (before, a busy machine's pause ended --fast runs
+    with "the log writer has taken no record for 0.53 s"); stopped, or burning CPU
+    without taking a record, it has stalled. In real time the wall clock decides."""
+    import hopper_rt.mcaplog.writer as writer_module
+    from hopper_rt.records import EventRecord
+
+    def overdue(stats: tuple, *, wait: bool) -> list[str | None]:
+        """health() twice, 10 and 11 s after the writer's last progress, with the writer
+        stopped for real, the /proc readings ``stats`` standing in for it if given."""
+        readings = list(stats)
+        writer = LogWriter(tmp_path / f"w{next(names)}.mcap", {}, run_topics(),
+                           stall_s=0.5, wait_when_full=wait)
+        writer.start()
+        pid = writer.writer_pid
+        try:
+            os.kill(pid, signal.SIGSTOP)  # records wait, untaken
+            _wait_for_state(pid, "T")
+            writer.log("/events", 0, EventRecord(0.0, "info", "waits"))
+            t0 = time.monotonic()
+            assert writer.health(t0) is None
+            with monkeypatch.context() as m:
+                if readings:
+                    m.setattr(writer_module, "_process_stat", lambda _: readings.pop(0))
+                return [writer.health(t0 + 10.0 + k) for k in range(2)]
+        finally:
+            os.kill(pid, signal.SIGCONT)
+            writer.close(timeout_s=10.0)
+
+    names = itertools.count()
+    unscheduled = (("R", 1.0), ("S", 1.0))  # runnable or asleep, given no CPU
+    assert overdue(unscheduled, wait=True) == [None, None]
+    hung = (("R", 1.0), ("R", 2.0))  # then 1 s of CPU, no record taken
+    first, second = overdue(hung, wait=True)
+    assert first is None and "has taken no record for 11.00 s" in second
+    stopped = overdue((), wait=True)  # the writer's real state: SIGSTOP
+    assert all("has taken no record for" in text for text in stopped)
+    realtime = overdue(unscheduled, wait=False)
+    assert all("has taken no record for" in text for text in realtime)
+
+
+def _wait_for_state(pid: int, state: str) -> None:
+    from hopper_rt.mcaplog.writer import _process_stat
+
+    deadline = time.monotonic() + 10.0
+    while (_process_stat(pid) or ("",))[0] != state and time.monotonic() < deadline:
+        time.sleep(0.001)
 
 
 def test_the_run_summary_survives_a_dead_writer(tmp_path, monkeypatch):

@@ -21,9 +21,13 @@ from replay import open_run_log, replay
 KP_OVERRIDE = "[controller.hop]\nkp_v_per_s = 300.0\nkp_max_v_per_s = 400.0\nadapt_kp = false\n"
 
 
-def _record(path: Path, cfg=None, **kw) -> Path:
-    execute(cfg or load_config(), RunOptions(driver="sim", fast=True, hops=kw.pop("hops", 20),
-                                      log_path=path, print_hops=False, **kw))
+def _record(path: Path, cfg=None, *, ended=True, **kw) -> Path:
+    """A lockstep sim run's log; ``ended``: the run must have run to its end (a run cut
+    short replays identically up to its cut, which would hide a wrong count)."""
+    summary = execute(cfg or load_config(), RunOptions(
+        driver="sim", fast=True, hops=kw.pop("hops", 20), log_path=path, print_hops=False,
+        **kw))
+    assert summary.exit_code == 0 or not ended, summary.fault
     return path
 
 
@@ -120,7 +124,7 @@ def test_a_faulted_log_replays_identically_with_its_fault_reproduced(tmp_path):
     as "faulted" (exit 1)."""
     short = tmp_path / "short.toml"
     short.write_text("[safety]\nflight_timeout_s = 0.05\n")
-    log = _record(tmp_path / "fault.mcap", cfg=load_config(short), hops=3)
+    log = _record(tmp_path / "fault.mcap", cfg=load_config(short), hops=3, ended=False)
     r = replay(log)
     assert r.identical and r.recorded_end[2] and "no touchdown" in r.recorded_end[1]
     res = _cli(log)

@@ -128,7 +128,9 @@ class LogWriter:
         on a writer that is dead or has stopped taking records (:meth:`health`).
     stall_s : float
         The writer has not taken a record for this long while records waited: stalled
-        (stopped, hung, or stuck on a full disk).
+        (stopped, hung, or stuck on a full disk). With ``wait_when_full`` (no deadline)
+        only if it is also stopped or spent this much CPU meanwhile (hung): one that a
+        busy machine did not schedule is slow, not stalled.
     fault_on_drop : bool
         A record dropped from a full ring is a fault of the run (:attr:`fault_on_drop`,
         read by the loop); False lets a run go on with a gap in its record.
@@ -169,6 +171,7 @@ class LogWriter:
         self.live_port: int | None = None
         self.fault_on_drop = fault_on_drop and not wait_when_full
         self._progress = (-1, 0.0)  # (records consumed, monotonic time it was seen)
+        self._overdue_cpu_s: float | None = None  # the writer's CPU time when overdue
         self._layouts = [t.layout for t in self.topics]  # LogError for a bad record type
         self._entries: dict[str, tuple] = {}
         for tid, (topic, layout) in enumerate(zip(self.topics, self._layouts, strict=True)):
@@ -322,11 +325,28 @@ class LogWriter:
         consumed = ring.consumed
         if consumed != self._progress[0] or ring.head == consumed:
             self._progress = (consumed, now)
-        elif now - self._progress[1] > self.stall_s:
+            self._overdue_cpu_s = None
+        elif now - self._progress[1] > self.stall_s and self._stalled():
             return (f"the log writer has taken no record for {now - self._progress[1]:.2f} s "
                     f"with {ring.head - consumed} waiting (stopped, hung or disk full; "
                     f"limit {self.stall_s:g} s)")
         return None
+
+    def _stalled(self) -> bool:
+        """Whether the writer, overdue by the wall clock, has stalled. In real time, yes:
+        the run's deadlines are the wall clock's. A lockstep run (``wait_when_full``) has
+        none: only a writer stopped (SIGSTOP) or burning ``stall_s`` of CPU without taking
+        a record (hung) has stalled, not one that a busy machine left unscheduled (which
+        ended --fast runs as "the log writer has taken no record for 0.53 s")."""
+        if not self.wait_when_full:
+            return True
+        stat = _process_stat(self._process.pid)
+        if stat is None:  # no /proc here: the wall clock is all there is to go by
+            return True
+        state, cpu_s = stat
+        if self._overdue_cpu_s is None:
+            self._overdue_cpu_s = cpu_s
+        return state in "Tt" or cpu_s - self._overdue_cpu_s >= self.stall_s
 
     def _exit_error(self) -> str | None:
         """The error an exited writer reported in its last message (kept for close())."""
@@ -420,6 +440,18 @@ class LogWriter:
                             f"{LOOP_TICK.name}")
         known = ", ".join(self._entries)
         return LogError(f"unknown log topic {topic!r}; known: {known}")
+
+
+def _process_stat(pid: int) -> tuple[str, float] | None:
+    """``(state letter, CPU seconds used)`` of process ``pid``, from Linux's /proc; None
+    without /proc (or once the process is gone)."""
+    try:
+        with open(f"/proc/{pid}/stat", "rb") as f:
+            fields = f.read().rsplit(b")", 1)[1].split()  # after the command's name
+    except (OSError, IndexError):
+        return None
+    utime, stime = int(fields[11]), int(fields[12])  # fields 14 and 15, in clock ticks
+    return fields[0].decode(), (utime + stime) / os.sysconf("SC_CLK_TCK")
 
 
 def _one_tuple(getter):
