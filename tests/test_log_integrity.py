@@ -59,14 +59,18 @@ def test_a_cut_right_after_the_closing_metadata_keeps_every_message_it_counts(tm
     assert sum(info.topics.values()) == counted == 3000
 
 
-def _flip_inside_a_chunk(src, dst, which: int = 3):
+def _flip_inside_a_chunk(src, dst, which: int = 3, topic: str | None = None):
     """Copy ``src`` with one byte flipped near the end of its ``which``-th chunk's data
-    (the record's framing intact); returns that chunk's index entry and the chunk count."""
+    (the record's framing intact), counting only chunks that hold ``topic`` if given;
+    returns that chunk's index entry and the chunk count."""
     from hopper_rt.mcaplog.scan import open_log, read_summary
 
     with open_log(src) as f:
         _, summary = read_summary(f)
     indexes = sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset)
+    if topic is not None:
+        (channel,) = [c.id for c in summary.channels.values() if c.topic == topic]
+        indexes = [i for i in indexes if channel in i.message_index_offsets]
     hit = indexes[which - 1]
     data = bytearray(src.read_bytes())
     data[hit.chunk_start_offset + hit.chunk_length - 10] ^= 0x40
@@ -121,7 +125,10 @@ def test_plot_and_replay_of_a_damaged_log_give_one_line(tmp_path):
     execute(CFG, RunOptions(driver="sim", fast=True, hops=3, demand="0.47", log_path=good,
                             print_hops=False))
     bad = tmp_path / "bad-run.mcap"
-    _flip_inside_a_chunk(good, bad)
+    # A chunk that both read: the writer closes chunks by the wall clock too, so which
+    # topics the file's third chunk holds depends on this machine's speed (replay reads
+    # the control topics' chunks only, and passed a damaged /state chunk by).
+    _flip_inside_a_chunk(good, bad, topic="/command")
     for args in (["plot", str(bad), "-o", str(tmp_path / "p.png")], ["replay", str(bad)]):
         result = CliRunner().invoke(cli, args)
         assert result.exit_code != 0 and "Traceback" not in result.output, result.output
