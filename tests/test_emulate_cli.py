@@ -1,8 +1,13 @@
 """``hopper-rt emulate`` and :func:`drivers.serial.serve.serve`: a free-running board a host
-in another thread or process drives through the port link; the report it leaves."""
+in another thread or process drives through the port link; the report it leaves.
+
+The board runs by the wall clock, so how many SAMPLEs a host gets in a given time depends
+on how busy the machine is: the hosts here act on what they see (board times, echoes),
+the board stops when the host is done, and nothing asserts a count per wall-clock time."""
 
 from __future__ import annotations
 
+import itertools
 import multiprocessing
 import threading
 import time
@@ -21,6 +26,7 @@ from drivers.serial.protocol import (  # noqa: E402
     Hello,
     MsgType,
     Sample,
+    Status,
 )
 from drivers.serial.serve import serve  # noqa: E402
 from hopper_rt.cli import cli  # noqa: E402
@@ -51,61 +57,92 @@ def test_port_link_never_overwrites_a_file(tmp_path):
     assert (tmp_path / "board").read_text() == "not a link"
 
 
-def _drive(link, seconds: float, out: dict) -> None:
-    """A host: wait for the link, HELLO, then answer every SAMPLE with a COMMAND, for
-    ``seconds`` from the first SAMPLE (the board's clock starts at the first COMMAND)."""
-    deadline = time.monotonic() + 5.0
-    while not link.exists():
-        if time.monotonic() > deadline:
-            return
-        time.sleep(0.002)
-    port = serial.serial_for_url(str(link), timeout=0)
-    decoder = FrameDecoder(BOARD_TO_HOST)
-    seq = 0
+#: Longest wait for what must come (a failing test's guard, never a verdict), s.
+GUARD_S = 30.0
 
-    def send(msg):
-        nonlocal seq
-        port.write(msg.encode(seq))
-        seq += 1
 
+def _drive(link, out: dict, *, past_us: int, idle_samples: int = 0, done=None) -> None:
+    """A host: wait for the link, HELLO, then answer every SAMPLE with a COMMAND until one
+    is ``past_us`` of board time old; then send none and wait for ``idle_samples`` more
+    (a free-running board streams whatever the host does: a lockstep one would wait).
+    Ends on what it saw, never after a wall-clock spell: a board that stopped first
+    would have taken what it had sent with it. ``done.set()`` at the end."""
+    guard = time.monotonic() + GUARD_S
     try:
-        send(Hello())
-        send(Command(0, 0, 0))  # the first COMMAND starts the board's stream
-        end = time.monotonic() + 5.0
-        samples = []
-        while time.monotonic() < end:
-            for frame in decoder.feed(port.read(port.in_waiting or 1)):
-                if frame.type == MsgType.SAMPLE:
-                    if not samples:
-                        end = time.monotonic() + seconds
-                    samples.append(Sample.unpack(frame.payload))
-                    send(Command(1000, -1000, 1))
-            time.sleep(0.0002)
-        send(Command(0, 0, 0))
-        out["samples"] = samples
-        out["lost"] = decoder.counters.lost
+        while not link.exists() and time.monotonic() < guard:
+            time.sleep(0.002)
+        port = serial.serial_for_url(str(link), timeout=0)
+        try:
+            _answer(port, out, past_us, idle_samples, guard)
+        finally:
+            port.close()
     finally:
-        port.close()
+        if done is not None:
+            done.set()
 
 
-def test_emulate_free_runs_and_writes_the_report(tmp_path):
+def _answer(port, out: dict, past_us: int, idle_samples: int, guard: float) -> None:
+    decoder = FrameDecoder(BOARD_TO_HOST)
+    seq = commands = 0
+
+    def send(msg) -> int:
+        nonlocal seq, commands
+        port.write(msg.encode(seq))
+        commands += msg.TYPE == MsgType.COMMAND
+        seq += 1
+        return seq - 1
+
+    send(Hello())
+    last = send(Command(0, 0, 0))  # the first COMMAND starts the board's stream
+    samples, idle, answering = [], 0, True
+    while (answering or idle < idle_samples) and time.monotonic() < guard:
+        data = port.read(port.in_waiting or 1)
+        for frame in decoder.feed(data):
+            if frame.type != MsgType.SAMPLE:
+                continue
+            sample = Sample.unpack(frame.payload)
+            samples.append(sample)
+            answering = answering and sample.board_time_us < past_us
+            if answering:
+                last = send(Command(1000, -1000, 1))
+            elif sample.cmd_seq_echo == last:  # the board applied our last COMMAND
+                idle += 1
+        if not data:
+            time.sleep(0.0002)
+    out.update(samples=samples, lost=decoder.counters.lost, commands=commands, idle=idle)
+
+
+def test_emulate_free_runs_and_writes_the_report(tmp_path, monkeypatch):
+    """The host stops the board when it has seen what it came for (``serve``'s stop
+    event): before, the board stopped after 0.5 s of wall time, and on a busy machine the
+    host had seen a few SAMPLEs by then, or was still reading when the pty went away."""
+    import drivers.serial.serve as serve_module
+
     link, path = tmp_path / "board", tmp_path / "report.json"
     link.symlink_to(tmp_path / "gone")  # a stale link from an earlier run: replaced
     got: dict = {}
-    host = threading.Thread(target=_drive, args=(link, 0.25, got), daemon=True)
+    done = threading.Event()
+    real_serve = serve_module.serve
+    monkeypatch.setattr(serve_module, "serve", lambda *a, **k: real_serve(*a, stop=done, **k))
+    host = threading.Thread(target=_drive, args=(link, got),
+                            kwargs={"past_us": 60_000, "idle_samples": 10, "done": done},
+                            daemon=True)
     host.start()
-    result = CliRunner().invoke(cli, ["emulate", "--duration", "0.5", "--report", str(path),
-                                      "--port-link", str(link), "--fault", "drop@0.05x2"])
-    host.join(2.0)
+    result = CliRunner().invoke(cli, ["emulate", "--duration", str(2 * GUARD_S), "--report",
+                                      str(path), "--port-link", str(link),
+                                      "--fault", "drop@0.05x2"])
+    host.join(GUARD_S)
     assert result.exit_code == 0, result.output
     assert f"({link}), free running at 1000 Hz" in result.output
     assert not link.exists() and not link.is_symlink()  # removed at the end
     report = orjson.loads(path.read_bytes())
-    assert set(report) >= REPORT_KEYS
-    # Free running: the board streamed by the wall clock whatever the host did.
+    assert set(report) >= REPORT_KEYS and report["stopped_by_signal"] is None
+    # Free running: SAMPLEs went on coming after the host's last COMMAND.
     samples = got["samples"]
-    assert len(samples) > 50 and report["samples_sent"] >= len(samples)
-    assert report["board_time_s"] > 0.2 and report["commands"]["received"] > 50
+    assert got["idle"] >= 10 and report["samples_sent"] >= len(samples)
+    assert all(b.board_time_us > a.board_time_us for a, b in itertools.pairwise(samples))
+    assert report["board_time_s"] >= samples[-1].board_time_us * 1e-6 >= 0.06
+    assert report["commands"]["received"] == got["commands"]  # every one, the last echoed
     assert report["commands"]["max_abs_hip_code"] == 1000
     (fault,) = report["faults"]
     # From the first SAMPLE due at 50 ms on: later by the ticks the board missed (sent as
@@ -116,16 +153,29 @@ def test_emulate_free_runs_and_writes_the_report(tmp_path):
     assert not report["lockstep"]
 
 
+def test_emulate_stops_at_its_duration(tmp_path):
+    """--duration with no host: the board never streams (its clock starts with the first
+    COMMAND), stops on its own, exits 0 and leaves its report."""
+    path = tmp_path / "report.json"
+    result = CliRunner().invoke(cli, ["emulate", "--duration", "0.1", "--report", str(path)])
+    assert result.exit_code == 0, result.output
+    assert "stopped at board time 0.000 s: 0 samples sent, 0 commands received" in result.output
+    report = orjson.loads(path.read_bytes())
+    assert report["wall_time_s"] >= 0.1 and report["stopped_by_signal"] is None
+    assert report["board_time_s"] == 0.0 and report["ticks"] == 0
+
+
 def _serve_in_child(cfg, link, path, stop):
-    serve(cfg, port_link=link, faults=[parse_fault("disconnect@0.05")], lockstep=False,
+    serve(cfg, port_link=link, faults=[parse_fault("disconnect@0.05+0.1")], lockstep=False,
           duration_s=None, report_path=path, stop=stop)
 
 
 @pytest.mark.parametrize("how", ["event", "sigterm"])
 def test_serve_in_a_forked_process(tmp_path, how):
     """serve() as a multiprocessing.Process target: the host drives it through the link,
-    the cable is pulled at 50 ms, the board's watchdog disarms it; stopped by an event or
-    SIGTERM, it leaves its report."""
+    the cable is pulled from 50 to 150 ms, the board's watchdog disarms it; stopped by an
+    event or SIGTERM, it leaves its report. The host reads until the cable is back (not
+    for a wall-clock spell): everything sent before the cut has come through by then."""
     ctx = multiprocessing.get_context("fork")
     link, path = tmp_path / "board", tmp_path / "report.json"
     stop = ctx.Event()
@@ -133,29 +183,30 @@ def test_serve_in_a_forked_process(tmp_path, how):
     proc.start()
     try:
         got: dict = {}
-        _drive(link, 0.15, got)
+        _drive(link, got, past_us=150_000)
     finally:
         if how == "event":
             stop.set()
         else:
             proc.terminate()
-        proc.join(5.0)
+        proc.join(GUARD_S)
     assert proc.exitcode == 0
     report = orjson.loads(path.read_bytes())
     assert not link.is_symlink()
-    # Silent from 50 ms of board time on; before that one SAMPLE a tick, but for ticks the
-    # board missed when this loaded machine descheduled it (sent as one OVERRUN sample).
+    # Silent from 50 to 150 ms of board time; before that one SAMPLE a tick, but for ticks
+    # the board missed when this loaded machine descheduled it (sent as one OVERRUN sample).
     sent = got["samples"]
-    assert len(sent) <= 49 and len(sent) + report["missed_ticks"] >= 40
-    assert all(s.board_time_us < 50_000 for s in sent)
+    before = [s for s in sent if s.board_time_us < 50_000]
+    assert len(before) <= 49 and len(before) + report["missed_ticks"] >= 49
+    assert not [s for s in sent if 50_000 <= s.board_time_us < 150_000]
     # It acts on the first frame due from 50 ms on: later by the ticks the board missed
     # (sent as one OVERRUN sample) if this process was descheduled right then.
     fault = report["faults"][0]
     assert fault["when_s"] == 0.05
     assert 0.05 - 1e-9 <= fault["start_board_s"] <= 0.05 + 0.001 * (1 + report["missed_ticks"])
-    assert report["watchdog_tripped"]
+    assert report["watchdog_tripped"] and sent[-1].status & Status.WATCHDOG_TRIPPED
     assert [d["cause"] for d in report["disarms"]] == ["watchdog"]
-    assert report["board_time_s"] > 0.1  # the sim kept running with the cable out
+    assert report["board_time_s"] >= sent[-1].board_time_us * 1e-6 >= 0.15  # it ran on
 
 
 @pytest.mark.parametrize(("args", "message"), [
