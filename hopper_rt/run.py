@@ -133,6 +133,8 @@ def _backend(cfg: Config, opts: RunOptions, seed: int) -> Backend:
     options = dict(opts.driver_options)
     if opts.driver == "sim":
         options.update(seed=seed, ground=opts.ground, belt_speed_m_s=opts.treadmill_speed_m_s)
+    elif opts.driver == "serial" and opts.fast:  # a lockstep board: no wall clock in it
+        options.setdefault("lockstep", True)
     return open_backend(opts.driver, cfg, **options)
 
 

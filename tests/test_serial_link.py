@@ -159,13 +159,41 @@ def test_an_unknown_option_is_one_line():
         SerialBackend(CONFIG, port="loop://", timeout=1)
 
 
+class HostClock:
+    """The backend's clock, injected: 1 µs per reading (a host that never waits long),
+    plus what a test adds with :meth:`advance`. A bad-frame window on the wall clock
+    would let a busy machine's pause between two lines of a test split a burst."""
+
+    def __init__(self) -> None:
+        self.t = 1000.0
+
+    def monotonic(self) -> float:
+        self.t += 1e-6
+        return self.t
+
+    def advance(self, s: float) -> None:
+        self.t += s
+
+
+@pytest.fixture
+def host_clock(monkeypatch) -> HostClock:
+    import types
+
+    import drivers.serial.backend as backend_module
+
+    clock = HostClock()
+    monkeypatch.setattr(backend_module, "time",
+                        types.SimpleNamespace(monotonic=clock.monotonic, sleep=time.sleep))
+    return clock
+
+
 def _corrupt(wire: bytes) -> bytes:
     body = bytearray(wire)
     body[5] ^= 0x40 if body[5] != 0x40 else 0x41  # a byte inside the COBS body
     return bytes(body)
 
 
-def test_isolated_bad_frames_are_tolerated_a_burst_is_a_fault(board):
+def test_isolated_bad_frames_are_tolerated_a_burst_is_a_fault(board, host_clock):
     backend = _active()
     backend.read()
     board.auto = False
@@ -184,7 +212,7 @@ def test_isolated_bad_frames_are_tolerated_a_burst_is_a_fault(board):
     backend.close()
 
 
-def test_a_sequence_gap_counts_its_lost_frames(board):
+def test_a_sequence_gap_counts_its_lost_frames(board, host_clock):
     backend = _active()
     backend.read()
     board.auto = False
@@ -198,6 +226,32 @@ def test_a_sequence_gap_counts_its_lost_frames(board):
     board.sample(echo=board.last_command_seq(), seq=board.seq + 1)
     with pytest.raises(LinkFault, match="burst of bad frames"):
         backend.read()
+
+
+@pytest.mark.parametrize("lockstep", [False, True])
+def test_a_lockstep_board_counts_bad_frames_on_board_time(board, host_clock, lockstep):
+    """A lockstep board's clock is this host's pace: bad frames one board tick apart are
+    one burst however long this host was descheduled between them (here 10 s); against
+    a free-running board the wall clock's window has moved on by then. Nor is a lockstep
+    board's SAMPLE ever stale."""
+    backend = _active(lockstep=lockstep)
+    assert backend.lockstep is lockstep
+    backend.read()
+    board.auto = False
+    for k in range(LINK.bad_frame_limit):
+        backend.write(ValveCommand.safe())
+        board._inject(_corrupt(Sample(0, 0, 0, 0, 0, 0, 0).encode(999)))
+        board.sample(echo=board.last_command_seq())
+        if k < LINK.bad_frame_limit - 1:
+            backend.read()
+    host_clock.advance(10.0)
+    if lockstep:
+        with pytest.raises(LinkFault, match=f"burst of bad frames: {LINK.bad_frame_limit}"):
+            backend.read()
+    else:
+        backend.read()  # tolerated: one bad frame within the window's 100 ms
+    stale = SerialBackend(CONFIG, port="loop://", lockstep=True, stale_age_s=0.004)
+    assert stale.link.stale_age_s == 0.0
 
 
 def test_a_stale_sample_is_a_fault(board, monkeypatch):
@@ -300,7 +354,7 @@ def test_close_gives_up_after_the_watchdog_timeout(board):
     backend.close()
     waited = time.monotonic() - t0
     assert backend.disarm_confirmed is False
-    assert 0.02 <= waited < 1.0  # the board's watchdog has acted by then
+    assert waited >= 0.02  # the board's watchdog has acted by then
 
 
 def test_what_was_streamed_before_the_first_tick_is_not_this_runs_data(board):

@@ -22,7 +22,9 @@ sends one COMMAND (DAC codes; disarmed -> codes 0, arm 0).
 Faults (:class:`LinkFault`, a :class:`~drivers.errors.DriverError`; the loop nulls and
 disarms in the same tick): no SAMPLE within ``link_timeout_s``, a burst of bad frames, a
 stale sample, COMMANDs the board does not echo, a latched board fault, a board that
-restarted its session (see :mod:`drivers.serial.health`).
+restarted its session (see :mod:`drivers.serial.health`). Against a lockstep board
+(``lockstep=True``, a ``--fast`` run's) the board's clock is this host's pace: no stale
+rule, and the bad-frame window runs on board time.
 
 ``close()`` repeats the null, disarmed COMMAND until a SAMPLE shows the board disarmed (at
 most the board's watchdog timeout: after a link fault the first one may be lost):
@@ -81,6 +83,11 @@ class SerialBackend(Backend):
     ----------
     config : Config
         The resolved configuration (``serial``, ``rig.scaling``, ``loop.rate_hz``).
+    lockstep : bool
+        The board ticks once per COMMAND of ours (an emulator's ``--lockstep``, for a
+        lockstep run): its clock is this host's pace, not a wall clock, so no SAMPLE is
+        stale and the bad-frame window runs on board time; only the link timeout stays
+        on the wall clock (a board gone silent is seen by nothing else).
     **overrides
         Fields of :class:`~hopper_rt.config.schema.SerialConfig` to replace (``port``,
         ``link_timeout_s``, ...).
@@ -88,8 +95,11 @@ class SerialBackend(Backend):
 
     name = "serial"
 
-    def __init__(self, config: Config, **overrides) -> None:
+    def __init__(self, config: Config, *, lockstep: bool = False, **overrides) -> None:
         super().__init__()
+        self.lockstep = lockstep
+        if lockstep:  # the age of a SAMPLE from a board with no clock of its own
+            overrides["stale_age_s"] = 0.0
         try:
             link = dataclasses.replace(config.serial, **overrides)
         except TypeError as err:
@@ -207,7 +217,10 @@ class SerialBackend(Backend):
             self._pending.append((frame, now))
         bad = self._damage.new(counters.dropped, counters.lost, len(frames))
         if bad and not self._first_read:
-            fault = self._monitor.bad_frames(bad, now)
+            # Lockstep: at the last SAMPLE's board time, so that a burst the board sent at
+            # once is one burst however late this process read its second half.
+            at = self._latest.board_time_us * 1e-6 if self.lockstep and self._latest else now
+            fault = self._monitor.bad_frames(bad, at)
             if fault is not None:
                 raise LinkFault(fault)
 
