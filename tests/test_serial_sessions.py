@@ -1,6 +1,6 @@
 """Serial sessions that work every time (issue 14): two `run --driver serial` in a row
-against one free-running emulator (its own process, as `hopper-rt emulate` is) both hop
-and report their own durations; a leg that never touches down is a fault with a reason."""
+against one emulator (its own process, as `hopper-rt emulate` is) both hop and report
+their own durations; a leg that never touches down is a fault with a reason."""
 
 from __future__ import annotations
 
@@ -19,23 +19,27 @@ from hopper_rt.run import RunOptions, execute
 def test_two_sessions_in_a_row_against_one_emulator_both_hop(tmp_path):
     """Before: the second session hopped 0 times in 30 s (the emulated leg lay where the
     first left it, and nothing said so), and its summary counted board time from the
-    first session ("10 hops in 13.2 s" for a 4.7 s log)."""
-    cfg = emulator_config()  # the emulator's looser link timing: a busy VM is not a fault
-    cfg = dataclasses.replace(cfg, loop=dataclasses.replace(cfg.loop, overrun_burst=1000))
-    with emulator_process(cfg, tmp_path) as link:
+    first session ("10 hops in 13.2 s" for a 4.7 s log). In lockstep (the board ticks
+    once per COMMAND, the host runs --fast): against a free-running board on a busy
+    machine, a pause of either process was a stale sample or a lost link."""
+    cfg = emulator_config()
+    # A lockstep board silent for 3 s is gone; no busy machine stalls a process as long.
+    link = dataclasses.replace(cfg.serial, link_timeout_s=3.0, emulator_timing=False)
+    cfg = dataclasses.replace(cfg, serial=link)
+    with emulator_process(cfg, tmp_path, lockstep=True) as port:
         summaries = [execute(cfg, RunOptions(
-            driver="serial", duration_s=3.0, demand="0.472", print_hops=False,
-            log_path=tmp_path / f"session{i}.mcap", driver_options={"port": str(link)}))
+            driver="serial", fast=True, duration_s=3.0, demand="0.472", print_hops=False,
+            log_path=tmp_path / f"session{i}.mcap", driver_options={"port": str(port)}))
             for i in (1, 2)]
     for i, summary in enumerate(summaries, 1):
         assert summary.exit_code == 0, (i, summary.fault)
         assert summary.hops >= 4, (i, summary.hops)
         info = log_info(tmp_path / f"session{i}.mcap")
-        assert summary.sim_time_s == pytest.approx(info.duration_s, abs=0.05), i
-        # 3000 ticks of its own: at least 3 s of board time (more when a busy machine
-        # made the host skip superseded samples of the free-running board), never the
-        # first session's time on top.
-        assert 2.95 <= summary.sim_time_s < 6.0, (i, summary.sim_time_s)
+        assert summary.sim_time_s == pytest.approx(info.duration_s, abs=0.002), i
+        # 3000 ticks of its own, one board tick each: 3 s of board time from its own
+        # first sample, never the first session's time on top.
+        assert summary.ticks == 3000 and summary.sim_time_s == pytest.approx(3.0, abs=0.002)
+    assert summaries[1].hops == summaries[0].hops  # the rig afresh: the same run again
 
 
 def test_no_touchdown_for_too_long_is_a_fault_with_its_reason(tmp_path):

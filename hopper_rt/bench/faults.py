@@ -79,22 +79,24 @@ def emulator_config():
 
 
 def _serve_child(cfg, specs: tuple[str, ...], link: Path, report: Path, stop,
-                 dac: tuple[float, int] | None) -> None:
+                 dac: tuple[float, int] | None, lockstep: bool) -> None:
     from drivers.serial.emulator import BOARD_DAC
     from drivers.serial.faults import parse_faults
     from drivers.serial.serve import serve
     from hopper_rt.config.schema import DacScaling
 
-    serve(cfg, port_link=link, faults=parse_faults(specs), lockstep=False,
+    serve(cfg, port_link=link, faults=parse_faults(specs), lockstep=lockstep,
           report_path=report, stop=stop, dac=BOARD_DAC if dac is None else DacScaling(*dac))
 
 
 @contextlib.contextmanager
 def emulator_process(cfg, folder: Path, faults: tuple[str, ...] = (),
-                     dac: tuple[float, int] | None = None) -> Iterator[Path]:
-    """A free-running board emulator in its own process (with ``faults`` injected, and
-    the board's DAC ``(range_v, bits)``, default the reference board's) for the ``with``
-    block; yields the port link. Its report is ``folder / "report.json"`` afterwards.
+                     dac: tuple[float, int] | None = None, *,
+                     lockstep: bool = False) -> Iterator[Path]:
+    """A board emulator in its own process, free running (``lockstep``: one tick per
+    COMMAND, for a lockstep host), with ``faults`` injected and the board's DAC
+    ``(range_v, bits)``, default the reference board's, for the ``with`` block; yields
+    the port link. Its report is ``folder / "report.json"`` afterwards.
 
     The process comes from a fork server (a small, fresh process with the emulator's
     modules loaded), not a fork of this one, whose big heap the child would copy page by
@@ -105,8 +107,8 @@ def emulator_process(cfg, folder: Path, faults: tuple[str, ...] = (),
     ctx.set_forkserver_preload(["drivers.serial.serve", "drivers.sim.backend"])
     link = folder / "board"
     stop = ctx.Event()
-    board = ctx.Process(target=_serve_child,
-                        args=(cfg, tuple(faults), link, folder / "report.json", stop, dac))
+    board = ctx.Process(target=_serve_child, args=(cfg, tuple(faults), link,
+                                                   folder / "report.json", stop, dac, lockstep))
     board.start()
     try:
         _wait_for_link(link)
@@ -114,10 +116,12 @@ def emulator_process(cfg, folder: Path, faults: tuple[str, ...] = (),
     finally:
         time.sleep(cfg.serial.watchdog_timeout_s + 0.02)
         stop.set()
-        board.join(10.0)
+        board.join(60.0)
 
 
-def _wait_for_link(path: Path, timeout_s: float = 10.0) -> None:
+def _wait_for_link(path: Path, timeout_s: float = 60.0) -> None:
+    """Wait for the emulator's link (a guard: a fork server started on a busy machine
+    may take seconds to import the sim)."""
     deadline = time.monotonic() + timeout_s
     while not path.is_symlink():
         if time.monotonic() > deadline:
@@ -134,19 +138,24 @@ class _Refused:
     hops: int = 0
 
 
-def run_one(cfg, kind: str, plan: Plan, t_s: float, folder: Path) -> dict:
-    """One injected fault (see the module docstring); returns its row."""
+def run_one(cfg, kind: str, plan: Plan, t_s: float, folder: Path, *,
+            lockstep: bool = False) -> dict:
+    """One injected fault (see the module docstring); returns its row. ``lockstep``: the
+    board ticks once per COMMAND and the host runs ``--fast`` (the fault path with no
+    wall clock in it but the link timeout: the tests' way; timings then mean nothing)."""
     from hopper_rt.bench.fault_host import host_fault
     from hopper_rt.errors import HopperError
     from hopper_rt.run import RunOptions, execute
 
     log = folder / "run.mcap"
     host = host_fault(plan.host, t_s) if plan.host else contextlib.nullcontext(None)
-    with emulator_process(cfg, folder, plan.specs, plan.dac) as link, host as made:
+    board = emulator_process(cfg, folder, plan.specs, plan.dac, lockstep=lockstep)
+    with board as link, host as made:
         try:
             summary = execute(cfg, RunOptions(
-                driver="serial", duration_s=t_s + AFTER_S + plan.extra_s, demand="0.472",
-                log_path=log, print_hops=False, driver_options={"port": str(link)}))
+                driver="serial", fast=lockstep, duration_s=t_s + AFTER_S + plan.extra_s,
+                demand="0.472", log_path=log, print_hops=False,
+                driver_options={"port": str(link)}))
         except HopperError as err:  # refused at start (the board's DAC scale)
             summary = _Refused(str(err))
     report = orjson.loads((folder / "report.json").read_bytes())
