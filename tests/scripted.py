@@ -27,8 +27,9 @@ def with_law(cfg: Config, law: str) -> Config:
 def run_against_emulator(cfg: Config, log_path, *, fast: bool = False, faults=()):
     """``execute(run --driver serial)`` for 8 hops against a lockstep board emulator (with
     ``faults``) in a thread of this process, on a fresh pseudo-terminal; the summary.
-    The link timeout is generous: this shared VM stalls for up to ~0.2 s at times, and a
-    stall longer than the timeout is (rightly) a link-loss fault."""
+    The link timeout is generous: this shared VM stalls for up to ~0.4 s at times, and a
+    stall longer than the timeout is (rightly) a link-loss fault; lockstep (``fast``), it
+    is only a guard: a board silent for 3 s is gone."""
     import os
 
     from drivers.serial.emulator import BoardEmulator, open_pty
@@ -41,7 +42,8 @@ def run_against_emulator(cfg: Config, log_path, *, fast: bool = False, faults=()
             return execute(cfg, RunOptions(
                 driver="serial", hops=8, demand="0.472", log_path=log_path,
                 print_hops=False, fast=fast,
-                driver_options={"port": name, "link_timeout_s": 0.5, "stale_age_s": 0.0}))
+                driver_options={"port": name, "link_timeout_s": 3.0 if fast else 0.5,
+                                "stale_age_s": 0.0}))
     finally:
         master.close()
         os.close(slave_fd)

@@ -8,6 +8,7 @@ sockets or servers.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import os
 import time
@@ -49,13 +50,18 @@ def pty():
     os.close(slave_fd)
 
 
-def _backend(name: str, timeout_s: float) -> SerialBackend:
+#: Longest wait for what must come (a failing test's guard, never a verdict), s: the
+#: board runs in a thread of this process, which a busy machine may pause for a while.
+GUARD_S = 5.0
+
+
+def _backend(name: str, timeout_s: float = GUARD_S) -> SerialBackend:
     """A host against a lockstep board (no real clock: no stale-age check)."""
     return SerialBackend(CONFIG, port=name, link_timeout_s=timeout_s,
                          handshake_timeout_s=timeout_s, stale_age_s=0.0)
 
 
-def _wait_until(cond, timeout=2.0):
+def _wait_until(cond, timeout=GUARD_S):
     deadline = time.monotonic() + timeout
     while not cond():
         if time.monotonic() > deadline:
@@ -68,7 +74,7 @@ def test_handshake_ticks_and_close(pty):
     master, name = pty
     board = BoardEmulator(CONFIG, master)
     board.sim.set_noise(0.0)
-    backend = _backend(name, 0.5)
+    backend = _backend(name)
     with board.run_in_thread():
         with backend:
             assert backend.board is not None
@@ -106,7 +112,7 @@ def test_handshake_ticks_and_close(pty):
 def test_version_mismatch_is_one_line(pty):
     master, name = pty
     board = BoardEmulator(CONFIG, master, protocol_version=PROTOCOL_VERSION + 1)
-    backend = _backend(name, 0.3)
+    backend = _backend(name)
     with board.run_in_thread(), pytest.raises(DriverError) as info, backend:
         pass
     msg = str(info.value)
@@ -123,32 +129,53 @@ def test_no_board_answers(pty):
 def test_link_loss_raises(pty):
     master, name = pty
     board = BoardEmulator(CONFIG, master)
-    backend = _backend(name, 0.2)
+    backend = _backend(name)
     with board.run_in_thread():
         backend.configure()
         backend.activate()
         backend.read()
         backend.write(ValveCommand.safe())
         backend.read()
-    # The emulator has stopped: the next SAMPLE never comes.
+    # The emulator has stopped: the next SAMPLE never comes (no need to wait long).
+    backend.link = dataclasses.replace(backend.link, link_timeout_s=0.05)
     backend.write(ValveCommand.safe())
     with pytest.raises(DriverError, match="link lost"):
         backend.read()
     backend.close()
 
 
-def _host(name):
+def _host(name, board):
+    """A raw host: ``send(msg)`` writes a frame and has the board handle it once it is
+    there; ``frames()`` reads until every byte the board wrote has come through the pty
+    (never for a settle time, which a busy machine's late pty delivery outlasts)."""
     port = serial.serial_for_url(name, timeout=0)
     decoder = FrameDecoder(BOARD_TO_HOST)
     seq = iter(range(1 << 16))
+    count = {"written": 0, "received": 0}
+    write = board.port.write
+
+    def counted(data):
+        n = write(data)
+        count["written"] += n
+        return n
+
+    board.port.write = counted
 
     def send(msg):
-        port.write(msg.encode(next(seq)))
+        data = msg.encode(next(seq))
+        port.write(data)
         port.flush()
+        assert _wait_until(lambda: board.port.in_waiting >= len(data))
+        board.step(clock=False)
 
     def frames():
-        time.sleep(0.01)
-        return decoder.feed(port.read(port.in_waiting or 1)) if port.in_waiting else []
+        out = []
+        guard = time.monotonic() + GUARD_S
+        while count["received"] < count["written"] and time.monotonic() < guard:
+            data = port.read(port.in_waiting or 1)
+            count["received"] += len(data)
+            out += decoder.feed(data)
+        return out
 
     return port, send, frames
 
@@ -157,17 +184,13 @@ def test_watchdog_in_board_time(pty):
     """Free running, ticked by hand: without COMMANDs the watchdog trips in board time."""
     master, name = pty
     board = BoardEmulator(CONFIG, master, lockstep=False)
-    port, send, frames = _host(name)
+    port, send, frames = _host(name, board)
     try:
         send(Hello())
-        time.sleep(0.01)
-        board.step(clock=False)
         (ack,) = frames()
         assert ack.type == MsgType.HELLO_ACK
         assert HelloAck.unpack(ack.payload).protocol_version == PROTOCOL_VERSION
         send(Command(1000, -1000, 1))
-        time.sleep(0.01)
-        board.step(clock=False)
         assert board.command.armed
         samples = [board.tick() for _ in range(25)]  # 25 ms of board time, no COMMAND
         armed = [bool(s.status & Status.ARMED) for s in samples]
@@ -178,14 +201,10 @@ def test_watchdog_in_board_time(pty):
         assert board.sim.last_command == ValveCommand.safe()
         # Latched: commands resume, arming is refused until FAULT_RESET.
         send(Command(1000, -1000, 1))
-        time.sleep(0.01)
-        board.step(clock=False)
         s = board.tick()
         assert s.status & Status.WATCHDOG_TRIPPED and not s.status & Status.ARMED
         send(FaultReset())
         send(Command(1000, -1000, 1))
-        time.sleep(0.01)
-        board.step(clock=False)
         s = board.tick()
         assert s.status & Status.ARMED and not s.status & Status.WATCHDOG_TRIPPED
         got = [f for f in frames() if f.type == MsgType.SAMPLE]
@@ -194,16 +213,20 @@ def test_watchdog_in_board_time(pty):
         port.close()
 
 
-def test_run_driver_serial_hops_against_the_emulator(tmp_path):
-    """End to end: `run --driver serial` (real time) against the board emulator on a
-    pseudo-terminal: the controller hops the emulated rig and the log is complete."""
+@pytest.mark.parametrize("clock", ["lockstep", pytest.param("realtime",
+                                                             marks=pytest.mark.realtime)])
+def test_run_driver_serial_hops_against_the_emulator(tmp_path, clock):
+    """End to end: `run --driver serial` against the board emulator on a pseudo-terminal,
+    lockstep (--fast) and in real time: the controller hops the emulated rig and the log
+    is complete."""
     from hopper_rt.mcaplog import log_info
 
     # The emulator shares this process (and its GIL) with the host, which a busy machine
     # turns into overrun bursts: this test is of the serial path, not of the scheduler.
     relaxed = tmp_path / "relaxed.toml"
     relaxed.write_text("[loop]\noverrun_burst = 1000\n")
-    summary = run_against_emulator(load_config(relaxed), tmp_path / "serial.mcap")
+    summary = run_against_emulator(load_config(relaxed), tmp_path / "serial.mcap",
+                                   fast=clock == "lockstep")
     assert summary.exit_code == 0, summary.fault
     assert summary.hops == 8
     info = log_info(tmp_path / "serial.mcap")
@@ -216,8 +239,8 @@ def test_a_spy_url_wraps_the_port_and_logs_the_traffic(pty, capfd):
     option opens the file once per URL parse, so the dumps overwrite each other.)"""
     master, name = pty
     board = BoardEmulator(CONFIG, master)
-    backend = SerialBackend(CONFIG, port=f"spy://{name}", link_timeout_s=0.5,
-                            handshake_timeout_s=0.5, stale_age_s=0.0)
+    backend = SerialBackend(CONFIG, port=f"spy://{name}", link_timeout_s=GUARD_S,
+                            handshake_timeout_s=GUARD_S, stale_age_s=0.0)
     with board.run_in_thread(), backend:
         for _ in range(5):
             raw = backend.read()
@@ -232,9 +255,14 @@ def test_a_spy_url_wraps_the_port_and_logs_the_traffic(pty, capfd):
 # --- The DAC scale is the board's (issue 12, case 3) -------------------------------------
 
 
-def _config_with_dac(tmp_path, range_v: float, bits: int = 16):
+def _backend_for(cfg, name: str) -> SerialBackend:
+    return SerialBackend(cfg, port=name, link_timeout_s=GUARD_S, handshake_timeout_s=GUARD_S,
+                         stale_age_s=0.0)
+
+
+def _config_with_dac(tmp_path, range_v: float, bits: int = 16, more: str = ""):
     path = tmp_path / "dac.toml"
-    path.write_text(f"[rig.scaling.dac]\nrange_v = {range_v}\nbits = {bits}\n")
+    path.write_text(f"[rig.scaling.dac]\nrange_v = {range_v}\nbits = {bits}\n{more}")
     return path
 
 
@@ -248,8 +276,7 @@ def test_a_board_with_another_dac_scale_is_refused(pty, tmp_path, host, board_da
     master, name = pty
     cfg = load_config(_config_with_dac(tmp_path, *host))
     board = BoardEmulator(cfg, master, dac=board_dac)
-    backend = SerialBackend(cfg, port=name, link_timeout_s=0.3, handshake_timeout_s=0.3,
-                            stale_age_s=0.0)
+    backend = _backend_for(cfg, name)
     with board.run_in_thread(), pytest.raises(DriverError) as info, backend:
         pass
     msg = str(info.value)
@@ -266,8 +293,7 @@ def test_the_board_turns_codes_into_volts_by_its_own_scale(pty, tmp_path):
     master, name = pty
     cfg = load_config(_config_with_dac(tmp_path, 5.0))
     board = BoardEmulator(load_config(), master, dac=DacScaling(5.0, 16))  # its own side
-    backend = SerialBackend(cfg, port=name, link_timeout_s=0.5, handshake_timeout_s=0.5,
-                            stale_age_s=0.0)
+    backend = _backend_for(cfg, name)
     with board.run_in_thread(), backend:
         assert backend.board.dac_range_v == 5.0
         backend.read()
@@ -288,8 +314,10 @@ def test_run_refuses_a_board_with_another_dac_scale_in_one_line(pty, tmp_path):
 
     master, name = pty
     board = BoardEmulator(CONFIG, master)
+    # The board shares this process: patient with its HELLO_ACK on a busy machine.
+    cfg = _config_with_dac(tmp_path, 1.0, more=f"[serial]\nhandshake_timeout_s = {GUARD_S}\n")
     args = ["run", "--driver", "serial", "--port", name, "--hops", "2",
-            "--config", str(_config_with_dac(tmp_path, 1.0)), "--log", str(tmp_path / "r.mcap")]
+            "--config", str(cfg), "--log", str(tmp_path / "r.mcap")]
     with board.run_in_thread():
         result = CliRunner().invoke(cli, args)
     assert result.exit_code != 0
@@ -319,7 +347,7 @@ def test_a_write_that_went_through_is_not_a_write_timeout(pty, monkeypatch):
 
     master, name = pty
     board = BoardEmulator(CONFIG, master)
-    backend = _backend(name, 0.5)
+    backend = _backend(name)
     with board.run_in_thread(), backend:
         backend.read()
         with monkeypatch.context() as m:
@@ -347,9 +375,10 @@ def test_a_board_that_takes_nothing_is_a_write_timeout(pty, monkeypatch):
 
     master, name = pty
     board = BoardEmulator(CONFIG, master)
-    backend = _backend(name, 0.05)
+    backend = _backend(name)
     with board.run_in_thread(), backend:
         backend.read()
+        backend.link = dataclasses.replace(backend.link, link_timeout_s=0.05)
 
         def full(fd, data):  # the board's input buffer, for good
             raise BlockingIOError
