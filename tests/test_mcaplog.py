@@ -6,6 +6,7 @@ the plain ``mcap`` reader, and the crash test SIGKILLs a logging process group.
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import json
 import math
@@ -676,20 +677,22 @@ def _unlink(shm_name):
     return True
 
 
-def test_sigkill_of_both_processes_loses_under_half_a_second(tmp_path):
+def _kill_both(tmp_path, ready) -> tuple:
+    """Run the child until ``ready(first, last, path)`` (log times it reached, ns), then
+    SIGKILL it and its writer process together; ``(path, first, last)``."""
     proc, path, side = _run_child(tmp_path, "kill")
     shm_name = None
     try:
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + 60  # a guard: the child never got going
         while time.monotonic() < deadline:
             if side.exists() and side.stat().st_size > 64:
                 shm_name, _, first, last = _side(side)
-                if last - first >= 2_000_000_000:
+                if ready(first, last, path):
                     break
             assert proc.poll() is None, proc.stderr.read().decode()
             time.sleep(0.02)
         else:
-            pytest.fail("the child never logged for 2 s")
+            pytest.fail("the child never got ready")
         os.killpg(proc.pid, signal.SIGKILL)  # the loop and its writer process together
         proc.wait(timeout=10)
         _, writer_pid, first, last = _side(side)
@@ -702,6 +705,11 @@ def test_sigkill_of_both_processes_loses_under_half_a_second(tmp_path):
             proc.wait()
         if shm_name:
             _unlink(shm_name)  # nobody was left to remove the ring
+    return path, first, last
+
+
+def _recovered(path, tmp_path):
+    """``(report, log times kept)`` of ``log recover`` on a killed run's file."""
     info = log_info(path)
     assert not info.complete and info.version == "t"
     report = recover(path, tmp_path / "recovered.mcap")
@@ -710,11 +718,36 @@ def test_sigkill_of_both_processes_loses_under_half_a_second(tmp_path):
         assert reader.get_summary() is not None
         kept = [m.log_time for _, _, m in reader.iter_messages()]
     assert kept and max(kept) == report.end_ns
+    raw, state = report.messages["/sensors/raw"], report.messages["/state"]
+    assert raw - state in (0, 1)  # a chunk may end inside a tick
+    return report, kept
+
+
+def _flushed(path) -> bool:
+    """Whether the file being written holds a complete chunk of ticks yet."""
+    with contextlib.suppress(HopperError):
+        return log_info(path).topics.get("/sensors/raw", 0) > 0
+    return False
+
+
+def test_sigkill_of_both_processes_leaves_a_log_that_recovers(tmp_path):
+    """Killed once the file holds ticks (not after a wall-clock spell): what the writer
+    flushed is recovered, to the end of its last complete chunk."""
+    path, _, _ = _kill_both(tmp_path, lambda first, last, path: _flushed(path))
+    report, _ = _recovered(path, tmp_path)
+    assert report.messages["/sensors/raw"] > 0
+
+
+@pytest.mark.realtime
+def test_sigkill_of_both_processes_loses_under_half_a_second(tmp_path):
+    """How much a SIGKILL of both loses is the writer's flush interval on the wall clock:
+    a real-time property, on a machine that keeps up."""
+    path, first, last = _kill_both(tmp_path, lambda first, last, _: last - first >= 2e9)
+    report, _ = _recovered(path, tmp_path)
     lost_ms = (last - report.end_ns) / 1e6
     print(f"SIGKILL after {(last - first) / 1e9:.2f} s: lost the last {lost_ms:.0f} ms")
     assert lost_ms < 500
-    raw, state = report.messages["/sensors/raw"], report.messages["/state"]
-    assert raw > 1000 and raw - state in (0, 1)  # a chunk may end inside a tick
+    assert report.messages["/sensors/raw"] > 1000
 
 
 def test_writer_finishes_the_file_when_the_loop_process_dies(tmp_path):

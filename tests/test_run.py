@@ -19,6 +19,7 @@ Measured (sim, lockstep, seed 1 unless said otherwise):
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import itertools
 import json
@@ -385,7 +386,70 @@ def _group_shm(pid: int) -> set[str]:
         return set()
 
 
+def _kill_group(proc, shm: set[str]) -> None:
+    """SIGKILL the run and its writer process together; remove the ring they left."""
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+        proc.wait(timeout=10)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+            proc.wait()
+        for name in shm:  # nobody was left to remove the ring
+            Path("/dev/shm", name).unlink(missing_ok=True)
+
+
+def _recovers(cut: Path, fixed: Path, tmp_path) -> int:
+    """`log info` says a killed run's log is cut short and `log recover` keeps every tick
+    up to the cut; the log time of the last tick kept, ns."""
+    info = run_cli("log", "info", str(cut), cwd=tmp_path)
+    assert info.returncode == 0, info.stderr
+    assert "CUT SHORT" in info.stdout.splitlines()[0]
+    assert f"repair with: hopper-rt log recover {cut}" in info.stdout
+    rec = run_cli("log", "recover", str(cut), "-o", str(fixed), cwd=tmp_path)
+    assert rec.returncode == 0, rec.stderr
+    assert rec.stdout.splitlines()[0].startswith(f"{cut} was cut short")
+    with open(fixed, "rb") as f:
+        reader_ = make_reader(f)
+        assert reader_.get_summary() is not None
+        kept = [m.log_time for _, _, m in reader_.iter_messages(topics=["/sensors/raw"])]
+        meta = {m.name for m in reader_.iter_metadata()}
+    assert {"hopper-rt", "config", "hopper-rt.recovered"} <= meta
+    assert kept and kept == [k * 1_000_000 for k in range(len(kept))]  # every tick to the cut
+    return kept[-1]
+
+
+def test_a_sigkilled_lockstep_run_leaves_a_log_that_recovers(tmp_path):
+    """Killed (with its writer) once its file holds ticks, not after a wall-clock spell:
+    the log says it was cut short and recovers every tick up to the cut."""
+    from hopper_rt.errors import HopperError
+    from hopper_rt.mcaplog import log_info
+
+    cut, fixed = tmp_path / "cut.mcap", tmp_path / "fixed.mcap"
+    proc = subprocess.Popen([hopper_rt_exe(), "run", "--driver", "sim", "--fast",
+                             "--duration", "3600", "--log", str(cut)], cwd=tmp_path,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                            start_new_session=True)
+    shm: set[str] = set()
+    try:
+        deadline = time.monotonic() + 60  # a guard: the run never got going
+        flushed = False
+        while not flushed and time.monotonic() < deadline:
+            assert proc.poll() is None, proc.stderr.read()
+            with contextlib.suppress(HopperError, OSError):
+                flushed = log_info(cut).topics.get("/sensors/raw", 0) > 0
+            time.sleep(0.02)
+        assert flushed, "the run never wrote a chunk of ticks"
+        shm = _group_shm(proc.pid)
+    finally:
+        _kill_group(proc, shm)
+    _recovers(cut, fixed, tmp_path)
+
+
+@pytest.mark.realtime
 def test_sigkill_loses_under_half_a_second_and_the_log_recovers(tmp_path):
+    """How much a SIGKILL loses is the writer's flush interval on the wall clock: a
+    real-time property, on a machine that keeps up."""
     from hopper_rt.mcaplog import read_messages
 
     cut, fixed = tmp_path / "cut.mcap", tmp_path / "fixed.mcap"
@@ -418,32 +482,10 @@ def test_sigkill_loses_under_half_a_second_and_the_log_recovers(tmp_path):
         assert proc.poll() is None, proc.stderr.read()
         shm = _group_shm(proc.pid)
         killed_at, killed_unix = time.monotonic(), time.time()
-        os.killpg(proc.pid, signal.SIGKILL)  # the loop and its writer process together
-        proc.wait(timeout=10)
     finally:
-        if proc.poll() is None:
-            os.killpg(proc.pid, signal.SIGKILL)
-            proc.wait()
-        for name in shm:  # nobody was left to remove the ring
-            Path("/dev/shm", name).unlink(missing_ok=True)
+        _kill_group(proc, shm)  # the loop and its writer process together
     reader.join(timeout=5)
-
-    info = run_cli("log", "info", str(cut), cwd=tmp_path)
-    assert info.returncode == 0, info.stderr
-    assert "CUT SHORT" in info.stdout.splitlines()[0]
-    assert f"repair with: hopper-rt log recover {cut}" in info.stdout
-
-    rec = run_cli("log", "recover", str(cut), "-o", str(fixed), cwd=tmp_path)
-    assert rec.returncode == 0, rec.stderr
-    assert rec.stdout.splitlines()[0].startswith(f"{cut} was cut short")
-    with open(fixed, "rb") as f:
-        reader_ = make_reader(f)
-        assert reader_.get_summary() is not None
-        kept = [m.log_time for _, _, m in reader_.iter_messages(topics=["/sensors/raw"])]
-        meta = {m.name for m in reader_.iter_metadata()}
-    assert {"hopper-rt", "config", "hopper-rt.recovered"} <= meta
-    assert kept == [k * 1_000_000 for k in range(len(kept))]  # every tick up to the cut
-    kept_end = kept[-1]
+    kept_end = _recovers(cut, fixed, tmp_path)
 
     # How far had the run got? Two upper bounds on the log time reached at the kill:
     # (1) In real time tick k starts no earlier than 1 ms after tick k-1 (absolute
