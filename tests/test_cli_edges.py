@@ -81,10 +81,9 @@ def test_sighup_stops_a_run_in_the_safe_state_with_129(tmp_path):
     """A closed terminal: before, SIGHUP ended the run without the safe-state line (and
     killed the log writer)."""
     log = tmp_path / "r.mcap"
-    relaxed = tmp_path / "relaxed.toml"  # a busy machine's overruns are not this test's
-    relaxed.write_text("[loop]\noverrun_burst = 1000\n")
-    proc = _hopper("run", "--duration", "30", "--log", str(log), "--config", str(relaxed),
-                   cwd=tmp_path)
+    # Lockstep (long enough never to end first): a real-time run on a busy machine could
+    # end in an overrun burst before the signal, which is not this test's.
+    proc = _hopper("run", "--fast", "--duration", "3600", "--log", str(log), cwd=tmp_path)
     proc.stdout.readline()  # the header: the run is set up
     proc.stdout.readline()  # the table's header: hop 0 came, the loop runs
     os.kill(proc.pid, signal.SIGHUP)
