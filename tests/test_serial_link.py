@@ -160,15 +160,16 @@ def test_an_unknown_option_is_one_line():
 
 
 class HostClock:
-    """The backend's clock, injected: 1 µs per reading (a host that never waits long),
-    plus what a test adds with :meth:`advance`. A bad-frame window on the wall clock
-    would let a busy machine's pause between two lines of a test split a burst."""
+    """The backend's clock, injected: 10 µs per reading (a test's few hundred readings
+    stay far inside a 100 ms window, and a wait for the board's echo still ends), plus
+    what a test adds with :meth:`advance`. A bad-frame window on the wall clock would let
+    a busy machine's pause between two lines of a test split a burst."""
 
     def __init__(self) -> None:
         self.t = 1000.0
 
     def monotonic(self) -> float:
-        self.t += 1e-6
+        self.t += 1e-5
         return self.t
 
     def advance(self, s: float) -> None:
