@@ -44,8 +44,7 @@ def environment() -> dict[str, str]:
     versions = _installed_versions()
     for name in _PACKAGES:
         env[name] = versions.get(name.replace("-", "_"), "not installed")
-    libc, version = platform.libc_ver()
-    env["libc"] = f"{libc} {version}".strip() or "unknown"
+    env["libc"] = _libc()
     env["machine"] = platform.machine()
     cpu, flags = _cpuinfo()
     env["cpu"] = cpu
@@ -80,22 +79,33 @@ def differences(recorded: dict[str, str], here: dict[str, str]) -> list[str]:
             for k in keys if recorded.get(k) != here.get(k)]
 
 
+def _libc() -> str:
+    """The C library the process runs on: glibc's own word (``os.confstr``), else what
+    ``platform`` finds in the interpreter's binary."""
+    with contextlib.suppress(ValueError, OSError, AttributeError):
+        running = os.confstr("CS_GNU_LIBC_VERSION")
+        if running:
+            return running
+    libc, version = platform.libc_ver()
+    return f"{libc} {version}".strip() or "unknown"
+
+
 def _cpuinfo() -> tuple[str, set[str]]:
     """The CPU's model name and flags, from ``/proc/cpuinfo`` (Linux; else the platform's
-    word and no flags)."""
-    model, flags = platform.processor() or "unknown", set()
+    word, which may cost a subprocess, and no flags)."""
+    model, flags = "", set()
     with contextlib.suppress(OSError), open("/proc/cpuinfo", encoding="utf-8",
                                             errors="replace") as fh:
         for line in fh:
             key, _, value = line.partition(":")
             key = key.strip()
-            if key in ("model name", "Model") and model in ("unknown", platform.machine()):
+            if key in ("model name", "Model") and not model:
                 model = value.strip()
             elif key in ("flags", "Features") and not flags:
                 flags = set(value.split())
-            if flags and model not in ("unknown", platform.machine(), ""):
+            if flags and model:
                 break
-    return model, flags
+    return model or platform.processor() or "unknown", flags
 
 
 def _blas() -> str:
