@@ -87,10 +87,7 @@ class SteadyStateLookup:
         float
             ``f_ss(T)``, volts.
         """
-        v = 0.0
-        for c in self._coeffs:
-            v = v * period_s + c
-        return v
+        return horner(self._coeffs, period_s)
 
     @property
     def coeffs(self) -> tuple[float, ...]:
