@@ -298,3 +298,42 @@ def test_the_fast_summary_is_mcap_pys(sim_log, tmp_path):
     bad.write_bytes(bytes(data))
     with open(bad, "rb") as f:
         assert fast_summary(f, len(data)) is None
+
+
+def test_a_tick_split_across_two_chunks_of_a_group_is_not_half_recovered(tmp_path):
+    """A group's chunk can close between two topics of one tick (full, or a timed
+    flush). Cut in the chunk holding the rest of that tick, the tick is dropped from
+    every topic: recovered, a tick has all its topics or none."""
+    from hopper_rt.mcaplog.mcapfile import GroupedWriter
+
+    path = tmp_path / "split.mcap"
+    with open(path, "wb") as f:
+        w = GroupedWriter(f, groups=2, chunk_size=1 << 20, compression="")
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        raw, command, truth = (w.register_channel(t, "json", sid)
+                               for t in ("/sensors/raw", "/command", "/sim/truth"))
+        for tick in range(10):
+            t = tick * 1_000_000
+            w.add_message(1, truth, t, b'{"x":1}', t, tick)
+            w.add_message(0, raw, t, b'{"x":1}', t, tick)
+            if tick == 6:
+                w.flush()  # tick 6's /command goes in the next chunk
+            w.add_message(0, command, t, b'{"x":1}', t, tick)
+        w.finish()
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    last_control = max((i for i in summary.chunk_indexes if command in i.message_index_offsets
+                        and truth not in i.message_index_offsets),
+                       key=lambda i: i.chunk_start_offset)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[:last_control.chunk_start_offset + 20])
+    kept = {}
+    for topic, t_ns, _ in read_messages(cut):
+        kept.setdefault(topic, []).append(t_ns // 1_000_000)
+    assert kept == {name: list(range(6)) for name in ("/sensors/raw", "/command",
+                                                       "/sim/truth")}
+    assert log_info(cut).end_ns == 5_000_000
+    report = recover(cut, tmp_path / "fixed.mcap")
+    assert report.end_ns == 5_000_000 and report.messages == {
+        "/sensors/raw": 6, "/command": 6, "/sim/truth": 6}

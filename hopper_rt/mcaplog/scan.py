@@ -148,8 +148,9 @@ class Scan:
         Leave out the messages after the common end of the chunk groups
         (:data:`~hopper_rt.mcaplog.topics.CHUNK_GROUPS`): the writer closes every group's
         chunk at each flush, but a group that fills its chunk sooner (the sim's truth)
-        may have one more on disk when the run is killed; trimmed to the last time every
-        group reached, the topics of a cut file end together. :attr:`trimmed` counts
+        may have one more on disk when the run is killed; trimmed to before the last time
+        every group reached (which may be only part there), the topics of a cut file end
+        together, each tick with all its topics or none. :attr:`trimmed` counts
         them. Costs a first pass over the file.
     """
 
@@ -176,15 +177,19 @@ class Scan:
             self.size = os.fstat(f.fileno()).st_size
             for record in self._records(f):
                 if (isinstance(record, Message) and self._end_ns is not None
-                        and record.log_time > self._end_ns):
+                        and record.log_time >= self._end_ns):
                     self.trimmed += 1
                     continue
                 yield record
 
     def _common_end(self) -> int | None:
-        """The earliest of the chunk groups' last log times; None for a file that ended
-        properly, has one group, or mixes groups in a chunk (written before the groups:
-        its topics end together already)."""
+        """The earliest of the chunk groups' last log times, the first time left out; None
+        for a file that ended properly, has one group, or mixes groups in a chunk (written
+        before the groups: its topics end together already).
+
+        That time itself goes too: a group's chunk can close between two topics of a tick
+        (full, or at a timed flush), so the group that reached it last may hold only part
+        of it before the cut. Every time before it is whole in every group."""
         from hopper_rt.mcaplog.topics import chunk_group
 
         group_of: dict[int, int] = {}
