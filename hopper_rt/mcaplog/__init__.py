@@ -99,12 +99,12 @@ open chunk (control first) and flushes the file to the OS at least every 0.2 s
 (``flush_interval_s``), so a SIGKILL of the loop and the writer together loses at most that
 plus what the ring buffer held, normally a few milliseconds: about 0.2 s in all. A group
 that fills its chunk sooner (the truth) may then hold a little more than the others:
-readers of a cut file trim every topic to before the last time all the groups reached
-(a chunk can close between two topics of a tick, so that tick may be only part there): its
-topics end together, each tick with all its topics or none. If only the loop dies, the writer drains the ring and finishes the
-file normally. On close the file gets its summary (schemas, channels, statistics, chunk
-and metadata indexes): a complete, indexed MCAP. Logs written before the groups (every
-topic in every chunk) read the same.
+readers of a cut file trim every topic to before the last time all the groups reached (a
+chunk can close between two topics of a tick, so that tick may be only part there): its
+topics end together, each tick with all its topics or none. If only the loop dies, the
+writer drains the ring and finishes the file normally. On close the file gets its
+summary (schemas, channels, statistics, chunk and metadata indexes): a complete, indexed
+MCAP. Logs written before the groups (every topic in every chunk) read the same.
 
 Recovery
 --------
