@@ -5,6 +5,7 @@ errors of a damaged chunk; topics of a cut file that end together."""
 
 from __future__ import annotations
 
+import itertools
 import math
 from pathlib import Path
 
@@ -337,3 +338,42 @@ def test_a_tick_split_across_two_chunks_of_a_group_is_not_half_recovered(tmp_pat
     report = recover(cut, tmp_path / "fixed.mcap")
     assert report.end_ns == 5_000_000 and report.messages == {
         "/sensors/raw": 6, "/command": 6, "/sim/truth": 6}
+
+
+def _chunk_spans(path, channel) -> list[tuple[int, int, int]]:
+    with open(path, "rb") as f:
+        summary = make_reader(f).get_summary()
+    return sorted((i.chunk_start_offset, i.message_start_time, i.message_end_time)
+                  for i in summary.chunk_indexes if channel in i.message_index_offsets)
+
+
+def test_a_full_chunk_closes_at_the_end_of_its_tick(tmp_path):
+    """A tick's topics of one group share a chunk: a full chunk waits for a later log
+    time; a stream that never leaves one time is still cut at twice the chunk size."""
+    from hopper_rt.mcaplog.mcapfile import GroupedWriter
+
+    path = tmp_path / "ticks.mcap"
+    payload = b'{"x":"' + b"y" * 90 + b'"}'
+    with open(path, "wb") as f:
+        w = GroupedWriter(f, groups=1, chunk_size=3000, compression="")
+        w.start()
+        sid = w.register_schema("s", "jsonschema", b"{}")
+        raw, command = (w.register_channel(t, "json", sid) for t in ("/sensors/raw",
+                                                                    "/command"))
+        for tick in range(400):
+            w.add_message(0, raw, tick, payload, tick, tick)
+            w.add_message(0, command, tick, payload, tick, tick)
+        for i in range(200):  # one time, forever
+            w.add_message(0, raw, 400, payload, 400, i)
+        w.finish()
+    spans = _chunk_spans(path, raw)
+    assert len(spans) > 10
+    ticked = [s for s in spans if s[2] < 400]
+    assert all(a[2] < b[1] for a, b in itertools.pairwise(ticked))
+    assert [s[1:] for s in spans if s[1] == 400] and all(
+        length <= 2 * 3000 + 200 for length in _uncompressed_sizes(path))
+
+
+def _uncompressed_sizes(path) -> list[int]:
+    with open(path, "rb") as f:
+        return [i.uncompressed_size for i in make_reader(f).get_summary().chunk_indexes]

@@ -650,7 +650,10 @@ class RunConfig:
 class LogConfig:
     """MCAP logging."""
 
-    chunk_size_bytes: int = integer("MCAP chunk size", gt=0)
+    # At most a quarter of the readers' bound (mcaplog.chunks.MAX_CHUNK_BYTES): the writer
+    # holds a full chunk open to the end of its tick, up to twice this.
+    chunk_size_bytes: int = integer("MCAP chunk size before compression", unit="bytes",
+                                    ge=1024, le=16 << 20)
     flush_interval_s: float = number("force a chunk boundary at least this often", unit="s",
                                      gt=0, le=0.5)
     truth: bool = flag("log the sim's ground truth on /sim/truth")

@@ -10,7 +10,10 @@ ones through mcap-py's record classes) with:
   fills chunks of its own, so a reader of the control topics decompresses only theirs;
   :meth:`GroupedWriter.flush` closes every group's open chunk, control first;
 - **packed messages**: a message is one ``struct.pack`` of its header onto the group's
-  buffer and one ``(log_time, offset)`` pair for its message index.
+  buffer and one ``(log_time, offset)`` pair for its message index;
+- **whole ticks**: a full chunk is closed when the next message has a later log time, so
+  a tick's topics of one group share a chunk (replay pairs a chunk's samples and
+  commands at once); only a timed :meth:`~GroupedWriter.flush` can part a tick.
 
 Every group's first chunk starts with every schema and channel record, so a file cut
 anywhere holds each channel's record before its first message. The summary (schemas,
@@ -91,7 +94,8 @@ class GroupedWriter:
     groups : int
         Number of chunk groups; :meth:`add_message` names one by index.
     chunk_size : int
-        A group's chunk is closed once its records exceed this many bytes.
+        A group's chunk is closed once its records exceed this many bytes, at the next
+        message with a later log time.
     compression : str
         ``"zstd"``, ``"lz4"`` or ``""``.
     """
@@ -147,6 +151,9 @@ class GroupedWriter:
                     publish_time: int, sequence: int) -> None:
         """One message into ``group``'s open chunk (closed and written when full)."""
         g = self.groups[group]
+        if len(g.buf) > self.chunk_size and (log_time > g.end
+                                             or len(g.buf) > 2 * self.chunk_size):
+            self._close(g)  # full, and the last tick is whole (or it never ends)
         buf = g.buf
         if not buf and g.first:
             buf += self._head
@@ -158,9 +165,11 @@ class GroupedWriter:
         buf += _MESSAGE_HEAD.pack(Opcode.MESSAGE, _MESSAGE_FIXED + len(data), channel_id,
                                   sequence, log_time, publish_time)
         buf += data
-        if g.n == 0 or log_time < g.start:
+        if g.n == 0:
+            g.start = g.end = log_time
+        elif log_time < g.start:
             g.start = log_time
-        if log_time > g.end:
+        elif log_time > g.end:
             g.end = log_time
         g.n += 1
         self.counts[channel_id] += 1
@@ -169,8 +178,6 @@ class GroupedWriter:
         if log_time > self.end_ns:
             self.end_ns = log_time
         self.messages += 1
-        if len(buf) > self.chunk_size:
-            self._close(g)
 
     # chunks ------------------------------------------------------------------------------
     def flush(self) -> None:
