@@ -21,7 +21,6 @@ import os
 import re
 import tempfile
 import tomllib
-from collections import deque
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from operator import itemgetter
@@ -38,7 +37,6 @@ from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_d
 from hopper_rt.errors import HopperError
 from hopper_rt.mcaplog import LogError, log_info, read_messages
 from hopper_rt.mcaplog.errors import one_line
-from hopper_rt.mcaplog.info import in_file_order
 
 RAW, COMMAND, HOP, EVENTS = "/sensors/raw", "/command", "/hop", "/events"
 MODEL = "/controller/model"
@@ -234,35 +232,12 @@ class RunLog:
         self.end_events.clear()
         messages = read_messages(self.path, (RAW, COMMAND, HOP, EVENTS, MODEL))
         raw_fields = itemgetter(*_RAW_FIELDS)
-        raws: deque[tuple[int, dict]] = deque()
-        commands: deque[tuple[int, dict]] = deque()
-        unpaired = 0
-        for per_topic, order in messages.batches():
+        pairs = _Pairing()
+        for per_topic, _ in messages.batches():
             self._collect(per_topic)
-            raw, command = per_topic.get(RAW), per_topic.get(COMMAND)
-            if raw and command and not raws and not commands and raw[0] == command[0]:
-                # The usual chunk: each tick's sample and command, nothing left over.
-                for t_ns, r, c in zip(raw[0], raw[1], command[1], strict=True):
-                    yield Tick(t_ns, RawSample(*raw_fields(r)), c)
-                continue
-            for topic, i in in_file_order(order):  # pairing by log time
-                if topic not in (RAW, COMMAND):
-                    continue
-                times, msgs = per_topic[topic]
-                (raws if topic == RAW else commands).append((times[i], msgs[i]))
-                while raws and commands:
-                    tr, r = raws[0]
-                    tc, c = commands[0]
-                    if tr == tc:
-                        raws.popleft()
-                        commands.popleft()
-                        yield Tick(tr, RawSample(*raw_fields(r)), c)
-                    elif tr < tc:
-                        raws.popleft()
-                        unpaired += 1
-                    else:
-                        commands.popleft()
-                        unpaired += 1
+            for t_ns, r, c in pairs.add(per_topic.get(RAW), per_topic.get(COMMAND)):
+                yield Tick(t_ns, RawSample(*raw_fields(r)), c)
+        unpaired = pairs.finish()
         self.problem = messages.problem
         if unpaired:
             self.warnings.append(f"{self.path}: {unpaired} /sensors/raw or /command messages "
@@ -271,6 +246,59 @@ class RunLog:
             why = (self.problem or "no summary").removeprefix(f"{self.path}: ")
             self.warnings.append(f"{self.path}: cut short ({why}); replayed the ticks up to "
                                  "the last complete chunk")
+
+
+class _Pairing:
+    """Each ``/sensors/raw`` sample with the ``/command`` of the same log time, a chunk's
+    batch at a time. A chunk may close between a tick's sample and its command (full, or
+    at a timed flush): what is left of one batch waits for the next. A message whose pair
+    never comes (a dropped record) is counted and skipped."""
+
+    def __init__(self) -> None:
+        self.raw_t: list[int] = []
+        self.raw: list[dict] = []
+        self.command_t: list[int] = []
+        self.command: list[dict] = []
+        self.unpaired = 0
+
+    def add(self, raw, command) -> Iterator[tuple[int, dict, dict]]:
+        """The pairs complete with this batch's ``(times, messages)`` of each topic."""
+        if raw:
+            self.raw_t += raw[0]
+            self.raw += raw[1]
+        if command:
+            self.command_t += command[0]
+            self.command += command[1]
+        rt, ct = self.raw_t, self.command_t
+        n = min(len(rt), len(ct))
+        if rt[:n] == ct[:n]:  # the usual chunk: the same ticks in both, in order
+            i = j = n
+            yield from zip(rt[:n], self.raw[:n], self.command[:n], strict=True)
+        else:
+            i, j = yield from self._merge()
+        del self.raw_t[:i], self.raw[:i], self.command_t[:j], self.command[:j]
+
+    def _merge(self):
+        """Pairs by log time, skipping a message older than the other topic's next (each
+        topic's times rise); returns how far each list was used."""
+        rt, ct = self.raw_t, self.command_t
+        i = j = 0
+        while i < len(rt) and j < len(ct):
+            if rt[i] == ct[j]:
+                yield rt[i], self.raw[i], self.command[j]
+                i += 1
+                j += 1
+            elif rt[i] < ct[j]:
+                i += 1
+                self.unpaired += 1
+            else:
+                j += 1
+                self.unpaired += 1
+        return i, j
+
+    def finish(self) -> int:
+        """How many messages went unpaired, counting those still waiting at the end."""
+        return self.unpaired + len(self.raw_t) + len(self.command_t)
 
 
 def open_run_log(path: str | os.PathLike, config_override: Path | str | None = None,

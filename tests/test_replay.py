@@ -282,3 +282,23 @@ def test_a_log_carries_its_demand_schedule_and_replay_opens_no_path(tmp_path):
     with pytest.raises(DemandError, match=r"periods must be 0\.05-5 s"):
         build_demand(cfg, {"demand": "x", "demand_schedule":
                            '{"values": [1e9], "hold": 1, "start_hops": 0}'})
+
+
+def test_a_tick_parted_between_chunks_is_paired_and_a_lone_message_counted():
+    """The samples and commands of a batch pair by log time; what a chunk boundary parts
+    waits for the next batch; a message whose pair never comes is counted, not paired
+    with a neighbour."""
+    from replay.log import _Pairing
+
+    pairs = _Pairing()
+
+    def batch(raw_t, command_t):
+        got = pairs.add((raw_t, [f"r{t}" for t in raw_t]),
+                        (command_t, [f"c{t}" for t in command_t]))
+        return [(t, r, c) for t, r, c in got]
+
+    assert batch([1, 2, 3], [1, 2]) == [(1, "r1", "c1"), (2, "r2", "c2")]
+    assert batch([4, 5], [3, 4, 5]) == [(3, "r3", "c3"), (4, "r4", "c4"), (5, "r5", "c5")]
+    assert batch([6, 8, 9], [6, 7, 8]) == [(6, "r6", "c6"), (8, "r8", "c8")]  # c7 alone
+    assert batch([], [10]) == []  # r9 never met c9: dropped; c10 waits
+    assert pairs.finish() == 3  # c7, r9, and c10 still waiting at the end
