@@ -86,6 +86,8 @@ class LoopResult:
         The stop signal, when one ended the run.
     hop_records : list of HopRecord
         Every hop decision, in order.
+    model_refusals : int
+        Model-law updates whose identified model failed its consistency check.
     warnings : list of str
         Real-time privileges the process did not get.
     lateness_ns, compute_ns : array of int
@@ -100,6 +102,7 @@ class LoopResult:
     fault_monotonic_s: float | None = None
     signal: int | None = None
     hop_records: list[HopRecord] = field(default_factory=list)
+    model_refusals: int = 0
     warnings: list[str] = field(default_factory=list)
     lateness_ns: array = field(default_factory=lambda: array("q"))
     compute_ns: array = field(default_factory=lambda: array("q"))
@@ -346,6 +349,7 @@ class ControlLoop:
                 result.hop_records.append(out.hop)
                 sink.log("/hop", t_ns, out.hop)
                 if out.model is not None:
+                    result.model_refusals += out.model.refused
                     sink.log("/controller/model", t_ns, out.model)
             if after is not None:
                 after(out, t_ns)

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import itertools
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 from hopper_rt.records import HopRecord
+from hopper_rt.yardstick import Yardstick
 
 
 @dataclass(frozen=True)
@@ -23,9 +24,11 @@ class TrackingStats:
     hops : int
         Hops scored (those with a measured period, from ``skip`` on).
     rms_error_s, max_error_s : float
-        Over every scored hop.
+        The headline: over every scored hop, against the demand asked (before the
+        envelope clipped it, when the demand schedule is known).
     rms_error_unsaturated_s, max_error_unsaturated_s : float
-        Over the scored hops whose stance command did not saturate.
+        Secondary: over the scored hops whose stance command did not saturate (the law
+        decides which those are).
     rms_error_unconstrained_s : float
         Over the scored hops whose command neither saturated nor was chosen by the model
         law's preview to prepare the next hop (a prepared hop misses its own demand on
@@ -45,6 +48,12 @@ class TrackingStats:
         Of the other steps, those met within one hop.
     steps_prepared, steps_prepared_met : int
         Steps the preview prepared the hop before for, and of them those met in one hop.
+    clipped_hops : int
+        Scored hops whose demand the envelope clipped (scored against the demand asked).
+    steps_reachable, steps_reachable_within_one_hop : int
+        Steps the fixed yardstick (:class:`~hopper_rt.yardstick.Yardstick`, the same for
+        every law) judges one hop can meet from the touchdown speed the step started
+        at, and of them those met within one hop (0 when no yardstick was given).
     """
 
     hops: int
@@ -62,6 +71,17 @@ class TrackingStats:
     steps_feasible_within_one_hop: int = 0
     steps_prepared: int = 0
     steps_prepared_met: int = 0
+    clipped_hops: int = 0
+    steps_reachable: int = 0
+    steps_reachable_within_one_hop: int = 0
+
+    @property
+    def reachable_step_fraction(self) -> float:
+        """Fraction of the steps the yardstick judged reachable that were met within one
+        hop (NaN without such steps)."""
+        if not self.steps_reachable:
+            return math.nan
+        return self.steps_reachable_within_one_hop / self.steps_reachable
 
     @property
     def step_fraction(self) -> float:
@@ -84,31 +104,41 @@ def _rms(values: list[float]) -> float:
     return math.sqrt(sum(v * v for v in values) / len(values)) if values else math.nan
 
 
-def tracking(hops: Sequence[HopRecord], skip: int = 5,
-             step_tolerance_s: float = 0.010) -> TrackingStats:
+def tracking(hops: Sequence[HopRecord], skip: int = 5, step_tolerance_s: float = 0.010,
+             asked: Callable[[int], float] | None = None,
+             yardstick: Yardstick | None = None) -> TrackingStats:
     """Score hops ``skip`` onwards (hop ``k`` is scored by record ``k + 1``).
 
+    ``asked(k)`` is the demand asked of hop ``k`` (the run's demand schedule); without it
+    each hop is scored against the demand its record carries (clipped to the envelope).
     A hop counts as saturated (prepared) when the command that launched it (the previous
     record's ``v_c``) saturated (was prepared). A step is a hop whose demand differs from
-    the hop before's.
+    the hop before's; ``yardstick`` judges, for every law alike, whether it was reachable.
     """
     scored, unsat, free = [], [], []
-    sat = prep = 0
+    sat = prep = clipped = 0
     steps = {"all": 0, "one": 0, "two": 0, "infeasible": 0, "feasible_one": 0,
-             "prepared": 0, "prepared_met": 0}
+             "prepared": 0, "prepared_met": 0, "reachable": 0, "reachable_one": 0}
+    demand_of = _demands(hops, asked)
     for k, (prev, rec) in enumerate(itertools.pairwise(hops)):
         if prev.hop < skip or not math.isfinite(rec.period_s):
             continue
-        error = abs(rec.error_s)
+        error = abs(_error(rec, demand_of[k], asked))
         scored.append(error)
         sat += prev.saturated
         prep += prev.prepared
+        clipped += demand_of[k] != rec.demand_s
         if not prev.saturated:
             unsat.append(error)
             if not prev.prepared:
                 free.append(error)
-        if k > 0 and hops[k - 1].next_demand_s != prev.next_demand_s:
-            _score_step(steps, hops, k, error < step_tolerance_s, step_tolerance_s)
+        if k > 0 and demand_of[k - 1] != demand_of[k]:
+            _score_step(steps, hops, k, error < step_tolerance_s, step_tolerance_s,
+                        demand_of, asked)
+            if yardstick is not None and yardstick.reachable(demand_of[k],
+                                                             prev.touchdown_speed_m_s):
+                steps["reachable"] += 1
+                steps["reachable_one"] += error < step_tolerance_s
     return TrackingStats(
         hops=len(scored), rms_error_s=_rms(scored), max_error_s=max(scored, default=math.nan),
         rms_error_unsaturated_s=_rms(unsat), max_error_unsaturated_s=max(unsat, default=math.nan),
@@ -116,17 +146,32 @@ def tracking(hops: Sequence[HopRecord], skip: int = 5,
         rms_error_unconstrained_s=_rms(free), prepared_hops=prep,
         steps_within_two_hops=steps["two"], steps_infeasible=steps["infeasible"],
         steps_feasible_within_one_hop=steps["feasible_one"], steps_prepared=steps["prepared"],
-        steps_prepared_met=steps["prepared_met"],
+        steps_prepared_met=steps["prepared_met"], clipped_hops=clipped,
+        steps_reachable=steps["reachable"],
+        steps_reachable_within_one_hop=steps["reachable_one"],
     )
 
 
+def _demands(hops: Sequence[HopRecord], asked: Callable[[int], float] | None) -> list[float]:
+    """The demand each record's hop was asked for (``hops[k]`` starts hop ``hops[k].hop``):
+    the schedule's, or without it the (clipped) one the record launched."""
+    if asked is None:
+        return [r.next_demand_s for r in hops]
+    return [float(asked(r.hop)) for r in hops]
+
+
+def _error(rec: HopRecord, demand_s: float, asked) -> float:
+    """The error of the hop ``rec`` closes: its own, or against the demand asked."""
+    return rec.error_s if asked is None else demand_s - rec.period_s
+
+
 def _score_step(counts: dict, hops: Sequence[HopRecord], k: int, met: bool,
-                tolerance_s: float) -> None:
+                tolerance_s: float, demand_of: list[float], asked) -> None:
     """Count the step that hop ``k`` (decided by ``hops[k]``) starts."""
     before, first = hops[k - 1], hops[k]
     second = hops[k + 2] if k + 2 < len(hops) else None  # closes hop k + 1
-    met_second = (second is not None and first.next_demand_s == hops[k + 1].next_demand_s
-                  and abs(second.error_s) < tolerance_s)
+    met_second = (second is not None and demand_of[k] == demand_of[k + 1]
+                  and abs(_error(second, demand_of[k + 1], asked)) < tolerance_s)
     infeasible = before.prepared or not first.reachable
     counts["all"] += 1
     counts["one"] += met

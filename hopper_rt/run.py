@@ -29,6 +29,7 @@ from hopper_rt.mcaplog import LogError, LogStats, LogWriter, run_topics
 from hopper_rt.metrics import TrackingStats, tracking
 from hopper_rt.provenance import provenance
 from hopper_rt.records import FLIGHT, EventRecord
+from hopper_rt.yardstick import Yardstick
 
 #: Longest a hop may take before a --hops run gives up waiting for it, s.
 MAX_HOP_S = 2.0
@@ -105,6 +106,9 @@ class RunSummary:
             "steps_infeasible_in_one_hop": t.steps_infeasible,
             "steps_feasible_within_one_hop": t.steps_feasible_within_one_hop,
             "steps_prepared": t.steps_prepared, "steps_prepared_met": t.steps_prepared_met,
+            "steps_reachable": t.steps_reachable,
+            "steps_reachable_within_one_hop": t.steps_reachable_within_one_hop,
+            "clipped_hops": t.clipped_hops, "model_refusals": self.loop.model_refusals,
             "step_tolerance_s": STEP_TOLERANCE_S, "scored_from_hop": SCORED_FROM_HOP,
             "overruns": self.overruns, "fault": self.fault, "exit_code": self.exit_code,
             "dropped_records": self.dropped_records, "warnings": self.warnings,
@@ -307,7 +311,8 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         log_path=str(path) if opts.log else "", ticks=result.ticks,
         hops=max(result.hops - 1, 0),
         sim_time_s=sim_time - scenario_start_s, overruns=result.overruns,
-        tracking=tracking(result.hop_records, SCORED_FROM_HOP, STEP_TOLERANCE_S),
+        tracking=tracking(result.hop_records, SCORED_FROM_HOP, STEP_TOLERANCE_S,
+                          asked=demand.period_s, yardstick=Yardstick.nominal()),
         fault=result.fault, exit_code=exit_code, dropped_records=stats.dropped,
         warnings=result.warnings, timing_us=timing, loop=result, link=link,
         law=cfg.controller.hop.law, safe_state=safe_state, writer_cpu_s=stats.cpu_s,

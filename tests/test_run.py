@@ -123,11 +123,12 @@ def test_run_exits_0_with_a_hop_table_and_a_summary_line(cli_run):
         assert float(row[4]) == pytest.approx(began.v_c, abs=5e-4)
         assert row[5] == ("yes" if began.saturated else "no")
     summary = lines[-1]
-    pattern = (r"30 hops in [\d.]+ s \(lockstep, model law\): over the \d+ scored hops \(from "
-               r"hop 5\) RMS period error [\d.]+ ms \(unsaturated [\d.]+ ms, max [\d.]+ ms\), "
-               r"\d+ saturated, \d+/\d+ demand steps met within one hop \(\|error\| <= 10 ms\)"
-               r"( \(\d+ judged out of one hop's reach, \d+/\d+ of them met by the "
-               r"preview\))?, 0 overruns; log: (.+)")
+    pattern = (r"30 hops in [\d.]+ s \(lockstep, model law\): over all \d+ scored hops \(from "
+               r"hop 5\) RMS period error [\d.]+ ms \(max [\d.]+ ms; secondary, over the hops "
+               r"not saturated: [\d.]+ ms\), \d+ saturated, \d+/\d+ demand steps met within "
+               r"one hop \(\|error\| <= 10 ms; \d+/\d+ of those the yardstick judges "
+               r"reachable\)( \(\d+ judged out of one hop's reach by the law, \d+/\d+ of them "
+               r"met by the preview\))?, 0 overruns; log: (.+)")
     match = re.fullmatch(pattern, summary)
     assert match and match.group(2) == str(log)
     t = tracking(hops)

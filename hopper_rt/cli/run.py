@@ -52,13 +52,17 @@ def _summary_line(s) -> str:
         return (f"{head}: no hop scored (hops are scored from hop {SCORED_FROM_HOP}, after "
                 f"the start-up hops), {tail}")
     steps = (f"{t.steps_within_one_hop}/{t.steps} demand steps met within one hop "
-             f"(|error| <= {STEP_TOLERANCE_S * 1e3:g} ms)")
+             f"(|error| <= {STEP_TOLERANCE_S * 1e3:g} ms; "
+             f"{t.steps_reachable_within_one_hop}/{t.steps_reachable} of those the yardstick "
+             "judges reachable)")
     if t.steps_prepared:
-        steps += (f" ({t.steps_infeasible} judged out of one hop's reach, "
+        steps += (f" ({t.steps_infeasible} judged out of one hop's reach by the law, "
                   f"{t.steps_prepared_met}/{t.steps_prepared} of them met by the preview)")
-    return (f"{head}: over the {t.hops} scored hops (from hop {SCORED_FROM_HOP}) RMS period "
-            f"error {ms(t.rms_error_s)} (unsaturated {ms(t.rms_error_unsaturated_s)}, max "
-            f"{ms(t.max_error_s)}), {t.saturated_hops} saturated, {steps}, {tail}")
+    asked = " against the demand asked" if t.clipped_hops else ""
+    return (f"{head}: over all {t.hops} scored hops (from hop {SCORED_FROM_HOP}) RMS period "
+            f"error{asked} {ms(t.rms_error_s)} (max {ms(t.max_error_s)}; secondary, over the "
+            f"hops not saturated: {ms(t.rms_error_unsaturated_s)}), {t.saturated_hops} "
+            f"saturated, {steps}, {tail}")
 
 
 def _link_line(link: dict) -> str:

@@ -21,8 +21,9 @@ FIGURES = (
     "max_period_error_unsaturated_s", "rms_period_error_unconstrained_s", "scored_hops",
     "saturated_hops", "prepared_hops", "demand_steps", "steps_within_one_hop",
     "steps_within_two_hops", "steps_infeasible_in_one_hop", "steps_feasible_within_one_hop",
-    "steps_prepared", "steps_prepared_met", "hops", "ticks", "sim_time_s", "overruns",
-    "dropped_records", "exit_code",
+    "steps_prepared", "steps_prepared_met", "steps_reachable",
+    "steps_reachable_within_one_hop", "clipped_hops", "model_refusals", "hops", "ticks",
+    "sim_time_s", "overruns", "dropped_records", "exit_code",
 )
 
 
