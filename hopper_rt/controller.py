@@ -90,19 +90,21 @@ def make_hop_controller(cfg: Config) -> HopLaw:
             return 0.0
         return lk.speed_offset_v + lk.speed_offset_v_per_m_s * abs(speed_m_s)
 
-    if h.law == "model":
-        # [controller.model] and ModelLawParams share their field names.
-        params = ModelLawParams(**{f.name: getattr(m, f.name)
-                                   for f in dataclasses.fields(ModelLawParams)})
-        return ModelLaw(make_lookup(cfg), params, h.v_c_min_v, h.v_c_max_v,
-                        cfg.rig.scaling.accel.g_m_s2, speed_offset=offset)
     gains = HopGains(
         kp_v_per_s=h.kp_v_per_s, ki_v_per_s=h.ki_v_per_s, i_limit_v=h.i_limit_v,
         v_c_min_v=h.v_c_min_v, v_c_max_v=h.v_c_max_v, kp_step=h.kp_step,
         kp_min_v_per_s=h.kp_min_v_per_s, kp_max_v_per_s=h.kp_max_v_per_s,
         adapt_kp=h.adapt_kp, integrate_on_steps=h.integrate_on_steps,
     )
-    return HopController(make_lookup(cfg), gains, speed_offset=offset)
+    paper = HopController(make_lookup(cfg), gains, speed_offset=offset)
+    if h.law == "model":
+        # [controller.model] and ModelLawParams share their field names.
+        params = ModelLawParams(**{f.name: getattr(m, f.name)
+                                   for f in dataclasses.fields(ModelLawParams)})
+        return ModelLaw(make_lookup(cfg), params, h.v_c_min_v, h.v_c_max_v,
+                        cfg.rig.scaling.accel.g_m_s2, speed_offset=offset,
+                        fallback=paper if m.fallback_to_paper else None)
+    return paper
 
 
 class HopperController:

@@ -517,6 +517,13 @@ class ModelConfig:
     prior_speed_coefficients: tuple[float, ...] = numbers(
         "calibrated prior of the next touchdown speed, same terms (empty: from the lookup)",
         unit="m/s/V^i/(m/s)^j", min_items=0)
+    max_touchdown_speed_m_s: float = number(
+        "safety envelope: no command whose predicted next touchdown is faster", unit="m/s",
+        gt=0, le=10)
+    speed_smoothing: float = number("share of the measured touchdown speed against the "
+                                    "speed model's prediction (1: measured only)", gt=0, le=1)
+    fallback_to_paper: bool = flag("hand the hop over to the paper law's PI while the model "
+                                   "is refused")
 
     def problems(self) -> Iterator[tuple[str, str]]:
         if not self.speed_max_m_s - self.speed_min_m_s >= 0.1:

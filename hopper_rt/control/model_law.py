@@ -13,10 +13,16 @@ touchdown detector's latency pollute). This law, once per touchdown ``n``:
        T_{n-1} ≈ \\mathcal{T}(V_{n-1}, s_{n-1}), \\qquad s_n ≈ \\mathcal{S}(V_{n-1}, s_{n-1}),
 
    by recursive least squares whose forgetting is anchored to the prior, down-weighting
-   wild hops (Huber); a period model that does not rise with ``V_c`` and with ``s`` over the working
-   box is refused: both models go back to the prior, with an event;
-2. solves ``\\mathcal{T}(V, s_n) = T_d`` for ``V`` on the rising branch, within the ``V_c``
-   limits: a demand it cannot reach commands the limit and is flagged;
+   wild hops (Huber); a period model that does not rise with ``V_c`` and with ``s`` where
+   the rig has been (the remembered hops' box, :data:`REGION_MARGIN` wider) is refused:
+   both models go back to the prior, with an event (with ``fallback_to_paper``, the paper
+   law's PI decides until the model predicts again);
+2. blends the touchdown speed with the speed model's prediction of it
+   (``speed_smoothing``) unless they disagree, and solves ``\\mathcal{T}(V, s_n) = T_d``
+   for ``V`` on the rising branch, within the ``V_c`` limits and the safety envelope (no
+   command past where the speed model stops rising or predicts a touchdown faster than
+   ``max_touchdown_speed_m_s``): a demand it cannot reach commands the limit and is
+   flagged;
 3. with ``preview = 1``, when the model says the *next* demand cannot be met from the
    touchdown speed this hop will end with (:math:`\\mathcal{S}`), chooses this hop's and
    the next hop's commands together to minimise the two hops' summed squared error under
@@ -41,16 +47,27 @@ Every operation is plain Python floats in a fixed order, so decisions replay bit
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
 from hopper_rt.control import quadratic as q
+from hopper_rt.control.hop import HopController
 from hopper_rt.control.lookup import SteadyStateLookup
 from hopper_rt.errors import ModelError
 from hopper_rt.records import EventRecord, HopRecord, ModelRecord
 
 LAW = "model"
 _PREVIEW_GRID = 40  #: coarse grid of this hop's command when preparing the next
+#: The consistency check's region: the (u, z) of the hops the models remember, widened by
+#: this much (scaled units: a tenth of the half-range, 0.5 V and 0.12 m/s by default).
+REGION_MARGIN = 0.1
+#: Back from the paper law's PI after this many hops in a row whose period the model
+#: predicted within this many period-noise standard deviations.
+TRUST_HOPS, TRUST_SD = 3, 2.0
+#: A touchdown speed this many speed-noise standard deviations from the speed model's
+#: prediction is taken as measured, not smoothed (:meth:`ModelLaw._smoothed_z`).
+SPEED_GATE_SD = 2.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +97,13 @@ class ModelLawParams:
     prior_period_coefficients, prior_speed_coefficients : tuple of float
         A calibrated prior in physical units, terms ``1, V, s, V², V s, s²``; empty:
         build the prior from the lookup.
+    max_touchdown_speed_m_s : float
+        The safety envelope: no command whose predicted next touchdown is faster, m/s.
+    speed_smoothing : float
+        Share of the measured touchdown speed against the speed model's prediction of
+        it, in ``(0, 1]`` (1: the measurement alone).
+    fallback_to_paper : bool
+        Hand the hop over to the paper law's PI while the model is refused.
     """
 
     preview: int
@@ -96,6 +120,9 @@ class ModelLawParams:
     speed_carryover: float
     prior_period_coefficients: tuple[float, ...] = ()
     prior_speed_coefficients: tuple[float, ...] = ()
+    max_touchdown_speed_m_s: float = math.inf
+    speed_smoothing: float = 1.0
+    fallback_to_paper: bool = False
 
 
 def prior_from_lookup(lookup: SteadyStateLookup, v_min: float, v_max: float,
@@ -176,7 +203,9 @@ class ModelLaw:
 
     def __init__(self, lookup: SteadyStateLookup, params: ModelLawParams, v_c_min_v: float,
                  v_c_max_v: float, g_m_s2: float,
-                 speed_offset: Callable[[float], float] | None = None) -> None:
+                 speed_offset: Callable[[float], float] | None = None,
+                 fallback: HopController | None = None) -> None:
+        self.fallback = fallback
         if not v_c_min_v < v_c_max_v:
             raise ModelError(f"model law: v_c_min_v = {v_c_min_v!r} must be below "
                              f"v_c_max_v = {v_c_max_v!r}")
@@ -222,8 +251,14 @@ class ModelLaw:
         self._t_prev = math.nan
         self._demand = math.nan
         self._last = None  # (u, z) of the hop in progress
+        self._visited: deque[tuple[float, float]] = deque(
+            maxlen=max(2, math.ceil(2.0 * self.params.memory_hops)))
         self.period_model.reset()
         self.speed_model.reset()
+        self.handed_over = False
+        self._trusted_hops = 0
+        if self.fallback is not None:
+            self.fallback.reset()
         self.model_record: ModelRecord | None = None
         self.events: tuple[EventRecord, ...] = ()
 
@@ -261,55 +296,126 @@ class ModelLaw:
         self.events, self.model_record = (), None
         if self._last is not None:
             self._learn(t_s, period, touchdown_speed_m_s)
-
+            z = self._smoothed_z(z)
         theta = self.period_model.theta
         u, reachable = q.solve_u(theta, z, next_demand_s)
         u_plain, prepared = u, False
         if self.params.preview and math.isfinite(following_demand_s):
             u, prepared = self._prepare(u, z, next_demand_s, following_demand_s)
+        u_safe = self._safe_u(z)
+        if u > u_safe:
+            u, prepared, reachable = u_safe, False, False
+            u_plain = min(u_plain, u_safe)
         v0, vs = self._scale[0], self._scale[1]
         offset = 0.0 if self._offset is None else float(self._offset(belt_speed_m_s))
         ff, p = v0 + vs * u_plain, vs * (u - u_plain)
         v = ff + p + offset
         v_c = min(max(v, self._v_min), self._v_max)
         saturated = (not reachable and not prepared) or v_c != v
-        self._last = ((v_c - offset - v0) / vs, z)
         demand = self._demand
         record = HopRecord(
             hop=self.hops, touchdown_s=t_s, period_s=period, demand_s=demand,
             error_s=demand - period, next_demand_s=next_demand_s, v_c=v_c, ff_v=ff, p_v=p,
             i_v=0.0, offset_v=offset, kp_v_per_s=0.0, ki_v_per_s=0.0, saturated=saturated,
             demand_clipped=False, touchdown_speed_m_s=touchdown_speed_m_s,
-            predicted_period_s=q.evaluate(theta, *self._last), law=LAW,
+            predicted_period_s=q.evaluate(theta, (v_c - offset - v0) / vs, z), law=LAW,
             reachable=reachable, prepared=prepared)
+        if self.fallback is not None:
+            shadow = self.fallback.on_touchdown(t_s, next_demand_s, belt_speed_m_s,
+                                                touchdown_speed_m_s, following_demand_s)
+            if self._supervise(t_s):
+                record = shadow
+        self._last = ((record.v_c - offset - v0) / vs, z)
+        self._visited.append(self._last)
         self.hops += 1
         self._t_prev = t_s
         self._demand = next_demand_s
         return record
+
+    def _supervise(self, t_s: float) -> bool:
+        """Whether the paper law's PI (:attr:`fallback`) decides this hop: handed over
+        when the model was refused, back once its one-hop predictions held
+        (:data:`TRUST_HOPS` hops within :data:`TRUST_SD` period noise in a row)."""
+        rec = self.model_record
+        if rec is not None and rec.refused:
+            self._trusted_hops = 0
+            if not self.handed_over:
+                self.handed_over = True
+                self.events += (EventRecord(t_s, "warning", (
+                    f"hop {self.hops}: model law: handing over to the paper law's PI until "
+                    "the model predicts again")),)
+        elif self.handed_over and rec is not None:
+            ok = abs(rec.residual_s) <= TRUST_SD * self.params.period_noise_s
+            self._trusted_hops = self._trusted_hops + 1 if ok else 0
+            if self._trusted_hops >= TRUST_HOPS:
+                self.handed_over = False
+                self.events += (EventRecord(t_s, "info", (
+                    f"hop {self.hops}: model law: the model predicted {TRUST_HOPS} hops in "
+                    "a row; deciding again")),)
+        return self.handed_over
 
     def _learn(self, t_s: float, period: float, speed_m_s: float) -> None:
         """Update both models with the hop that just ended; refuse a model that no longer
         rises with ``V_c`` and speed."""
         u_prev, z_prev = self._last
         residual = period - self.period_model.predict(u_prev, z_prev)
+        region = self._region(self._z(speed_m_s))
         try:
             weight = self.period_model.update(u_prev, z_prev, period)
             self.speed_model.update(u_prev, z_prev, speed_m_s)
-            why = None if q.rising_over_box(self.period_model.theta) else (
-                "the identified period model no longer rises with V_c and touchdown speed "
-                "over the working box")
         except ValueError:  # a hop so far off the box that the information is singular
-            weight, why = 0.0, "the hop left the models' information singular"
-        refused = why is not None
-        if refused:
             self.period_model.reset()
             self.speed_model.reset()
+            weight, refused = 0.0, True
             self.events = (EventRecord(t_s, "warning", (
-                f"hop {self.hops}: model law: {why}; back to the prior")),)
+                f"hop {self.hops}: model law: the hop left the models' information "
+                "singular; back to the prior")),)
+        else:
+            refused = not q.rising_over_box(self.period_model.theta, *region)
+            if refused:
+                self.period_model.reset()
+                self.speed_model.reset()
+                self.events = (EventRecord(t_s, "warning", (
+                    f"hop {self.hops}: model law: the identified period model no longer "
+                    "rises with V_c and touchdown speed where the rig has been; back to "
+                    "the prior")),)
         self.model_record = ModelRecord(
             self.hops, t_s, residual, weight, refused,
             *q.to_physical(self.period_model.theta, *self._scale),
             *q.to_physical(self.speed_model.theta, *self._scale))
+
+    def _safe_u(self, z: float) -> float:
+        """The safety envelope: the largest ``u`` on the speed model's rising branch
+        whose predicted next touchdown is no faster than ``max_touchdown_speed_m_s``.
+
+        Past the speed model's peak a harder push buys no faster hop, only a harder
+        stance (and the quadratic is extrapolating there); on a softer foot than the
+        prior's, 10 V hops in a row drove the accelerometer out of its range."""
+        return q.solve_u(self.speed_model.theta, z, self.params.max_touchdown_speed_m_s)[0]
+
+    def _smoothed_z(self, z: float) -> float:
+        """This touchdown's scaled speed, the measurement blended with what the speed
+        model predicted for it (``speed_smoothing``: the measurement's share) when the two
+        agree within :data:`SPEED_GATE_SD` standard deviations of the speed noise; a
+        measurement that far off (a changed ground, a stumble) is taken as it is.
+
+        Each hop's command follows its touchdown speed, so the estimate's noise would
+        otherwise make a constant demand dither by a tick or two."""
+        predicted = self._z(self.speed_model.predict(*self._last))
+        if abs(z - predicted) * self._scale[3] >= SPEED_GATE_SD * self.params.speed_noise_m_s:
+            return z
+        return predicted + self.params.speed_smoothing * (z - predicted)
+
+    def _region(self, z_now: float) -> tuple[float, float, float, float]:
+        """``(z_lo, z_hi, u_lo, u_hi)``: the box of the remembered hops' ``(u, z)`` and
+        this touchdown's ``z``, widened by :data:`REGION_MARGIN`, within ``[-1, 1]²``.
+        The models must rise there; outside it, at corners the rig never visits, only
+        the prior speaks and a small tilt of the data would otherwise refuse them."""
+        us = [u for u, _ in self._visited]
+        zs = [z for _, z in self._visited] + [z_now]
+        m = REGION_MARGIN
+        return (max(min(zs) - m, -1.0), min(max(zs) + m, 1.0),
+                max(min(us) - m, -1.0), min(max(us) + m, 1.0))
 
     def _prepare(self, u: float, z: float, demand: float,
                  following: float) -> tuple[float, bool]:

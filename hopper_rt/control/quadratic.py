@@ -68,12 +68,14 @@ def slope_z(theta: Sequence[float], u: float, z: float) -> float:
     return theta[2] + theta[4] * u + 2.0 * theta[5] * z
 
 
-def rising_over_box(theta: Sequence[float], z_lo: float = -1.0, z_hi: float = 1.0) -> bool:
-    """Whether ``y`` rises with ``u`` and with ``z`` everywhere on ``[-1, 1] × [z_lo, z_hi]``.
+def rising_over_box(theta: Sequence[float], z_lo: float = -1.0, z_hi: float = 1.0,
+                    u_lo: float = -1.0, u_hi: float = 1.0) -> bool:
+    """Whether ``y`` rises with ``u`` and with ``z`` everywhere on
+    ``[u_lo, u_hi] × [z_lo, z_hi]`` (by default the whole scaled box).
 
     Both slopes are linear in ``(u, z)``, so their smallest value on the box is at a corner.
     """
-    corners = ((-1.0, z_lo), (-1.0, z_hi), (1.0, z_lo), (1.0, z_hi))
+    corners = ((u_lo, z_lo), (u_lo, z_hi), (u_hi, z_lo), (u_hi, z_hi))
     return all(slope_u(theta, u, z) > 0.0 and slope_z(theta, u, z) > 0.0 for u, z in corners)
 
 
