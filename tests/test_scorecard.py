@@ -78,3 +78,18 @@ def test_the_yardstick_not_the_law_says_which_steps_were_reachable():
     assert a.reachable_step_fraction == b.reachable_step_fraction == 1.0
     # The law's own verdict differs, and is still reported beside it.
     assert a.steps_infeasible == 0 and b.steps_infeasible == 2
+
+
+def test_the_benches_count_a_run_the_model_law_lost_or_faulted_in():
+    from hopper_rt.bench import model_losses
+
+    def row(law, name, seed, rms, fault=None):
+        return {"law": law, "scenario": name, "seed": seed, "rms_error_s": rms,
+                "fault": fault}
+
+    rows = [row("paper", "a", 1, 0.010), row("model", "a", 1, 0.010),  # a tie: not lost
+            row("paper", "a", 2, 0.010), row("model", "a", 2, 0.011),
+            row("paper", "b", 1, 0.020), row("model", "b", 1, 0.005, "sensor out of range"),
+            row("paper", "c", 1, 0.020), row("model", "c", 1, math.nan)]  # nothing scored
+    assert model_losses(rows, "scenario") == [
+        "a/2 (11.0 vs 10.0 ms)", "b/1 (5.0 vs 20.0 ms, faulted)", "c/1 (nan vs 20.0 ms)"]

@@ -88,6 +88,19 @@ def fan_out(tasks: int):
     return open_executor(scheduler=_scheduler, max_useful=tasks)
 
 
+def model_losses(rows: list[dict], key: str) -> list[str]:
+    """``NAME/SEED (model ms vs paper ms)`` of every run the model law lost to the paper
+    law on the same ``rows[key]`` and seed: a higher RMS over all hops, or a fault."""
+    paper = {(r[key], r["seed"]): r for r in rows if r["law"] == "paper"}
+    out = []
+    for r in rows:
+        p = paper.get((r[key], r["seed"])) if r["law"] == "model" else None
+        if p is not None and (r["fault"] or not r["rms_error_s"] <= p["rms_error_s"]):
+            out.append(f"{r[key]}/{r['seed']} ({1e3 * r['rms_error_s']:.1f} vs "
+                       f"{1e3 * p['rms_error_s']:.1f} ms{', faulted' if r['fault'] else ''})")
+    return out
+
+
 def run_benchmark(name: str, repeat: int, scheduler: str | None = None) -> BenchResult:
     """Run the benchmark called ``name`` (``repeat`` times; the best time counts); the
     ones that fan out send their runs to ``scheduler`` when given (a Dask cluster)."""

@@ -6,7 +6,8 @@ on the nominal sim, the gains) stay as shipped; the rig changes
 (:mod:`drivers.sim.variants`: foot damping and stiffness ±30 %, bulk modulus ±50 %,
 supply 120 and 180 bar, beam flex, single-rod cylinders, a tilting hip, 3x sensor
 noise, a ringing accelerometer). Each (variant, law) is ``run --fast --hops 60 --demand
-random:0.38:0.57`` on seeds 1-3, scored as ``run --json`` scores (hops from hop 5).
+random:0.38:0.57`` on seeds 1-3 and 34 (the seed whose demands faulted the model
+law on the -30 % foot before issue 24), scored as ``run --json`` scores (hops from hop 5).
 
 Per variant: how far the rig is from nominal (the steady period a constant 3.5 V gives,
 against the nominal's), and per law the mean RMS period error over the non-saturated
@@ -22,10 +23,10 @@ import math
 import tempfile
 from pathlib import Path
 
-from hopper_rt.bench import BenchResult, fan_out
+from hopper_rt.bench import BenchResult, fan_out, model_losses
 
 LAWS = ("model", "paper")
-SEEDS = (1, 2, 3)
+SEEDS = (1, 2, 3, 34)  # 34: random demands that faulted the softer foot (issue 24)
 HOPS = 60
 DEMAND = "random:0.38:0.57"
 PROBE_V = 3.5
@@ -107,12 +108,17 @@ def bench_robustness(repeat: int) -> BenchResult:
             figures[f"{v.name}_{law}_rms_unsat_over_nominal"] = (
                 per[v.name][law]["rms_unsat_ms"] / per["nominal"][law]["rms_unsat_ms"])
         table.append(_table_row(v, probes[v.name], probes["nominal"], per[v.name]))
+    worse = model_losses(rows, "variant")
+    figures["runs_model_worse_than_paper"] = float(len(worse))
+    figures["runs_compared"] = float(len(names) * len(SEEDS))
     return BenchResult(
         name="robustness", figures=figures, table=table,
         notes=[f"each (variant, law): run --fast --hops {HOPS} --demand {DEMAND}, seeds "
-               f"{SEEDS[0]}-{SEEDS[-1]}; the shipped controller config, tuned on the nominal "
+               f"{', '.join(map(str, SEEDS))}; the shipped controller config, tuned on the nominal "
                "sim; RMS over hops 5.. (unsat: hops whose stance command did not saturate)",
                f"T at {PROBE_V:g} V: the steady period a constant {PROBE_V:g} V gives on the "
                "variant (drivers.sim.fidelity.hop_at), against the nominal's",
-               "sat.: saturated hops over the 3 runs"],
+               f"sat.: saturated hops over the {len(SEEDS)} runs",
+               "runs where the model law's RMS over all hops is above the paper law's: "
+               + (", ".join(worse) or "none")],
     )
