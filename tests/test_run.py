@@ -62,7 +62,8 @@ SUMMARY_KEYS = {
     "fault", "exit_code", "dropped_records", "warnings", "timing_us", "law",
     "rms_period_error_unconstrained_s", "prepared_hops", "steps_within_two_hops",
     "steps_infeasible_in_one_hop", "steps_feasible_within_one_hop", "steps_prepared",
-    "steps_prepared_met", "step_tolerance_s", "scored_from_hop",
+    "steps_prepared_met", "step_tolerance_s", "scored_from_hop", "steps_reachable",
+    "steps_reachable_within_one_hop", "clipped_hops", "model_refusals",
 }
 
 
