@@ -30,12 +30,16 @@ def test_the_prior_tree_is_that_commit_and_its_code_is_what_runs():
         assert (tree / "hopper_rt" / "controller.py").is_file()
         assert not (tree / "hopper_rt" / "executor.py").exists()
         script = ("import sys, hopper_rt\n"
+                  "from importlib import resources\n"
                   "for line in sys.stdin:\n"
-                  "    print(line.strip().upper(), hopper_rt.__file__, flush=True)\n")
+                  "    print(line.strip().upper(), hopper_rt.__file__,\n"
+                  "          resources.files('hopper_rt.configs'), flush=True)\n")
         with PriorProcess(tree, script) as prior:
-            word, where = prior.ask("ping").split()
+            word, where, configs = prior.ask("ping").split()
             assert word == "PING"
             assert where.startswith(str(tree))  # its own package, not the installed one
+            # and its own default configs, not today's (whose keys it may not know)
+            assert configs.startswith(str(tree))
             assert prior.ask("again").split()[0] == "AGAIN"
     assert not tree.exists()  # cleaned up
     after = subprocess.run(["git", "-C", str(REPO), "status", "--porcelain"],

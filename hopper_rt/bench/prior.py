@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import shutil
 import subprocess
 import sys
 import tarfile
@@ -64,7 +65,17 @@ def prior_code(rev: str, root: Path | None = None) -> Iterator[tuple[Path | None
         tree = Path(tmp) / "tree"
         with tarfile.open(archive) as tar:
             _extract(tar, tree)
+        _own_configs(tree)
         yield tree, ""
+
+
+def _own_configs(tree: Path) -> None:
+    """Give the prior code its own default configs as the package data it looks for
+    (``hopper_rt.configs``, which only a wheel holds): else, beside an editable install,
+    that import finds today's ``configs/``, whose keys the prior code may not know."""
+    if (tree / "configs").is_dir() and (tree / "hopper_rt").is_dir():
+        shutil.copytree(tree / "configs", tree / "hopper_rt" / "configs")
+        (tree / "hopper_rt" / "configs" / "__init__.py").touch()
 
 
 def _extract(tar: tarfile.TarFile, tree: Path) -> None:
