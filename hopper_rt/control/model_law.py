@@ -394,10 +394,11 @@ class ModelLaw:
         return q.solve_u(self.speed_model.theta, z, self.params.max_touchdown_speed_m_s)[0]
 
     def _smoothed_z(self, z: float) -> float:
-        """This touchdown's scaled speed, the measurement blended with what the speed
-        model predicted for it (``speed_smoothing``: the measurement's share) when the two
-        agree within :data:`SPEED_GATE_SD` standard deviations of the speed noise; a
-        measurement that far off (a changed ground, a stumble) is taken as it is.
+        """This touchdown's scaled speed, the measurement blended with the speed model's
+        value for the hop that ended here (the model as just updated with it;
+        ``speed_smoothing``: the measurement's share) when the two agree within
+        :data:`SPEED_GATE_SD` standard deviations of the speed noise; a measurement that
+        far off (a changed ground, a stumble) is taken as it is.
 
         Each hop's command follows its touchdown speed, so the estimate's noise would
         otherwise make a constant demand dither by a tick or two."""
