@@ -110,8 +110,9 @@ def test_max_hops_stops_at_the_touchdown_that_completes_the_last_hop():
         assert result.ticks == 901 and len(mock.commands) == 901
         assert [t for t, _ in sink.topic("/hop")] == [k * 1_000_000 for k in touchdowns[:3]]
         assert all(isinstance(r, HopRecord) for _, r in sink.topic("/hop"))
-        # The clipped demand is a warning on /events at each touchdown.
-        warnings = sink.events("warning")
+        # The clipped demand is a warning on /events at each touchdown (the mock's periods
+        # do not follow V_c, so the model law may also warn that it refused its model).
+        warnings = [(t, e) for t, e in sink.events("warning") if "clipped" in e.text]
         assert len(warnings) == 3 and all("clipped to 0.570 s" in e.text for _, e in warnings)
         assert [t for t, _ in warnings] == [k * 1_000_000 for k in touchdowns[:3]]
 
