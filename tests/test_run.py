@@ -127,7 +127,7 @@ def test_run_exits_0_with_a_hop_table_and_a_summary_line(cli_run):
     pattern = (r"30 hops in [\d.]+ s \(lockstep, model law\): over all \d+ scored hops \(from "
                r"hop 5\) RMS period error [\d.]+ ms \(max [\d.]+ ms; secondary, over the hops "
                r"not saturated: [\d.]+ ms\), \d+ saturated, \d+/\d+ demand steps met within "
-               r"one hop \(\|error\| <= 10 ms; \d+/\d+ of those the yardstick judges "
+               r"one hop \(\|error\| <= 10 ms; \d+/\d+ of the steps the yardstick judges "
                r"reachable\)( \(\d+ judged out of one hop's reach by the law, \d+/\d+ of them "
                r"met by the preview\))?, 0 overruns; log: (.+)")
     match = re.fullmatch(pattern, summary)

@@ -53,8 +53,8 @@ def _summary_line(s) -> str:
                 f"the start-up hops), {tail}")
     steps = (f"{t.steps_within_one_hop}/{t.steps} demand steps met within one hop "
              f"(|error| <= {STEP_TOLERANCE_S * 1e3:g} ms; "
-             f"{t.steps_reachable_within_one_hop}/{t.steps_reachable} of those the yardstick "
-             "judges reachable)")
+             f"{t.steps_reachable_within_one_hop}/{t.steps_reachable} of the steps the "
+             "yardstick judges reachable)")
     if t.steps_prepared:
         steps += (f" ({t.steps_infeasible} judged out of one hop's reach by the law, "
                   f"{t.steps_prepared_met}/{t.steps_prepared} of them met by the preview)")
