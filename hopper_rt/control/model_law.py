@@ -98,7 +98,8 @@ class ModelLawParams:
         A calibrated prior in physical units, terms ``1, V, s, V², V s, s²``; empty:
         build the prior from the lookup.
     max_touchdown_speed_m_s : float
-        The safety envelope: no command whose predicted next touchdown is faster, m/s.
+        The safety envelope: no command whose predicted next touchdown is faster, m/s,
+        nor one past the speed model's peak.
     speed_smoothing : float
         Share of the measured touchdown speed against the speed model's prediction of
         it, in ``(0, 1]`` (1: the measurement alone).
@@ -363,22 +364,17 @@ class ModelLaw:
         try:
             weight = self.period_model.update(u_prev, z_prev, period)
             self.speed_model.update(u_prev, z_prev, speed_m_s)
+            why = None if q.rising_over_box(self.period_model.theta, *region) else (
+                "the identified period model no longer rises with V_c and touchdown speed "
+                "where the rig has been")
         except ValueError:  # a hop so far off the box that the information is singular
+            weight, why = 0.0, "the hop left the models' information singular"
+        refused = why is not None
+        if refused:
             self.period_model.reset()
             self.speed_model.reset()
-            weight, refused = 0.0, True
             self.events = (EventRecord(t_s, "warning", (
-                f"hop {self.hops}: model law: the hop left the models' information "
-                "singular; back to the prior")),)
-        else:
-            refused = not q.rising_over_box(self.period_model.theta, *region)
-            if refused:
-                self.period_model.reset()
-                self.speed_model.reset()
-                self.events = (EventRecord(t_s, "warning", (
-                    f"hop {self.hops}: model law: the identified period model no longer "
-                    "rises with V_c and touchdown speed where the rig has been; back to "
-                    "the prior")),)
+                f"hop {self.hops}: model law: {why}; back to the prior")),)
         self.model_record = ModelRecord(
             self.hops, t_s, residual, weight, refused,
             *q.to_physical(self.period_model.theta, *self._scale),
