@@ -150,6 +150,7 @@ class HopperController:
         self._g = cfg.rig.scaling.accel.g_m_s2
         self.belt_speed_m_s = belt_speed_m_s
         self.hops = 0
+        self._peak_accel_m_s2 = 0.0  # the largest |accelerometer| since the last touchdown
         self.v_c = self.lookup(self._clip(demand.period_s(0))[0])
         # Bound methods of the per-tick calls, looked up once.
         self._scale, self._check_sample = self.scaling.scale, self.safety.check_sample
@@ -186,6 +187,9 @@ class HopperController:
                  or self._check_freeze(raw, hip_applied, knee_applied))
         if fault is not None:
             return self._safe(fault, None)
+        accel = s.accel_m_s2 if s.accel_m_s2 >= 0.0 else -s.accel_m_s2
+        if accel > self._peak_accel_m_s2:
+            self._peak_accel_m_s2 = accel
         event = self._phase_update(s.t_s, s.accel_m_s2)
         phase = self.phase.phase
         fault = self._not_hopping(s.t_s, event, phase)
@@ -247,7 +251,9 @@ class HopperController:
         demand, clipped = self._clip(self.demand.period_s(self.hops))
         following = self._clip(self.demand.period_s(self.hops + 1))[0]
         law = self.hop_controller
-        hop = law.on_touchdown(t_s, demand, self.belt_speed_m_s, speed_m_s, following)
+        hop = law.on_touchdown(t_s, demand, self.belt_speed_m_s, speed_m_s, following,
+                               self._peak_accel_m_s2)
+        self._peak_accel_m_s2 = 0.0
         if clipped:
             hop = dataclasses.replace(hop, demand_clipped=True)
         self.v_c = hop.v_c

@@ -219,9 +219,9 @@ class HopRecord:
 class ModelRecord:
     """The model law's models after a hop updated them (``/controller/model``).
 
-    Both are quadratics in the stance command ``V`` (volts, without the treadmill offset)
+    Both are hinged quadratics in the stance command ``V`` (volts, without the treadmill offset)
     and the downward touchdown speed ``s`` (m/s), with coefficients in physical units for
-    the terms ``1, V, s, V², V s, s²`` (``c0`` .. ``c5``).
+    the terms ``1, V, s, V², V s, s²`` and the hinge ``max(0, -V)`` (``c0`` .. ``c6``).
 
     Attributes
     ----------
@@ -249,6 +249,8 @@ class ModelRecord:
         Period model's coefficient of V s, in s/(V m/s).
     period_c5 : float
         Period model's coefficient of s², in s/(m/s)².
+    period_c6 : float
+        Period model's coefficient of the hinge ``max(0, -V)``, in s/V.
     speed_c0 : float
         Next-touchdown-speed model's constant coefficient, in m/s.
     speed_c1 : float
@@ -261,6 +263,8 @@ class ModelRecord:
         Next-touchdown-speed model's coefficient of V s, in 1/V.
     speed_c5 : float
         Next-touchdown-speed model's coefficient of s², in s/m.
+    speed_c6 : float
+        Next-touchdown-speed model's coefficient of the hinge ``max(0, -V)``, in m/s/V.
     """
 
     hop: int
@@ -274,12 +278,14 @@ class ModelRecord:
     period_c3: float
     period_c4: float
     period_c5: float
+    period_c6: float
     speed_c0: float
     speed_c1: float
     speed_c2: float
     speed_c3: float
     speed_c4: float
     speed_c5: float
+    speed_c6: float
 
 
 @dataclass(frozen=True, slots=True)

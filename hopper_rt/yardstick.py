@@ -26,15 +26,18 @@ class Yardstick:
 
     Attributes
     ----------
-    theta : tuple of 6 float
+    theta : tuple of 7 float
         Scaled coefficients (:mod:`hopper_rt.control.quadratic`).
     s0_m_s, ss_m_s : float
         Middle and half-width of the touchdown speeds, m/s (``z = (s - s0) / ss``).
+    knot : float
+        The hinge's knot, scaled (``V_c = 0``).
     """
 
     theta: tuple[float, ...]
     s0_m_s: float
     ss_m_s: float
+    knot: float = q.NO_HINGE
 
     @classmethod
     @functools.cache
@@ -46,7 +49,8 @@ class Yardstick:
         cfg = load_config()
         m, h = cfg.controller.model, cfg.controller.hop
         v0, vs, s0, ss = scaling(h.v_c_min_v, h.v_c_max_v, m)
-        return cls(q.to_scaled(m.prior_period_coefficients, v0, vs, s0, ss), s0, ss)
+        return cls(q.to_scaled(m.prior_period_coefficients, v0, vs, s0, ss), s0, ss,
+                   q.knot_of(v0, vs))
 
     def reachable(self, demand_s: float, touchdown_speed_m_s: float) -> bool:
         """Whether one hop from a touchdown at this downward speed (m/s) can last
@@ -54,4 +58,4 @@ class Yardstick:
         middle of the speed range."""
         s = touchdown_speed_m_s if math.isfinite(touchdown_speed_m_s) else self.s0_m_s
         z = min(max((s - self.s0_m_s) / self.ss_m_s, -1.0), 1.0)
-        return q.solve_u(self.theta, z, demand_s)[1]
+        return q.solve_u(self.theta, z, demand_s, self.knot)[1]

@@ -113,7 +113,9 @@ spec = importlib.util.spec_from_file_location("quadratic", sys.argv[1])
 q = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(q)
 rng = random.Random(23)
-est = q.AnchoredEstimator((0.45, 0.1, 0.16, -0.04, -0.006, 0.013), 0.02, 0.003, 0.9, 3.0)
+knot = q.knot_of(4.25, 5.75)  # the hinge at V_c = 0 of the default limits
+est = q.AnchoredEstimator((0.45, 0.1, 0.16, -0.04, -0.006, 0.013, -0.08), 0.02, 0.003, 0.9,
+                          3.0, knot)
 out = []
 for _ in range(60):
     u, z = rng.uniform(-1, 1), rng.uniform(-1, 1)
@@ -121,7 +123,8 @@ for _ in range(60):
     out.append(est.update(u, z, y).hex())
     out.extend(c.hex() for c in est.theta)
 points = [(rng.uniform(-1, 1), rng.uniform(-1, 1)) for _ in range(40)]
-out.extend(c.hex() for c in q.fit(points, [rng.uniform(0.3, 0.6) for _ in points]))
+out.extend(c.hex() for c in q.fit(points, [rng.uniform(0.3, 0.6) for _ in points], knot))
+out.extend(str(x) for x in q.solve_u(est.theta, 0.1, 0.42, knot))
 print(" ".join(out))
 """
 
@@ -158,7 +161,7 @@ def test_the_model_law_gives_the_same_bits_on_every_python_found():
         pytest.skip(f"only one Python minor version found ({sorted(versions.values())}): "
                     "nothing to compare across")
     here = _model_bits(sys.executable)
-    assert len(here) == 60 * 7 + 6
+    assert len(here) == 60 * (1 + 7) + 7 + 2  # weights and coefficients, the fit, a solve
     for python in pythons:
         assert _model_bits(python) == here, f"{python} ({versions[python]}) differs"
 
@@ -238,7 +241,7 @@ def test_a_differing_constant_is_named_with_its_ulps(recorded, monkeypatch):
 
 
 def test_a_changed_decision_is_counted(recorded, monkeypatch):
-    """A V_c limit 2 V lower saturates other hops: a decision (open loop, the touchdowns
+    """A V_c limit 4 V lower saturates other hops: a decision (open loop, the touchdowns
     stay where the recorded accelerometer put them)."""
     import replay.engine as engine
 
@@ -247,7 +250,7 @@ def test_a_changed_decision_is_counted(recorded, monkeypatch):
     def lower_limit(cfg, *args, **kw):
         import dataclasses
         hop = dataclasses.replace(cfg.controller.hop, v_c_max_v=cfg.controller.hop.v_c_max_v
-                                  - 2.0)
+                                  - 4.0)
         controller = dataclasses.replace(cfg.controller, hop=hop)
         return real(dataclasses.replace(cfg, controller=controller), *args, **kw)
 

@@ -332,7 +332,7 @@ def _make_records(rng: random.Random):
                                            hop % 3 == 0, hop % 5 == 0)))
             recs.append(("/controller/model", ModelRecord(hop, i * 1e-3, f(), f(),
                                                           hop % 7 == 0,
-                                                          *(f() for _ in range(12)))))
+                                                          *(f() for _ in range(14)))))
         if i % 250 == 0:
             kind = "fault" if i % 500 == 0 else "info"
             text = f"event {i}: " + "Zürich ∆ 日本 " * (i // 250 * 4)  # up to ~300 bytes

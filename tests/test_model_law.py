@@ -29,7 +29,8 @@ finite = st.floats(-5.0, 5.0, allow_nan=False)
 
 
 def phys(c, v, s):
-    return c[0] + c[1] * v + c[2] * s + c[3] * v * v + c[4] * v * s + c[5] * s * s
+    hinge = c[6] * max(-v, 0.0) if len(c) > 6 else 0.0
+    return c[0] + c[1] * v + c[2] * s + c[3] * v * v + c[4] * v * s + c[5] * s * s + hinge
 
 
 def params(**kw) -> ModelLawParams:
@@ -45,14 +46,42 @@ def law(**kw) -> ModelLaw:
 # --- the quadratic ----------------------------------------------------------------------
 
 
-@given(st.lists(finite, min_size=6, max_size=6), finite, finite)
+@given(st.lists(finite, min_size=6, max_size=7), finite, finite)
 def test_scaled_and_physical_coefficients_give_the_same_values(coeffs, u, z):
     scale = (4.25, 5.75, 1.5, 1.2)
+    knot = q.knot_of(4.25, 5.75)  # V_c = 0
     theta = q.to_scaled(coeffs, *scale)
     v, s = scale[0] + scale[1] * u, scale[2] + scale[3] * z
-    assert q.evaluate(theta, u, z) == pytest.approx(phys(coeffs, v, s), rel=1e-9, abs=1e-9)
+    assert q.evaluate(theta, u, z, knot) == pytest.approx(phys(coeffs, v, s), rel=1e-9,
+                                                          abs=1e-9)
     back = q.to_physical(theta, *scale)
-    assert back == pytest.approx(coeffs, rel=1e-9, abs=1e-9)
+    full = list(coeffs) + [0.0] * (7 - len(coeffs))  # six terms: a prior with no hinge
+    assert back == pytest.approx(full, rel=1e-9, abs=1e-9)
+
+
+def test_the_hinge_acts_below_the_valve_null_only_and_the_fit_finds_it():
+    knot = q.knot_of(4.25, 5.75)
+    truth = (0.45, 0.06, 0.05, -0.01, 0.002, 0.003, -0.004)
+    assert q.evaluate(truth, knot + 0.1, 0.0, knot) == q.evaluate((*truth[:6], 0.0),
+                                                                  knot + 0.1, 0.0, knot)
+    assert q.evaluate(truth, knot - 0.1, 0.0, knot) == pytest.approx(
+        q.evaluate((*truth[:6], 0.0), knot - 0.1, 0.0, knot) - 0.0004, abs=1e-15)
+    rng = random.Random(3)
+    points = [(rng.uniform(-1, 1), rng.uniform(-1, 1)) for _ in range(40)]
+    fitted = q.fit(points, [q.evaluate(truth, u, z, knot) for u, z in points], knot)
+    assert fitted == pytest.approx(truth, abs=1e-9)
+    # No point below the knot: the hinge is not measured, and left at 0.
+    above = [(u, z) for u, z in points if u > knot]
+    plain = q.fit(above, [q.evaluate(truth, u, z, knot) for u, z in above], knot)
+    assert plain[6] == 0.0 and plain[:6] == pytest.approx(truth[:6], abs=1e-9)
+    # Solved across the knot, on the rising branch, where the model has the target.
+    lo, hi = q.evaluate(truth, -1.0, 0.2, knot), q.evaluate(truth, 1.0, 0.2, knot)
+    for target in (lo + 1e-6, q.evaluate(truth, knot, 0.2, knot), 0.5 * (lo + hi)):
+        u, ok = q.solve_u(truth, 0.2, target, knot)
+        assert ok and q.evaluate(truth, u, 0.2, knot) == pytest.approx(target, abs=1e-12)
+    steep = (*truth[:6], 0.2)  # the hinge makes it fall below the knot: not rising
+    assert q.rising_over_box(truth, knot=knot) and not q.rising_over_box(steep, knot=knot)
+    assert q.rising_over_box(steep, u_lo=knot, knot=knot)  # where the rig has been
 
 
 def test_solve_u_takes_the_rising_branch_and_flags_what_it_cannot_reach():
@@ -66,7 +95,7 @@ def test_solve_u_takes_the_rising_branch_and_flags_what_it_cannot_reach():
     assert q.solve_u(theta, z, hi + 0.01) == (1.0, False)
     assert q.solve_u(theta, z, lo - 0.01) == (-1.0, False)
     # A curve that peaks at u = 0.5: beyond the peak, the peak, flagged unreachable.
-    peaked = (0.4, 0.1, 0.0, -0.1, 0.0, 0.0)
+    peaked = (0.4, 0.1, 0.0, -0.1, 0.0, 0.0, 0.0)
     assert q.solve_u(peaked, 0.0, 0.6) == (0.5, False)
 
 
@@ -79,24 +108,29 @@ def test_a_model_that_falls_anywhere_on_the_box_is_not_rising():
 
 
 def test_the_estimator_learns_a_plant_and_forgets_only_towards_its_prior():
-    truth = (0.45, 0.06, 0.05, -0.01, 0.002, 0.003)
-    prior = (0.47, 0.04, 0.07, 0.0, 0.0, 0.0)
-    est = q.AnchoredEstimator(prior, 0.02, 0.001, 0.9, 3.0)
+    knot = q.knot_of(4.25, 5.75)
+    truth = (0.45, 0.06, 0.05, -0.01, 0.002, 0.003, -0.004)
+    prior = (0.47, 0.04, 0.07, 0.0, 0.0, 0.0, 0.0)
+    est = q.AnchoredEstimator(prior, 0.02, 0.001, 0.9, 3.0, knot)
     rng = random.Random(2)
     for _ in range(200):
         u, z = rng.uniform(-1, 1), rng.uniform(-1, 1)
-        est.update(u, z, q.evaluate(truth, u, z))
-    assert est.theta == pytest.approx(truth, abs=1e-4)  # noise-free: the truth
+        est.update(u, z, q.evaluate(truth, u, z, knot))
+    assert est.theta[:6] == pytest.approx(truth[:6], abs=1e-4)  # noise-free: the truth
+    # The hinge is measured by the hops below the knot only (one in seven here): within
+    # the memory of ten hops the prior still pulls it a little.
+    assert est.theta[6] == pytest.approx(truth[6], rel=0.2)
     # Then hops at one point only: the prediction there stays right, and the directions
     # no longer excited relax back to the prior instead of winding up.
     for _ in range(300):
-        est.update(0.0, 0.0, q.evaluate(truth, 0.0, 0.0))
-    assert est.predict(0.0, 0.0) == pytest.approx(q.evaluate(truth, 0.0, 0.0), abs=1e-5)
+        est.update(0.0, 0.0, q.evaluate(truth, 0.0, 0.0, knot))
+    assert est.predict(0.0, 0.0) == pytest.approx(q.evaluate(truth, 0.0, 0.0, knot),
+                                                  abs=1e-5)
     assert est.theta[1:] == pytest.approx(prior[1:], abs=1e-4)
 
 
 def test_one_wild_hop_is_down_weighted():
-    est = q.AnchoredEstimator((0.45, 0.05, 0.05, 0.0, 0.0, 0.0), 0.02, 0.0025, 0.9, 3.0)
+    est = q.AnchoredEstimator((0.45, 0.05, 0.05, 0.0, 0.0, 0.0, 0.0), 0.02, 0.0025, 0.9, 3.0)
     for _ in range(50):
         est.update(0.1, 0.1, 0.46)
     before = est.predict(0.1, 0.1)
@@ -197,8 +231,27 @@ def test_no_command_past_the_safety_envelope_of_the_touchdown_speed():
         assert q.evaluate(speed, u, z) <= fastest + 1e-12
         assert q.slope_u(speed, u, z) >= -1e-12  # on the rising branch
         assert rec.saturated and not rec.reachable
-    # Measured: 9.1 V at 1.6 m/s, the speed model's peak, when no cap binds.
-    assert 8.5 < rec.v_c < 9.8
+    # When no cap binds: the speed model's peak, or the command's limit before it.
+    peak_u = q._extremes(speed, z, m._knot)[1]
+    assert rec.v_c == pytest.approx(min(m._scale[0] + m._scale[1] * peak_u, 10.0))
+
+
+def test_a_hop_that_reads_too_much_on_the_accelerometer_lowers_the_speed_ceiling():
+    """The learned envelope (issue 24: on a 30 % softer foot the pad bottoms out past
+    1.9 m/s, and the accelerometer reached 150 m/s^2)."""
+    m = law(envelope_peak_accel_m_s2=100.0, preview=0)
+    m.on_touchdown(0.0, 0.45, 0.0, 2.0)
+    rec = m.on_touchdown(0.45, 0.60, 0.0, 1.8, math.nan, 99.0)  # within: nothing learned
+    assert m.speed_ceiling_m_s == 2.4 and not m.events
+    rec = m.on_touchdown(0.9, 0.60, 0.0, 1.8, math.nan, 120.0)
+    touched = m._scale[2] + m._scale[3] * m._z(1.8)  # the hop that read 120 started at 1.8
+    assert m.speed_ceiling_m_s == pytest.approx(touched - 0.05, abs=0.02)
+    assert "read 120 m/s^2" in m.events[-1].text and "no touchdown faster" in m.events[-1].text
+    u = (rec.v_c - m._scale[0]) / m._scale[1]
+    assert q.evaluate(m.speed_model.theta, u, m._last[1], m._knot) <= m.speed_ceiling_m_s + 1e-12
+    assert rec.saturated  # 0.60 s wants a faster touchdown than the rig now allows
+    m.on_touchdown(1.4, 0.60, 0.0, 1.7, math.nan, float("nan"))  # unknown: nothing learned
+    assert m.speed_ceiling_m_s == pytest.approx(touched - 0.05, abs=0.02)
 
 
 def test_a_constant_touchdown_speed_is_smoothed_and_a_jump_is_taken_as_measured():
@@ -263,7 +316,7 @@ def test_the_lookup_prior_states_its_assumptions():
     ("speed_min_m_s = 3.0", "speed_max_m_s = 2.7: must be at least 0.1 m/s above "
                             "speed_min_m_s = 3"),
     ("prior_period_coefficients = [0.8, 'a', 0, 0, 0, 0]", "must be a list of numbers"),
-    ("prior_period_coefficients = [1.0, 2.0]", "must hold 6 numbers"),
+    ("prior_period_coefficients = [1.0, 2.0]", "must hold 7 numbers"),
     ("preview = 2", "preview = 2"),
     ("memory_hops = 0.5", "memory_hops = 0.5"),
 ])

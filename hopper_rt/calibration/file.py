@@ -257,8 +257,8 @@ def check_lookup(lookup: dict, where: str) -> dict:
 
 
 def check_model(model: dict, where: str) -> dict:
-    """Validate a calibration's ``[controller.model]`` table (the two prior lists of six
-    finite numbers); the values as lists of floats."""
+    """Validate a calibration's ``[controller.model]`` table (the two prior lists of seven
+    finite numbers, or six from before the model's hinge); the values as lists of floats."""
     if not isinstance(model, dict):
         raise CalibrationFileError(f"{where}: [controller.model] must be a table")
     for key in model:
@@ -268,10 +268,10 @@ def check_model(model: dict, where: str) -> dict:
     out = {}
     for key in MODEL_KEYS:
         value = model.get(key)
-        if not (isinstance(value, list | tuple) and len(value) == 6
+        if not (isinstance(value, list | tuple) and len(value) in (6, 7)
                 and all(_number(c) for c in value)):
             raise CalibrationFileError(f"{where}: controller.model.{key} = {value!r}: must "
-                                       "be a list of 6 finite numbers")
+                                       "be a list of 7 finite numbers (6: no hinge)")
         out[key] = [float(c) for c in value]
     return out
 

@@ -96,7 +96,8 @@ class DitherLaw:
 
     def on_touchdown(self, t_s: float, next_demand_s: float, belt_speed_m_s: float = 0.0,
                      touchdown_speed_m_s: float = math.nan,
-                     following_demand_s: float = math.nan) -> HopRecord:
+                     following_demand_s: float = math.nan,
+                     peak_accel_m_s2: float = math.nan) -> HopRecord:
         target = self._rng.uniform(*self._range)
         v = self.lookup(target) + self._rng.uniform(-self._dither, self._dither)
         v_c = min(max(v, self._limits[0]), self._limits[1])
@@ -136,19 +137,20 @@ def fit_transient(samples: list[TransientSample], cfg: Config) -> TransientFit:
     h, m = cfg.controller.hop, cfg.controller.model
     scale = scaling(h.v_c_min_v, h.v_c_max_v, m)
     v0, vs, s0, ss = scale
+    k = q.knot_of(v0, vs)
     points = [((p.v_c_v - v0) / vs, (p.speed_m_s - s0) / ss) for p in samples]
     periods = [p.period_s for p in samples]
     speeds = [p.next_speed_m_s for p in samples]
     try:
-        tp, sp = q.fit(points, periods), q.fit(points, speeds)
+        tp, sp = q.fit(points, periods, k), q.fit(points, speeds, k)
         holdout_t, holdout_s = [], []
         for part in (0, 1):
             train = [i for i in range(len(samples)) if i % 2 == part]
             test = [i for i in range(len(samples)) if i % 2 != part]
-            ft = q.fit([points[i] for i in train], [periods[i] for i in train])
-            fs = q.fit([points[i] for i in train], [speeds[i] for i in train])
-            holdout_t += [periods[i] - q.evaluate(ft, *points[i]) for i in test]
-            holdout_s += [speeds[i] - q.evaluate(fs, *points[i]) for i in test]
+            ft = q.fit([points[i] for i in train], [periods[i] for i in train], k)
+            fs = q.fit([points[i] for i in train], [speeds[i] for i in train], k)
+            holdout_t += [periods[i] - q.evaluate(ft, *points[i], k) for i in test]
+            holdout_s += [speeds[i] - q.evaluate(fs, *points[i], k) for i in test]
     except ValueError as err:
         raise TransientFitError(f"transient stage: {err} (the hops did not spread over "
                                 "commands and touchdown speeds)") from err
@@ -160,13 +162,13 @@ def fit_transient(samples: list[TransientSample], cfg: Config) -> TransientFit:
         period_coefficients=q.to_physical(tp, *scale),
         speed_coefficients=q.to_physical(sp, *scale),
         samples=len(samples),
-        rms_period_residual_s=rms([y - q.evaluate(tp, *x) for x, y in zip(points, periods,
+        rms_period_residual_s=rms([y - q.evaluate(tp, *x, k) for x, y in zip(points, periods,
                                                                            strict=True)]),
         holdout_period_residual_s=rms(holdout_t),
-        rms_speed_residual_m_s=rms([y - q.evaluate(sp, *x) for x, y in zip(points, speeds,
+        rms_speed_residual_m_s=rms([y - q.evaluate(sp, *x, k) for x, y in zip(points, speeds,
                                                                            strict=True)]),
         holdout_speed_residual_m_s=rms(holdout_s),
-        rising=q.rising_over_box(tp))
+        rising=q.rising_over_box(tp, knot=k))
 
 
 @dataclass(frozen=True)

@@ -512,8 +512,8 @@ class ModelConfig:
     speed_carryover: float = number("lookup prior: share of a touchdown speed surplus the "
                                     "leg returns at lift-off", ge=0, le=1)
     prior_period_coefficients: tuple[float, ...] = numbers(
-        "calibrated prior of the period, terms 1, V, s, V^2, V s, s^2 (empty: from the "
-        "lookup)", unit="s/V^i/(m/s)^j", min_items=0)
+        "calibrated prior of the period, terms 1, V, s, V^2, V s, s^2, max(0, -V) (empty: "
+        "from the lookup)", unit="s/V^i/(m/s)^j", min_items=0)
     prior_speed_coefficients: tuple[float, ...] = numbers(
         "calibrated prior of the next touchdown speed, same terms (empty: from the lookup)",
         unit="m/s/V^i/(m/s)^j", min_items=0)
@@ -524,14 +524,18 @@ class ModelConfig:
                                     "speed model's prediction (1: measured only)", gt=0, le=1)
     fallback_to_paper: bool = flag("hand the hop over to the paper law's PI while the model "
                                    "is refused")
+    envelope_peak_accel_m_s2: float = number(
+        "safety envelope, learned: a hop reading more than this on the accelerometer lowers "
+        "the touchdown-speed ceiling below its touchdown speed", unit="m/s^2", gt=0, le=1000)
 
     def problems(self) -> Iterator[tuple[str, str]]:
         if not self.speed_max_m_s - self.speed_min_m_s >= 0.1:
             yield "speed_max_m_s", (f"must be at least 0.1 m/s above speed_min_m_s = "
                                     f"{self.speed_min_m_s:g}")
         for name in ("prior_period_coefficients", "prior_speed_coefficients"):
-            if len(getattr(self, name)) not in (0, 6):
-                yield name, "must hold 6 numbers (1, V, s, V^2, V s, s^2) or none"
+            if len(getattr(self, name)) not in (0, 6, 7):
+                yield name, ("must hold 7 numbers (1, V, s, V^2, V s, s^2, max(0, -V)), 6 "
+                             "(no hinge: a calibration from before it) or none")
         if bool(self.prior_period_coefficients) != bool(self.prior_speed_coefficients):
             yield "prior_speed_coefficients", ("give both prior_period_coefficients and "
                                                "prior_speed_coefficients, or neither")

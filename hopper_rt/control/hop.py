@@ -243,6 +243,7 @@ class HopController:
     def on_touchdown(
         self, t_s: float, next_demand_s: float, belt_speed_m_s: float = 0.0,
         touchdown_speed_m_s: float = math.nan, following_demand_s: float = math.nan,
+        peak_accel_m_s2: float = math.nan,
     ) -> HopDecision:
         """Close the hop that just ended and decide the command for the coming stance.
 
@@ -258,6 +259,8 @@ class HopController:
             Downward hip speed at this touchdown, m/s: recorded, not used.
         following_demand_s : float, optional
             The demand of the hop after this one: not used (the paper law has no preview).
+        peak_accel_m_s2 : float, optional
+            The hop's largest accelerometer reading, m/s²: not used.
 
         Returns
         -------

@@ -48,7 +48,8 @@ class HopLaw(Protocol):
 
     def on_touchdown(self, t_s: float, next_demand_s: float, belt_speed_m_s: float = 0.0,
                      touchdown_speed_m_s: float = float("nan"),
-                     following_demand_s: float = float("nan")) -> HopRecord:
+                     following_demand_s: float = float("nan"),
+                     peak_accel_m_s2: float = float("nan")) -> HopRecord:
         """Close the hop that just ended and decide the stance starting now.
 
         Parameters
@@ -63,5 +64,8 @@ class HopLaw(Protocol):
             Estimated downward hip speed at this touchdown, m/s.
         following_demand_s : float
             Demanded period of the hop after it, s (NaN: unknown).
+        peak_accel_m_s2 : float
+            The largest accelerometer reading (absolute) over the hop that just ended,
+            m/s² (NaN: unknown).
         """
         ...

@@ -6,7 +6,8 @@ the hip touched down, not the last period (which the leg's extension at lift-off
 touchdown detector's latency pollute). This law, once per touchdown ``n``:
 
 1. closes hop ``n - 1``: its measured period ``T`` and the touchdown speed ``s_n`` it ended
-   with update two quadratic models of the rig (:mod:`hopper_rt.control.quadratic`),
+   with update two models of the rig, quadratics with a hinge at ``V_c = 0``
+   (:mod:`hopper_rt.control.quadratic`),
 
    .. math::
 
@@ -21,8 +22,9 @@ touchdown detector's latency pollute). This law, once per touchdown ``n``:
    (``speed_smoothing``) unless they disagree, and solves ``\\mathcal{T}(V, s_n) = T_d``
    for ``V`` on the rising branch, within the ``V_c`` limits and the safety envelope (no
    command past where the speed model stops rising or predicts a touchdown faster than
-   ``max_touchdown_speed_m_s``): a demand it cannot reach commands the limit and is
-   flagged;
+   the ceiling, ``max_touchdown_speed_m_s`` until a hop reads more than
+   ``envelope_peak_accel_m_s2`` on the accelerometer): a demand it cannot reach commands
+   the limit and is flagged;
 3. with ``preview = 1``, when the model says the *next* demand cannot be met from the
    touchdown speed this hop will end with (:math:`\\mathcal{S}`), chooses this hop's and
    the next hop's commands together to minimise the two hops' summed squared error under
@@ -68,6 +70,9 @@ TRUST_HOPS, TRUST_SD = 3, 2.0
 #: A touchdown speed this many speed-noise standard deviations from the speed model's
 #: prediction is taken as measured, not smoothed (:meth:`ModelLaw._smoothed_z`).
 SPEED_GATE_SD = 2.0
+#: The learned envelope's ceiling sits this far below a touchdown speed that read too
+#: much on the accelerometer, m/s (two standard deviations of the speed model's error).
+ENVELOPE_BACKOFF_M_S = 0.05
 
 
 @dataclass(frozen=True, slots=True)
@@ -103,6 +108,9 @@ class ModelLawParams:
     speed_smoothing : float
         Share of the measured touchdown speed against the speed model's prediction of
         it, in ``(0, 1]`` (1: the measurement alone).
+    envelope_peak_accel_m_s2 : float
+        The envelope learns: a hop whose largest accelerometer reading is beyond this,
+        m/s², lowers the touchdown-speed ceiling below the speed it touched down at.
     fallback_to_paper : bool
         Hand the hop over to the paper law's PI while the model is refused.
     """
@@ -124,6 +132,7 @@ class ModelLawParams:
     max_touchdown_speed_m_s: float = math.inf
     speed_smoothing: float = 1.0
     fallback_to_paper: bool = False
+    envelope_peak_accel_m_s2: float = math.inf
 
 
 def prior_from_lookup(lookup: SteadyStateLookup, v_min: float, v_max: float,
@@ -172,8 +181,9 @@ def prior_from_lookup(lookup: SteadyStateLookup, v_min: float, v_max: float,
             points.append((u, z))
             periods.append(tc + 2.0 * s_lo / g_m_s2)
             speeds.append(s_lo)
-    return (q.to_physical(q.fit(points, periods), v0, vs, s0, ss),
-            q.to_physical(q.fit(points, speeds), v0, vs, s0, ss))
+    knot = q.knot_of(v0, vs)
+    return (q.to_physical(q.fit(points, periods, knot), v0, vs, s0, ss),
+            q.to_physical(q.fit(points, speeds, knot), v0, vs, s0, ss))
 
 
 def scaling(v_min: float, v_max: float, params: ModelLawParams) -> tuple[float, ...]:
@@ -213,6 +223,7 @@ class ModelLaw:
         self.lookup, self.params = lookup, params
         self._v_min, self._v_max, self._offset = v_c_min_v, v_c_max_v, speed_offset
         self._scale = scaling(v_c_min_v, v_c_max_v, params)
+        self._knot = knot = q.knot_of(self._scale[0], self._scale[1])
         if params.prior_period_coefficients:
             phys = (params.prior_period_coefficients, params.prior_speed_coefficients)
             self.prior_source = "calibration"
@@ -220,7 +231,7 @@ class ModelLaw:
             phys = prior_from_lookup(lookup, v_c_min_v, v_c_max_v, params, g_m_s2)
             self.prior_source = "lookup"
         period_prior, speed_prior = (q.to_scaled(c, *self._scale) for c in phys)
-        if not q.rising_over_box(period_prior):
+        if not q.rising_over_box(period_prior, knot=knot):
             what = ("controller.model.prior_period_coefficients" if params.prior_period_coefficients
                     else "the model law's prior, built from controller.lookup")
             raise ModelError(
@@ -230,10 +241,10 @@ class ModelLaw:
         lam = 1.0 - 1.0 / params.memory_hops
         self.period_model = q.AnchoredEstimator(
             period_prior, params.prior_period_sd_s, params.period_noise_s, lam,
-            params.huber_k)
+            params.huber_k, knot)
         self.speed_model = q.AnchoredEstimator(
             speed_prior, params.prior_speed_sd_m_s, params.speed_noise_m_s, lam,
-            params.huber_k)
+            params.huber_k, knot)
         self.reset()
 
     def derived(self) -> dict[str, float]:
@@ -242,6 +253,7 @@ class ModelLaw:
         out = dict(zip(("model.v0_v", "model.vs_v", "model.s0_m_s", "model.ss_m_s"),
                        self._scale, strict=True))
         out["model.forgetting"] = 1.0 - 1.0 / self.params.memory_hops
+        out["model.knot"] = self._knot
         for name, model in (("period", self.period_model), ("speed", self.speed_model)):
             out |= {f"model.{name}.{k}": v for k, v in model.derived().items()}
         return out
@@ -258,6 +270,7 @@ class ModelLaw:
         self.speed_model.reset()
         self.handed_over = False
         self._trusted_hops = 0
+        self.speed_ceiling_m_s = self.params.max_touchdown_speed_m_s
         if self.fallback is not None:
             self.fallback.reset()
         self.model_record: ModelRecord | None = None
@@ -269,7 +282,8 @@ class ModelLaw:
 
     def on_touchdown(self, t_s: float, next_demand_s: float, belt_speed_m_s: float = 0.0,
                      touchdown_speed_m_s: float = math.nan,
-                     following_demand_s: float = math.nan) -> HopRecord:
+                     following_demand_s: float = math.nan,
+                     peak_accel_m_s2: float = math.nan) -> HopRecord:
         """Close the hop that just ended, update the models, decide the coming stance.
 
         Parameters
@@ -284,6 +298,9 @@ class ModelLaw:
             Estimated downward hip speed at this touchdown, m/s; finite.
         following_demand_s : float
             Demand of the hop after this one (NaN: unknown; no preview).
+        peak_accel_m_s2 : float
+            Largest accelerometer reading (absolute) over the hop that just ended, m/s²
+            (NaN: unknown; the envelope does not learn).
         """
         if not (math.isfinite(next_demand_s) and next_demand_s > 0.0):
             raise ModelError(f"next_demand_s = {next_demand_s!r}: must be finite and > 0")
@@ -297,9 +314,10 @@ class ModelLaw:
         self.events, self.model_record = (), None
         if self._last is not None:
             self._learn(t_s, period, touchdown_speed_m_s)
+            self._learn_envelope(t_s, peak_accel_m_s2)
             z = self._smoothed_z(z)
         theta = self.period_model.theta
-        u, reachable = q.solve_u(theta, z, next_demand_s)
+        u, reachable = q.solve_u(theta, z, next_demand_s, self._knot)
         u_plain, prepared = u, False
         if self.params.preview and math.isfinite(following_demand_s):
             u, prepared = self._prepare(u, z, next_demand_s, following_demand_s)
@@ -319,7 +337,7 @@ class ModelLaw:
             error_s=demand - period, next_demand_s=next_demand_s, v_c=v_c, ff_v=ff, p_v=p,
             i_v=0.0, offset_v=offset, kp_v_per_s=0.0, ki_v_per_s=0.0, saturated=saturated,
             demand_clipped=False, touchdown_speed_m_s=touchdown_speed_m_s,
-            predicted_period_s=q.evaluate(theta, (v_c - offset - v0) / vs, z), law=LAW,
+            predicted_period_s=q.evaluate(theta, (v_c - offset - v0) / vs, z, self._knot), law=LAW,
             reachable=reachable, prepared=prepared)
         if self.fallback is not None:
             shadow = self.fallback.on_touchdown(t_s, next_demand_s, belt_speed_m_s,
@@ -364,7 +382,8 @@ class ModelLaw:
         try:
             weight = self.period_model.update(u_prev, z_prev, period)
             self.speed_model.update(u_prev, z_prev, speed_m_s)
-            why = None if q.rising_over_box(self.period_model.theta, *region) else (
+            why = None if q.rising_over_box(self.period_model.theta, *region,
+                                                   knot=self._knot) else (
                 "the identified period model no longer rises with V_c and touchdown speed "
                 "where the rig has been")
         except ValueError:  # a hop so far off the box that the information is singular
@@ -387,7 +406,28 @@ class ModelLaw:
         Past the speed model's peak a harder push buys no faster hop, only a harder
         stance (and the quadratic is extrapolating there); on a softer foot than the
         prior's, 10 V hops in a row drove the accelerometer out of its range."""
-        return q.solve_u(self.speed_model.theta, z, self.params.max_touchdown_speed_m_s)[0]
+        return q.solve_u(self.speed_model.theta, z, self.speed_ceiling_m_s, self._knot)[0]
+
+    def _learn_envelope(self, t_s: float, peak_accel_m_s2: float) -> None:
+        """Lower the touchdown-speed ceiling when the hop that just ended read more than
+        ``envelope_peak_accel_m_s2`` on the accelerometer: to its touchdown speed less
+        :data:`ENVELOPE_BACKOFF_M_S` (never below ``speed_min_m_s``), with an event.
+
+        The ceiling the config gives holds for the rig the prior was fitted on; on a
+        softer foot the pad bottoms out at a lower speed (the -30 % foot: peaks of about
+        50 m/s² up to 1.85 m/s, then 95 at 1.92 and 145 at 2.14 m/s, against 150 allowed),
+        which only the accelerometer says."""
+        if not peak_accel_m_s2 > self.params.envelope_peak_accel_m_s2:
+            return
+        speed = self._scale[2] + self._scale[3] * self._last[1]
+        ceiling = max(speed - ENVELOPE_BACKOFF_M_S, self.params.speed_min_m_s)
+        if ceiling < self.speed_ceiling_m_s:
+            self.speed_ceiling_m_s = ceiling
+            self.events += (EventRecord(t_s, "warning", (
+                f"hop {self.hops}: model law: hop {self.hops - 1} read {peak_accel_m_s2:.0f} "
+                f"m/s^2 on the accelerometer (envelope {self.params.envelope_peak_accel_m_s2:g})"
+                f" after touching down at {speed:.2f} m/s: no touchdown faster than "
+                f"{ceiling:.2f} m/s from now")),)
 
     def _smoothed_z(self, z: float) -> float:
         """This touchdown's scaled speed, the measurement blended with the speed model's
@@ -425,17 +465,17 @@ class ModelLaw:
         whose own hop misses by at most ``preview_max_miss_s``: a coarse grid over
         ``[-1, 1]``, then a finer one around its best point.
         """
-        tp, sp = self.period_model.theta, self.speed_model.theta
-        if q.solve_u(tp, self._z(q.evaluate(sp, u, z)), following)[1]:
+        tp, sp, k = self.period_model.theta, self.speed_model.theta, self._knot
+        if q.solve_u(tp, self._z(q.evaluate(sp, u, z, k)), following, k)[1]:
             return u, False
         max_miss = self.params.preview_max_miss_s
 
         def cost(u1: float) -> float:
-            e1 = q.evaluate(tp, u1, z) - demand
+            e1 = q.evaluate(tp, u1, z, k) - demand
             if abs(e1) > max_miss:
                 return math.inf
-            z2 = self._z(q.evaluate(sp, u1, z))
-            e2 = q.evaluate(tp, q.solve_u(tp, z2, following)[0], z2) - following
+            z2 = self._z(q.evaluate(sp, u1, z, k))
+            e2 = q.evaluate(tp, q.solve_u(tp, z2, following, k)[0], z2, k) - following
             return e1 * e1 + e2 * e2
 
         best_u, best = u, cost(u)

@@ -1,8 +1,9 @@
-"""A quadratic in two variables, and its estimation hop by hop: the model law's arithmetic.
+"""A quadratic in two variables with a hinge at the valve's null, and its estimation hop
+by hop: the model law's arithmetic.
 
 The model law (:mod:`hopper_rt.control.model_law`) predicts a hop's period, and the
 touchdown speed that follows it, from the hop's stance command ``V_c`` and the vertical
-speed at which it touched down. Both predictions are quadratics in the *scaled* pair
+speed at which it touched down. Both predictions are functions of the *scaled* pair
 
 .. math::
 
@@ -14,11 +15,20 @@ is of the size of the quantity predicted:
 
 .. math::
 
-    y = θ_0 + θ_1 u + θ_2 z + θ_3 u^2 + θ_4 u z + θ_5 z^2 .
+    y = θ_0 + θ_1 u + θ_2 z + θ_3 u^2 + θ_4 u z + θ_5 z^2 + θ_6 h,
+    \\qquad h = \\max(0, k - u),
 
-Coefficients are stored and logged *in physical units* (the same six powers of ``V_c``
-in volts and ``s`` in m/s, :func:`to_physical`), so a calibration file does not depend on
-the scaling; :func:`to_scaled` converts back.
+a quadratic, plus a hinge at ``u = k``, the command ``V_c = 0`` (``k = -V_0 / V_s``, the
+*knot*). Why the hinge: below the valve's null the stance flexes the leg instead of
+pushing it, and the period falls off with ``V_c`` at another slope. On the sim, of 2,240
+hops of random demands, a plain quadratic fitted to them all misses the hops below 1 V by
+5.8 ms RMS (2.2 ms over all), the hinged one by 2.2 ms (1.7 ms over all). Without a negative command
+(``V_0 >= V_s``) the hinge never acts: ``h = 0`` on the whole box.
+
+Coefficients are stored and logged *in physical units* (the same powers of ``V_c`` in
+volts and ``s`` in m/s, and ``max(0, -V_c)`` in volts: :func:`to_physical`), so a
+calibration file does not depend on the scaling; :func:`to_scaled` converts back. A
+six-term prior (from before the hinge) has no hinge: ``θ_6 = 0``.
 
 :class:`AnchoredEstimator` estimates ``θ`` from one observation ``(φ, y)`` per hop by
 recursive least squares with forgetting anchored to a prior ``θ_p`` (stabilised
@@ -44,23 +54,30 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
-N_TERMS = 6  #: terms of the quadratic: 1, u, z, u², uz, z²
+N_TERMS = 7  #: terms: 1, u, z, u², uz, z², and the hinge h = max(0, k - u)
+NO_HINGE = -math.inf  #: a knot below every u: the hinge never acts
+_ROOT_SLACK = 1e-9  #: a root this far past its stretch's end (scaled u) is rounding
 
 
-def features(u: float, z: float) -> tuple[float, ...]:
-    """The regressors ``(1, u, z, u², uz, z²)`` of a scaled point."""
-    return (1.0, u, z, u * u, u * z, z * z)
+def knot_of(v0: float, vs: float) -> float:
+    """The knot ``k``: the scaled ``u`` of the command ``V_c = 0``."""
+    return -v0 / vs
 
 
-def evaluate(theta: Sequence[float], u: float, z: float) -> float:
-    """The quadratic at the scaled point ``(u, z)``."""
+def features(u: float, z: float, knot: float = NO_HINGE) -> tuple[float, ...]:
+    """The regressors ``(1, u, z, u², uz, z², h)`` of a scaled point."""
+    return (1.0, u, z, u * u, u * z, z * z, max(knot - u, 0.0))
+
+
+def evaluate(theta: Sequence[float], u: float, z: float, knot: float = NO_HINGE) -> float:
+    """The model at the scaled point ``(u, z)``."""
     return (theta[0] + u * (theta[1] + theta[3] * u + theta[4] * z)
-            + z * (theta[2] + theta[5] * z))
+            + z * (theta[2] + theta[5] * z) + theta[6] * max(knot - u, 0.0))
 
 
-def slope_u(theta: Sequence[float], u: float, z: float) -> float:
-    """``∂y/∂u`` at ``(u, z)``."""
-    return theta[1] + 2.0 * theta[3] * u + theta[4] * z
+def slope_u(theta: Sequence[float], u: float, z: float, knot: float = NO_HINGE) -> float:
+    """``∂y/∂u`` at ``(u, z)`` (at the knot, the slope above it)."""
+    return theta[1] + 2.0 * theta[3] * u + theta[4] * z - (theta[6] if u < knot else 0.0)
 
 
 def slope_z(theta: Sequence[float], u: float, z: float) -> float:
@@ -68,29 +85,62 @@ def slope_z(theta: Sequence[float], u: float, z: float) -> float:
     return theta[2] + theta[4] * u + 2.0 * theta[5] * z
 
 
+def _pieces(theta: Sequence[float], z: float, knot: float, u_lo: float = -1.0,
+            u_hi: float = 1.0) -> tuple[tuple[float, float, float, float, float], ...]:
+    """``(lo, hi, a, b, c)``: the stretches of ``[u_lo, u_hi]`` above and below the knot
+    (that order; empty ones left out), on each of which ``y = a u² + b u + c``."""
+    a = theta[3]
+    b = theta[1] + theta[4] * z
+    c = theta[0] + z * (theta[2] + theta[5] * z)
+    out = []
+    if knot < u_hi:
+        out.append((max(knot, u_lo), u_hi, a, b, c))
+    if knot > u_lo:
+        out.append((u_lo, min(knot, u_hi), a, b - theta[6], c + theta[6] * knot))
+    return tuple(out)
+
+
 def rising_over_box(theta: Sequence[float], z_lo: float = -1.0, z_hi: float = 1.0,
-                    u_lo: float = -1.0, u_hi: float = 1.0) -> bool:
+                    u_lo: float = -1.0, u_hi: float = 1.0, knot: float = NO_HINGE) -> bool:
     """Whether ``y`` rises with ``u`` and with ``z`` everywhere on
     ``[u_lo, u_hi] × [z_lo, z_hi]`` (by default the whole scaled box).
 
-    Both slopes are linear in ``(u, z)``, so their smallest value on the box is at a corner.
+    On each side of the knot both slopes are linear in ``(u, z)``, so their smallest value
+    there is at a corner of that side's box.
     """
-    corners = ((u_lo, z_lo), (u_lo, z_hi), (u_hi, z_lo), (u_hi, z_hi))
-    return all(slope_u(theta, u, z) > 0.0 and slope_z(theta, u, z) > 0.0 for u, z in corners)
+    pieces = []
+    if knot < u_hi:
+        pieces.append((max(knot, u_lo), u_hi, 0.0))
+    if knot > u_lo:
+        pieces.append((u_lo, min(knot, u_hi), theta[6]))
+    for lo, hi, hinge in pieces:
+        for u in (lo, hi):
+            for z in (z_lo, z_hi):
+                if not (theta[1] + 2.0 * theta[3] * u + theta[4] * z - hinge > 0.0
+                        and slope_z(theta, u, z) > 0.0):
+                    return False
+    return True
 
 
-def _extremes(a: float, b: float) -> tuple[float, float]:
-    """``(u_low, u_high)``: where ``a u² + b u`` is smallest and largest on ``[-1, 1]``."""
-    low, high = (-1.0, 1.0) if b >= 0.0 else (1.0, -1.0)  # y(1) - y(-1) = 2 b
-    if a != 0.0 and -1.0 < -b / (2.0 * a) < 1.0:
-        if a < 0.0:
-            high = -b / (2.0 * a)  # a peak inside
-        else:
-            low = -b / (2.0 * a)  # a trough inside
-    return low, high
+def _extremes(theta: Sequence[float], z: float, knot: float) -> tuple[float, float]:
+    """``(u_low, u_high)``: where ``y(·, z)`` is smallest and largest on ``[-1, 1]`` (the
+    first found of equal values: ends, then a vertex inside a stretch)."""
+    best_lo = best_hi = None
+    for lo, hi, a, b, c in _pieces(theta, z, knot):
+        candidates = [lo, hi]
+        if a != 0.0 and lo < -b / (2.0 * a) < hi:
+            candidates.append(-b / (2.0 * a))
+        for u in candidates:
+            y = (a * u + b) * u + c
+            if best_lo is None or y < best_lo[1]:
+                best_lo = (u, y)
+            if best_hi is None or y > best_hi[1]:
+                best_hi = (u, y)
+    return best_lo[0], best_hi[0]
 
 
-def solve_u(theta: Sequence[float], z: float, target: float) -> tuple[float, bool]:
+def solve_u(theta: Sequence[float], z: float, target: float,
+            knot: float = NO_HINGE) -> tuple[float, bool]:
     """The ``u`` in ``[-1, 1]`` at which ``y(u, z) = target`` on the rising branch.
 
     Returns ``(u, reachable)``: a target above (below) everything ``[-1, 1]`` gives returns
@@ -98,24 +148,24 @@ def solve_u(theta: Sequence[float], z: float, target: float) -> tuple[float, boo
 
     Notes
     -----
-    With ``y = A u² + B u + C`` at this ``z``, the rising-branch root is
+    On a stretch where ``y = A u² + B u + C``, the rising-branch root is
     ``u = 2 (target - C) / (B + sqrt(B² + 4 A (target - C)))``, which is well conditioned
     for ``A`` near 0 and is the root where ``dy/du = sqrt(...) > 0`` for either sign of
-    ``A``.
+    ``A``; the stretch above the knot is tried first (the rig's usual commands).
     """
-    a = theta[3]
-    b = theta[1] + theta[4] * z
-    c = theta[0] + z * (theta[2] + theta[5] * z)
-    low, high = _extremes(a, b)
-    y_high, y_low = evaluate(theta, high, z), evaluate(theta, low, z)
+    low, high = _extremes(theta, z, knot)
+    y_high, y_low = evaluate(theta, high, z, knot), evaluate(theta, low, z, knot)
     if target >= y_high:
         return high, target == y_high
     if target <= y_low:
         return low, target == y_low
-    root = b + math.sqrt(max(b * b + 4.0 * a * (target - c), 0.0))
-    if root <= 0.0:  # falling everywhere here: the model law refuses such models
-        return high, False
-    return min(max(2.0 * (target - c) / root, -1.0), 1.0), True
+    for lo, hi, a, b, c in _pieces(theta, z, knot):
+        root = b + math.sqrt(max(b * b + 4.0 * a * (target - c), 0.0))
+        if root > 0.0:
+            u = 2.0 * (target - c) / root
+            if lo - _ROOT_SLACK <= u <= hi + _ROOT_SLACK:  # rounding at a stretch's end
+                return min(max(u, lo), hi), True
+    return high, False  # falling here: the model law refuses such models
 
 
 def _binomial_terms(center: float, scale: float) -> tuple[tuple[float, float, float], ...]:
@@ -125,22 +175,29 @@ def _binomial_terms(center: float, scale: float) -> tuple[tuple[float, float, fl
             (center * center, 2.0 * center * scale, scale * scale))
 
 
-#: (power of V, power of s) of each term, in the order of :func:`features`.
+#: (power of V, power of s) of each polynomial term, in the order of :func:`features`
+#: (the hinge, last, is not a power).
 POWERS = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
 _INDEX = {p: i for i, p in enumerate(POWERS)}
 
 
 def to_scaled(coeffs: Sequence[float], v0: float, vs: float, s0: float,
               ss: float) -> tuple[float, ...]:
-    """Physical-unit coefficients (terms ``1, V, s, V², V s, s²``) as scaled ones."""
+    """Physical-unit coefficients (terms ``1, V, s, V², V s, s², max(0, -V)``; six: no
+    hinge) as scaled ones. The hinge scales alone: ``max(0, -V) = V_s max(0, k - u)``."""
+    if len(coeffs) == len(POWERS):
+        coeffs = (*coeffs, 0.0)
+    if len(coeffs) != N_TERMS:
+        raise ValueError(f"{len(coeffs)} coefficients; the model has {N_TERMS} (or 6)")
     bv, bs = _binomial_terms(v0, vs), _binomial_terms(s0, ss)
     out = [0.0] * N_TERMS
-    for (pv, ps), c in zip(POWERS, coeffs, strict=True):
+    for (pv, ps), c in zip(POWERS, coeffs[:len(POWERS)], strict=True):
         for i in range(3):
             for j in range(3 - i):
                 w = bv[pv][i] * bs[ps][j]
                 if w != 0.0:
                     out[_INDEX[(i, j)]] += c * w
+    out[6] = coeffs[6] * vs
     return tuple(out)
 
 
@@ -150,18 +207,22 @@ def to_physical(theta: Sequence[float], v0: float, vs: float, s0: float,
     return to_scaled(theta, -v0 / vs, 1.0 / vs, -s0 / ss, 1.0 / ss)
 
 
-def fit(points: Sequence[tuple[float, float]], values: Sequence[float]) -> tuple[float, ...]:
-    """Least-squares coefficients of the quadratic through scaled ``points`` ``(u, z)``."""
-    info = [[0.0] * N_TERMS for _ in range(N_TERMS)]
-    rhs = [0.0] * N_TERMS
-    for (u, z), y in zip(points, values, strict=True):
-        phi = features(u, z)
-        for i in range(N_TERMS):
+def fit(points: Sequence[tuple[float, float]], values: Sequence[float],
+        knot: float = NO_HINGE) -> tuple[float, ...]:
+    """Least-squares coefficients of the model through scaled ``points`` ``(u, z)``; no
+    point below the knot: the hinge is not measured, and left at 0."""
+    phis = [features(u, z, knot) for u, z in points]
+    n = N_TERMS if any(phi[6] > 0.0 for phi in phis) else N_TERMS - 1
+    info = [[0.0] * n for _ in range(n)]
+    rhs = [0.0] * n
+    for phi, y in zip(phis, values, strict=True):
+        for i in range(n):
             rhs[i] += phi[i] * y
             row = info[i]
-            for j in range(N_TERMS):
+            for j in range(n):
                 row[j] += phi[i] * phi[j]
-    return tuple(solve_spd(info, rhs))
+    theta = solve_spd(info, rhs)
+    return tuple(theta) + (0.0,) * (N_TERMS - n)
 
 
 def dot(xs: Sequence[float], ys: Sequence[float]) -> float:
@@ -244,7 +305,7 @@ class AnchoredEstimator:
 
     Parameters
     ----------
-    prior : sequence of 6 float
+    prior : sequence of 7 float
         Prior coefficients ``θ_p`` (scaled).
     prior_sd : float
         Standard deviation of each prior coefficient, in the unit of ``y``: the prior's
@@ -256,6 +317,8 @@ class AnchoredEstimator:
         (``1 - 1/memory_hops``).
     huber_k : float
         Innovations beyond this many standard deviations are down-weighted.
+    knot : float
+        The hinge's knot ``k`` (scaled ``u``; :data:`NO_HINGE`: none).
 
     Notes
     -----
@@ -263,11 +326,14 @@ class AnchoredEstimator:
     """
 
     __slots__ = ("_b", "_b_prior", "_info", "_info_prior", "_k", "_lam", "_noise_var",
-                 "_prior", "theta")
+                 "_prior", "knot", "theta")
 
     def __init__(self, prior: Sequence[float], prior_sd: float, noise_sd: float,
-                 forgetting: float, huber_k: float) -> None:
+                 forgetting: float, huber_k: float, knot: float = NO_HINGE) -> None:
         self._prior = tuple(float(c) for c in prior)
+        if len(self._prior) != N_TERMS:
+            raise ValueError(f"{len(self._prior)} prior coefficients; the model has {N_TERMS}")
+        self.knot = knot
         w = 1.0 / (prior_sd * prior_sd)
         self._info_prior = [[w if i == j else 0.0 for j in range(N_TERMS)]
                             for i in range(N_TERMS)]
@@ -294,7 +360,7 @@ class AnchoredEstimator:
         return self._prior
 
     def predict(self, u: float, z: float) -> float:
-        return evaluate(self.theta, u, z)
+        return evaluate(self.theta, u, z, self.knot)
 
     def update(self, u: float, z: float, y: float) -> float:
         """Forget towards the prior, then take the observation ``y`` at ``(u, z)``.
@@ -305,7 +371,7 @@ class AnchoredEstimator:
         info = [[lam * v + keep * p for v, p in zip(row, prow, strict=True)]
                 for row, prow in zip(self._info, self._info_prior, strict=True)]
         b = [lam * v + keep * p for v, p in zip(self._b, self._b_prior, strict=True)]
-        phi = features(u, z)
+        phi = features(u, z, self.knot)
         low = cholesky(info)  # one factorisation for both solves
         theta = solve_cholesky(low, b)
         spread = dot(phi, solve_cholesky(low, phi))
