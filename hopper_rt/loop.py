@@ -88,6 +88,9 @@ class LoopResult:
         Every hop decision, in order.
     model_refusals : int
         Model-law updates whose identified model failed its consistency check.
+    longest_refusal_hops : int
+        The most hops in a row whose model-law update was refused (how long the law ran
+        on its prior alone).
     warnings : list of str
         Real-time privileges the process did not get.
     lateness_ns, compute_ns : array of int
@@ -103,9 +106,16 @@ class LoopResult:
     signal: int | None = None
     hop_records: list[HopRecord] = field(default_factory=list)
     model_refusals: int = 0
+    longest_refusal_hops: int = 0
+    _refusal_run: int = field(default=0, repr=False)  # the refused updates in a row now
     warnings: list[str] = field(default_factory=list)
     lateness_ns: array = field(default_factory=lambda: array("q"))
     compute_ns: array = field(default_factory=lambda: array("q"))
+
+    def note_refusal(self, refused: bool) -> None:
+        """Count one model-law update towards :attr:`longest_refusal_hops`."""
+        self._refusal_run = self._refusal_run + 1 if refused else 0
+        self.longest_refusal_hops = max(self.longest_refusal_hops, self._refusal_run)
 
 
 class Sink:
@@ -350,6 +360,7 @@ class ControlLoop:
                 sink.log("/hop", t_ns, out.hop)
                 if out.model is not None:
                     result.model_refusals += out.model.refused
+                    result.note_refusal(out.model.refused)
                     sink.log("/controller/model", t_ns, out.model)
             if after is not None:
                 after(out, t_ns)

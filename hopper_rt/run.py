@@ -109,6 +109,7 @@ class RunSummary:
             "steps_reachable": t.steps_reachable,
             "steps_reachable_within_one_hop": t.steps_reachable_within_one_hop,
             "clipped_hops": t.clipped_hops, "model_refusals": self.loop.model_refusals,
+            "longest_refusal_hops": self.loop.longest_refusal_hops,
             "step_tolerance_s": STEP_TOLERANCE_S, "scored_from_hop": SCORED_FROM_HOP,
             "overruns": self.overruns, "fault": self.fault, "exit_code": self.exit_code,
             "dropped_records": self.dropped_records, "warnings": self.warnings,

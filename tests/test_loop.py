@@ -423,3 +423,13 @@ def test_a_stop_signal_ends_a_backend_call_that_never_returns():
         assert result.signal == signal.SIGTERM
         assert result.fault == "stopped by SIGTERM inside a backend call"
         assert mock.commands[-1] == SAFE
+
+
+def test_the_longest_run_of_refused_model_updates_is_counted():
+    from hopper_rt.loop import LoopResult
+
+    result = LoopResult()
+    for refused in (True, False, True, True, True, False, True):
+        result.note_refusal(refused)
+    assert result.longest_refusal_hops == 3
+

@@ -440,5 +440,7 @@ def test_a_softer_foot_is_not_driven_into_a_sensor_fault():
     s = execute(cfg, RunOptions(driver="sim", fast=True, hops=60, seed=34,
                                 demand="random:0.38:0.57", log=False, print_hops=False))
     assert s.fault is None and s.exit_code == 0
-    # Measured: the fastest touchdown 2.16 m/s (max_touchdown_speed_m_s = 2.4).
-    assert max(h.touchdown_speed_m_s for h in s.loop.hop_records) < 2.4
+    # Measured: the fastest touchdown 2.03 m/s once the envelope learned from the
+    # accelerometer (without it: 2.14 m/s, and "accelerometer 150.2 m/s^2" at hop 27).
+    assert max(h.touchdown_speed_m_s for h in s.loop.hop_records) < 2.1
+    assert s.loop.longest_refusal_hops <= 2  # issue 24: no refusal lasting more than 2 hops

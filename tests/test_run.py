@@ -64,6 +64,7 @@ SUMMARY_KEYS = {
     "steps_infeasible_in_one_hop", "steps_feasible_within_one_hop", "steps_prepared",
     "steps_prepared_met", "step_tolerance_s", "scored_from_hop", "steps_reachable",
     "steps_reachable_within_one_hop", "clipped_hops", "model_refusals",
+    "longest_refusal_hops",
 }
 
 

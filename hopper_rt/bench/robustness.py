@@ -50,6 +50,8 @@ def _run(job: tuple[str, str, int]) -> dict:
             driver="sim", fast=True, print_hops=False, hops=HOPS, demand=DEMAND, seed=seed,
             log_path=Path(tmp) / "run.mcap"))
     return {"variant": name, "law": law, "seed": seed, "fault": s.fault, "hops": s.hops,
+            "model_refusals": s.loop.model_refusals,
+            "longest_refusal_hops": s.loop.longest_refusal_hops,
             **dataclasses.asdict(s.tracking)}
 
 
@@ -72,6 +74,8 @@ def _law_figures(rows: list[dict]) -> dict[str, float]:
         "max_error_ms": 1e3 * max(r["max_error_s"] for r in rows),
         "saturated_hops": float(sum(r["saturated_hops"] for r in rows)),
         "faults": float(sum(r["fault"] is not None for r in rows)),
+        "model_refusals": float(sum(r["model_refusals"] for r in rows)),
+        "longest_refusal_hops": float(max(r["longest_refusal_hops"] for r in rows)),
     }
 
 
@@ -84,6 +88,9 @@ def _table_row(v, probe_s: float, nominal_s: float, per_law: dict[str, dict]) ->
         row[f"{law}: RMS unsat / all, ms"] = (f"{f['rms_unsat_ms']:.1f} / "
                                                f"{f['rms_all_ms']:.1f}{faults}")
         row[f"{law}: max ms, sat."] = f"{f['max_error_ms']:.0f}, {f['saturated_hops']:.0f}"
+    f = per_law["model"]
+    row["model: refusals, longest run"] = (f"{f['model_refusals']:.0f}, "
+                                           f"{f['longest_refusal_hops']:.0f}")
     return row
 
 

@@ -119,7 +119,8 @@ def _one(job: tuple) -> dict:
             log_path=Path(tmp) / "run.mcap"))
     t = s.tracking
     out = {"law": law, "scenario": scenario, "seed": seed, "fault": s.fault,
-           "model_refusals": s.loop.model_refusals, **dataclasses.asdict(t)}
+           "model_refusals": s.loop.model_refusals,
+           "longest_refusal_hops": s.loop.longest_refusal_hops, **dataclasses.asdict(t)}
     if scenario.startswith("ground_"):
         # An event for hop n changes the ground in the flight before touchdown n, so hop
         # n - 1 is the first whose period (it ends with that touchdown) the change touches.
@@ -165,6 +166,7 @@ def _group(rows: list[dict], prefix: str) -> dict[str, float]:
             if reachable else math.nan,
         "clipped_hops": float(sum(r["clipped_hops"] for r in rows)),
         "model_refusals": float(sum(r["model_refusals"] for r in rows)),
+        "longest_refusal_hops": float(max(r["longest_refusal_hops"] for r in rows)),
         "steps_prepared": float(sum(r["steps_prepared"] for r in rows)),
         "steps_prepared_met": float(sum(r["steps_prepared_met"] for r in rows)),
         "saturated_hops": float(sum(r["saturated_hops"] for r in rows)),
