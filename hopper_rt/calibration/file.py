@@ -63,8 +63,8 @@ Format (TOML, UTF-8), two top-level tables::
     speed_offset_v = -0.16
 
     [controller.model]                 # the model law's prior (absent without a transient
-    prior_period_coefficients = [...]  #   fit): terms 1, V, s, V^2, V s, s^2, physical
-    prior_speed_coefficients = [...]   #   units
+    prior_period_coefficients = [...]  #   fit): terms 1, V, s, V^2, V s, s^2, max(0, -V),
+    prior_speed_coefficients = [...]   #   physical units
 
 Only ``[controller.lookup]`` and ``[controller.model]`` configure anything (of the model
 table, only the two prior keys); :func:`calibration_override` gives them as a config

@@ -56,8 +56,9 @@ class TransientFit:
     Attributes
     ----------
     period_coefficients, speed_coefficients : tuple of float
-        Physical units, terms ``1, V, s, V², V s, s²`` (``[controller.model]``'s
-        ``prior_period_coefficients`` and ``prior_speed_coefficients``).
+        Physical units, terms ``1, V, s, V², V s, s²`` and ``max(0, -V)``
+        (``[controller.model]``'s ``prior_period_coefficients`` and
+        ``prior_speed_coefficients``).
     samples : int
         Hops fitted.
     rms_period_residual_s, holdout_period_residual_s : float

@@ -146,7 +146,7 @@ def _summary(result, out: Path, plot: Path | None) -> str:
             f = result.transient.fit
             for name, c in (("period (s)", f.period_coefficients),
                             ("next touchdown speed (m/s)", f.speed_coefficients)):
-                lines.append(f"    {name}, terms 1, V, s, V², V s, s²: ["
+                lines.append(f"    {name}, terms 1, V, s, V², V s, s², max(0, -V): ["
                              + ", ".join(f"{x:.6g}" for x in c) + "]")
     if result.warnings:
         lines.append("warnings:")
