@@ -414,3 +414,12 @@ def test_resume_runs_a_point_again_when_its_run_changed_and_keeps_rows_it_no_lon
         "config or run keys changed): kept there, left out of results.csv and the plot"]
     assert len((out / "results.jsonl").read_text().splitlines()) == 3
     assert (out / "results.csv").read_text().count("\n") == 2
+
+
+@pytest.mark.parametrize("name, points", [("sweep-gains.toml", 30),
+                                          ("sweep-preview-trade.toml", 100)])
+def test_the_shipped_example_specs_load(name, points):
+    from pathlib import Path
+
+    spec = load_spec(Path(__file__).parent.parent / "examples" / name)
+    assert len(spec.points) == points

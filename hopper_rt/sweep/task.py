@@ -22,7 +22,8 @@ FIGURES = (
     "saturated_hops", "prepared_hops", "demand_steps", "steps_within_one_hop",
     "steps_within_two_hops", "steps_infeasible_in_one_hop", "steps_feasible_within_one_hop",
     "steps_prepared", "steps_prepared_met", "steps_reachable",
-    "steps_reachable_within_one_hop", "clipped_hops", "model_refusals", "hops", "ticks",
+    "steps_reachable_within_one_hop", "clipped_hops", "model_refusals", "longest_refusal_hops",
+    "hops", "ticks",
     "sim_time_s", "overruns", "dropped_records", "exit_code",
 )
 
