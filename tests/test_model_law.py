@@ -250,8 +250,13 @@ def test_a_hop_that_reads_too_much_on_the_accelerometer_lowers_the_speed_ceiling
     u = (rec.v_c - m._scale[0]) / m._scale[1]
     assert q.evaluate(m.speed_model.theta, u, m._last[1], m._knot) <= m.speed_ceiling_m_s + 1e-12
     assert rec.saturated  # 0.60 s wants a faster touchdown than the rig now allows
+    lowered = m.speed_ceiling_m_s
     m.on_touchdown(1.4, 0.60, 0.0, 1.7, math.nan, float("nan"))  # unknown: nothing learned
-    assert m.speed_ceiling_m_s == pytest.approx(touched - 0.05, abs=0.02)
+    assert m.speed_ceiling_m_s == lowered
+    # One spike does not cap the long hops for good: hops within the envelope climb back.
+    for k in range(10):
+        m.on_touchdown(1.9 + 0.5 * k, 0.60, 0.0, 1.7, math.nan, 50.0)
+    assert m.speed_ceiling_m_s == pytest.approx(lowered + 10 * 0.002, abs=1e-12)
 
 
 def test_a_constant_touchdown_speed_is_smoothed_and_a_jump_is_taken_as_measured():

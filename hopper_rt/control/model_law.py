@@ -73,6 +73,12 @@ SPEED_GATE_SD = 2.0
 #: The learned envelope's ceiling sits this far below a touchdown speed that read too
 #: much on the accelerometer, m/s (two standard deviations of the speed model's error).
 ENVELOPE_BACKOFF_M_S = 0.05
+#: ... and climbs back by this much a hop that reads within the envelope, m/s, to
+#: ``max_touchdown_speed_m_s``: one spike (a stumble, a knock on the sensor) does not cap
+#: the long hops for the rest of the run; a rig that does bottom out is probed again
+#: about every 25 hops, at two thirds of the sensor's range (0.01 a hop probed every 5
+#: and lost to the paper law on two more seeds of the -30 % foot).
+ENVELOPE_RELAX_M_S = 0.002
 
 
 @dataclass(frozen=True, slots=True)
@@ -411,13 +417,17 @@ class ModelLaw:
     def _learn_envelope(self, t_s: float, peak_accel_m_s2: float) -> None:
         """Lower the touchdown-speed ceiling when the hop that just ended read more than
         ``envelope_peak_accel_m_s2`` on the accelerometer: to its touchdown speed less
-        :data:`ENVELOPE_BACKOFF_M_S` (never below ``speed_min_m_s``), with an event.
+        :data:`ENVELOPE_BACKOFF_M_S` (never below ``speed_min_m_s``), with an event; a
+        hop within the envelope raises it by :data:`ENVELOPE_RELAX_M_S`.
 
         The ceiling the config gives holds for the rig the prior was fitted on; on a
         softer foot the pad bottoms out at a lower speed (the -30 % foot: peaks of about
         50 m/s² up to 1.85 m/s, then 95 at 1.92 and 145 at 2.14 m/s, against 150 allowed),
         which only the accelerometer says."""
         if not peak_accel_m_s2 > self.params.envelope_peak_accel_m_s2:
+            if math.isfinite(peak_accel_m_s2):
+                self.speed_ceiling_m_s = min(self.speed_ceiling_m_s + ENVELOPE_RELAX_M_S,
+                                             self.params.max_touchdown_speed_m_s)
             return
         speed = self._scale[2] + self._scale[3] * self._last[1]
         ceiling = max(speed - ENVELOPE_BACKOFF_M_S, self.params.speed_min_m_s)

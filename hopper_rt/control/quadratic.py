@@ -22,8 +22,8 @@ a quadratic, plus a hinge at ``u = k``, the command ``V_c = 0`` (``k = -V_0 / V_
 *knot*). Why the hinge: below the valve's null the stance flexes the leg instead of
 pushing it, and the period falls off with ``V_c`` at another slope. On the sim, of 2,240
 hops of random demands, a plain quadratic fitted to them all misses the hops below 1 V by
-5.8 ms RMS (2.2 ms over all), the hinged one by 2.2 ms (1.7 ms over all). Without a negative command
-(``V_0 >= V_s``) the hinge never acts: ``h = 0`` on the whole box.
+5.8 ms RMS (2.2 ms over all), the hinged one by 2.2 ms (1.7 ms over all). Without a
+negative command (``V_0 >= V_s``) the hinge never acts: ``h = 0`` on the whole box.
 
 Coefficients are stored and logged *in physical units* (the same powers of ``V_c`` in
 volts and ``s`` in m/s, and ``max(0, -V_c)`` in volts: :func:`to_physical`), so a
@@ -85,19 +85,26 @@ def slope_z(theta: Sequence[float], u: float, z: float) -> float:
     return theta[2] + theta[4] * u + 2.0 * theta[5] * z
 
 
-def _pieces(theta: Sequence[float], z: float, knot: float, u_lo: float = -1.0,
-            u_hi: float = 1.0) -> tuple[tuple[float, float, float, float, float], ...]:
-    """``(lo, hi, a, b, c)``: the stretches of ``[u_lo, u_hi]`` above and below the knot
-    (that order; empty ones left out), on each of which ``y = a u² + b u + c``."""
+def _stretches(knot: float, u_lo: float, u_hi: float) -> tuple[tuple[float, float, bool], ...]:
+    """``(lo, hi, below)``: the stretches of ``[u_lo, u_hi]`` above and below the knot (that
+    order; empty ones left out); ``below``: the hinge acts there."""
+    out = []
+    if knot < u_hi:
+        out.append((max(knot, u_lo), u_hi, False))
+    if knot > u_lo:
+        out.append((u_lo, min(knot, u_hi), True))
+    return tuple(out)
+
+
+def _pieces(theta: Sequence[float], z: float,
+            knot: float) -> tuple[tuple[float, float, float, float, float], ...]:
+    """``(lo, hi, a, b, c)``: :func:`_stretches` of ``[-1, 1]``, on each of which
+    ``y = a u² + b u + c``."""
     a = theta[3]
     b = theta[1] + theta[4] * z
     c = theta[0] + z * (theta[2] + theta[5] * z)
-    out = []
-    if knot < u_hi:
-        out.append((max(knot, u_lo), u_hi, a, b, c))
-    if knot > u_lo:
-        out.append((u_lo, min(knot, u_hi), a, b - theta[6], c + theta[6] * knot))
-    return tuple(out)
+    return tuple((lo, hi, a, b - theta[6], c + theta[6] * knot) if below else (lo, hi, a, b, c)
+                 for lo, hi, below in _stretches(knot, -1.0, 1.0))
 
 
 def rising_over_box(theta: Sequence[float], z_lo: float = -1.0, z_hi: float = 1.0,
@@ -108,12 +115,8 @@ def rising_over_box(theta: Sequence[float], z_lo: float = -1.0, z_hi: float = 1.
     On each side of the knot both slopes are linear in ``(u, z)``, so their smallest value
     there is at a corner of that side's box.
     """
-    pieces = []
-    if knot < u_hi:
-        pieces.append((max(knot, u_lo), u_hi, 0.0))
-    if knot > u_lo:
-        pieces.append((u_lo, min(knot, u_hi), theta[6]))
-    for lo, hi, hinge in pieces:
+    for lo, hi, below in _stretches(knot, u_lo, u_hi):
+        hinge = theta[6] if below else 0.0
         for u in (lo, hi):
             for z in (z_lo, z_hi):
                 if not (theta[1] + 2.0 * theta[3] * u + theta[4] * z - hinge > 0.0
