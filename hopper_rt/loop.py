@@ -113,7 +113,9 @@ class LoopResult:
     compute_ns: array = field(default_factory=lambda: array("q"))
 
     def note_refusal(self, refused: bool) -> None:
-        """Count one model-law update towards :attr:`longest_refusal_hops`."""
+        """Count one model-law update: :attr:`model_refusals` and
+        :attr:`longest_refusal_hops`."""
+        self.model_refusals += refused
         self._refusal_run = self._refusal_run + 1 if refused else 0
         self.longest_refusal_hops = max(self.longest_refusal_hops, self._refusal_run)
 
@@ -359,7 +361,6 @@ class ControlLoop:
                 result.hop_records.append(out.hop)
                 sink.log("/hop", t_ns, out.hop)
                 if out.model is not None:
-                    result.model_refusals += out.model.refused
                     result.note_refusal(out.model.refused)
                     sink.log("/controller/model", t_ns, out.model)
             if after is not None:

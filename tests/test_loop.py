@@ -431,5 +431,5 @@ def test_the_longest_run_of_refused_model_updates_is_counted():
     result = LoopResult()
     for refused in (True, False, True, True, True, False, True):
         result.note_refusal(refused)
-    assert result.longest_refusal_hops == 3
+    assert result.longest_refusal_hops == 3 and result.model_refusals == 5
 
