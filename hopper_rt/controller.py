@@ -150,6 +150,7 @@ class HopperController:
         self._g = cfg.rig.scaling.accel.g_m_s2
         self.belt_speed_m_s = belt_speed_m_s
         self.hops = 0
+        self.retract_m = 0.0  # how short the leg ends this flight (HopRecord.retract_m)
         self._peak_accel_m_s2 = 0.0  # the largest |accelerometer| since the last touchdown
         self.v_c = self.lookup(self._clip(demand.period_s(0))[0])
         # Bound methods of the per-tick calls, looked up once.
@@ -211,7 +212,9 @@ class HopperController:
                                     s.t_s - self.phase.touchdown_s, belt)
         elif belt != 0.0:
             joint = self.leg.flight(s.theta1_rad, s.theta2_rad,
-                                    self._time_to_touchdown(state), belt)
+                                    self._time_to_touchdown(state), belt, self.retract_m)
+        elif self.retract_m != 0.0:
+            joint = self.leg.flight(s.theta1_rad, s.theta2_rad, retract_m=self.retract_m)
         else:
             joint = self.leg.flight(s.theta1_rad, s.theta2_rad)
         try:
@@ -239,7 +242,7 @@ class HopperController:
     def _time_to_touchdown(self, state: StateRecord) -> float:
         """Ballistic prediction: when the foot, held at the home pose, meets the ground
         (s from now; 0 if it should be there already)."""
-        h = state.hip_height_m - self._home_drop_m
+        h = state.hip_height_m - self._home_drop_m + self.retract_m
         v = state.hip_speed_m_s
         if h <= 0.0:
             return 0.0
@@ -256,7 +259,7 @@ class HopperController:
         self._peak_accel_m_s2 = 0.0
         if clipped:
             hop = dataclasses.replace(hop, demand_clipped=True)
-        self.v_c = hop.v_c
+        self.v_c, self.retract_m = hop.v_c, hop.retract_m
         events = [EventRecord(t_s, "phase", f"touchdown, hop {self.hops}")]
         if clipped:
             asked = self.demand.period_s(self.hops)

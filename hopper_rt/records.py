@@ -191,6 +191,9 @@ class HopRecord:
     prepared : bool
         The model law's preview chose `v_c` to set up the next hop's demand (`p_v` is its
         change to the one-hop solution `ff_v`).
+    retract_m : float
+        How much shorter than the home pose the leg is held at the end of the flight of
+        the hop starting now, m (the model law's preview; 0: the home pose).
     """
 
     hop: int
@@ -213,6 +216,7 @@ class HopRecord:
     law: str = "paper"
     reachable: bool = True
     prepared: bool = False
+    retract_m: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)

@@ -40,7 +40,9 @@ CAVEAT = ("replay shows what the controller would have commanded on the recorded
 _FLOATS = struct.Struct("<5d")  # a command's float fields, for the bitwise compare
 COMMAND_FIELDS = ("hip_v", "knee_v", "armed", "v_c", "hip_ref_rad", "knee_ref_rad", "clamped")
 HOP_TERMS = ("touchdown_s", "period_s", "demand_s", "error_s", "next_demand_s", "v_c", "ff_v",
-             "p_v", "i_v", "offset_v", "kp_v_per_s", "saturated")
+             "p_v", "i_v", "offset_v", "kp_v_per_s", "saturated", "retract_m")
+#: Terms a log may predate, with the value its recorder used (no retraction before it).
+HOP_TERM_DEFAULTS = {"retract_m": 0.0}
 
 
 def same(a, b) -> bool:
@@ -83,7 +85,8 @@ class HopDiff:
     def changed(self) -> bool:
         if self.recorded is None or self.replayed is None:
             return True
-        return any(not same(self.recorded.get(k), self.replayed[k]) for k in HOP_TERMS)
+        return any(not same(self.recorded.get(k, HOP_TERM_DEFAULTS.get(k)), self.replayed[k])
+                   for k in HOP_TERMS)
 
 
 @dataclass(frozen=True)

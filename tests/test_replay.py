@@ -302,3 +302,14 @@ def test_a_tick_parted_between_chunks_is_paired_and_a_lone_message_counted():
     assert batch([6, 8, 9], [6, 7, 8]) == [(6, "r6", "c6"), (8, "r8", "c8")]  # c7 alone
     assert batch([], [10]) == []  # r9 never met c9: dropped; c10 waits
     assert pairs.finish() == 3  # c7, r9, and c10 still waiting at the end
+
+
+def test_a_hop_logged_before_retraction_existed_replays_as_unchanged():
+    """Logs from before `HopRecord.retract_m` have no such field: their recorder never
+    retracted, so a replayed 0.0 is the same decision and anything else is a change."""
+    from replay.engine import HOP_TERMS, HopDiff
+
+    replayed = {k: 0.0 for k in HOP_TERMS} | {"saturated": False}
+    old = {k: v for k, v in replayed.items() if k != "retract_m"}
+    assert not HopDiff(3, old, replayed).changed
+    assert HopDiff(3, old, replayed | {"retract_m": 0.01}).changed

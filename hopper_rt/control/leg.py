@@ -104,16 +104,20 @@ class LegController:
             self.shaper.reset(hip_rad)
 
     def flight(self, theta1: float, theta2: float, to_touchdown_s: float = math.inf,
-               belt_m_s: float = 0.0) -> JointCommand:
+               belt_m_s: float = 0.0, retract_m: float = 0.0) -> JointCommand:
         """Home-pose position control; with a moving belt, the foot sweep before the
-        predicted touchdown (``to_touchdown_s`` from now)."""
+        predicted touchdown (``to_touchdown_s`` from now); the foot ``retract_m`` higher
+        under the hip than at the home pose (the model law's preview)."""
         hip_home, knee_home = self.home
         ref = self.shaper(hip_home) if self.shaper is not None else hip_home
         knee_ref = knee_home
-        if belt_m_s != 0.0:
-            early = min(max(to_touchdown_s, 0.0), self.stance_cfg.sweep_s)
-            x = self.foothold_x(belt_m_s) - belt_m_s * early
-            knee_ref = knee_for_reach(math.hypot(x, self._home_z), self._l1, self._l2)
+        if belt_m_s != 0.0 or retract_m != 0.0:
+            x = 0.0
+            if belt_m_s != 0.0:
+                early = min(max(to_touchdown_s, 0.0), self.stance_cfg.sweep_s)
+                x = self.foothold_x(belt_m_s) - belt_m_s * early
+            knee_ref = knee_for_reach(math.hypot(x, self._home_z + retract_m), self._l1,
+                                      self._l2)
             ref += foot_under_hip(knee_ref, self._l1, self._l2, x) - hip_home
         f = self.flight_cfg
         return JointCommand(f.hip_kp_v_per_rad * (ref - theta1),
