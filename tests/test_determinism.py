@@ -242,7 +242,9 @@ def test_a_differing_constant_is_named_with_its_ulps(recorded, monkeypatch):
 
 def test_a_changed_decision_is_counted(recorded, monkeypatch):
     """A V_c limit 4 V lower saturates other hops: a decision (open loop, the touchdowns
-    stay where the recorded accelerometer put them)."""
+    stay where the recorded accelerometer put them). The override also keeps every
+    flight at the home pose: a retraction the recording did not make drives the knee
+    valve while the recorded encoder stays put, which the freeze watch rightly faults."""
     import replay.engine as engine
 
     real = engine.HopperController
@@ -251,7 +253,8 @@ def test_a_changed_decision_is_counted(recorded, monkeypatch):
         import dataclasses
         hop = dataclasses.replace(cfg.controller.hop, v_c_max_v=cfg.controller.hop.v_c_max_v
                                   - 4.0)
-        controller = dataclasses.replace(cfg.controller, hop=hop)
+        model = dataclasses.replace(cfg.controller.model, retract_max_m=0.0)
+        controller = dataclasses.replace(cfg.controller, hop=hop, model=model)
         return real(dataclasses.replace(cfg, controller=controller), *args, **kw)
 
     monkeypatch.setattr(engine, "HopperController", lower_limit)

@@ -277,7 +277,8 @@ def test_a_constant_touchdown_speed_is_smoothed_and_a_jump_is_taken_as_measured(
 def test_the_preview_prepares_a_step_one_hop_cannot_reach():
     seq = [0.40] * 8 + [0.56] * 4  # a step up from short hops: out of one hop's reach
     plain = fly(law(preview=0), seq)
-    ahead = fly(law(preview=1, preview_max_miss_s=0.05), seq)
+    # V_c alone: this plant knows nothing of retraction (tests/test_retraction.py does).
+    ahead = fly(law(preview=1, preview_max_miss_s=0.05, retract_max_m=0.0), seq)
     assert not plain[8].reachable and plain[8].saturated  # at the limit, and missing
     assert ahead[7].prepared and ahead[7].p_v > 0.0  # the hop before spends on speed
     assert ahead[8].touchdown_speed_m_s > plain[8].touchdown_speed_m_s

@@ -417,7 +417,7 @@ def test_resume_runs_a_point_again_when_its_run_changed_and_keeps_rows_it_no_lon
 
 
 @pytest.mark.parametrize("name, points", [("sweep-gains.toml", 30),
-                                          ("sweep-preview-trade.toml", 100)])
+                                          ("sweep-preview-trade.toml", 240)])
 def test_the_shipped_example_specs_load(name, points):
     from pathlib import Path
 

@@ -527,6 +527,9 @@ class ModelConfig:
     envelope_peak_accel_m_s2: float = number(
         "safety envelope, learned: a hop reading more than this on the accelerometer lowers "
         "the touchdown-speed ceiling below its touchdown speed", unit="m/s^2", gt=0, le=1000)
+    retract_max_m: float = number(
+        "the most the preview may retract the leg at the end of a flight to set up a step "
+        "up (0: never)", unit="m", ge=0, le=0.1)
 
     def problems(self) -> Iterator[tuple[str, str]]:
         if not self.speed_max_m_s - self.speed_min_m_s >= 0.1:

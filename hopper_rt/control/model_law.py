@@ -28,8 +28,15 @@ touchdown detector's latency pollute). This law, once per touchdown ``n``:
 3. with ``preview = 1``, when the model says the *next* demand cannot be met from the
    touchdown speed this hop will end with (:math:`\\mathcal{S}`), chooses this hop's and
    the next hop's commands together to minimise the two hops' summed squared error under
-   the limits, spending this hop on preparing the speed;
+   the limits, spending this hop on preparing the speed; with ``retract_max_m > 0`` it
+   first chooses how much shorter than the home pose the leg ends this hop's flight, the
+   stronger lever (:mod:`~hopper_rt.control.retraction`: a faster touchdown and a longer
+   stance stroke for the next hop, a later touchdown for this one);
 4. adds the treadmill offset ``offset(v)`` and clamps.
+
+The models are those of flights that end at the home pose: a hop after a retracted
+flight is converted back (ballistics) before they learn from it, and the retraction's
+effects are added when the law plans.
 
 ``V`` in the models is the command without the treadmill offset. Speeds ``s`` are the
 estimated *downward* hip speed at the touchdown tick, m/s (positive).
@@ -54,6 +61,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 
 from hopper_rt.control import quadratic as q
+from hopper_rt.control import retraction as r
 from hopper_rt.control.hop import HopController
 from hopper_rt.control.lookup import SteadyStateLookup
 from hopper_rt.errors import ModelError
@@ -61,6 +69,7 @@ from hopper_rt.records import EventRecord, HopRecord, ModelRecord
 
 LAW = "model"
 _PREVIEW_GRID = 40  #: coarse grid of this hop's command when preparing the next
+_RETRACT_GRID = 8  #: steps of the retraction's grid, up to ``retract_max_m``
 #: The consistency check's region: the (u, z) of the hops the models remember, widened by
 #: this much (scaled units: a tenth of the half-range, 0.5 V and 0.12 m/s by default).
 REGION_MARGIN = 0.1
@@ -119,6 +128,9 @@ class ModelLawParams:
         m/s², lowers the touchdown-speed ceiling below the speed it touched down at.
     fallback_to_paper : bool
         Hand the hop over to the paper law's PI while the model is refused.
+    retract_max_m : float
+        The most the preview may retract the leg at the end of a flight, m
+        (:mod:`~hopper_rt.control.retraction`; 0: never).
     """
 
     preview: int
@@ -139,6 +151,7 @@ class ModelLawParams:
     speed_smoothing: float = 1.0
     fallback_to_paper: bool = False
     envelope_peak_accel_m_s2: float = math.inf
+    retract_max_m: float = 0.0
 
 
 def prior_from_lookup(lookup: SteadyStateLookup, v_min: float, v_max: float,
@@ -228,6 +241,7 @@ class ModelLaw:
                              f"v_c_max_v = {v_c_max_v!r}")
         self.lookup, self.params = lookup, params
         self._v_min, self._v_max, self._offset = v_c_min_v, v_c_max_v, speed_offset
+        self._g = g_m_s2
         self._scale = scaling(v_c_min_v, v_c_max_v, params)
         self._knot = knot = q.knot_of(self._scale[0], self._scale[1])
         if params.prior_period_coefficients:
@@ -270,6 +284,9 @@ class ModelLaw:
         self._t_prev = math.nan
         self._demand = math.nan
         self._last = None  # (u, z) of the hop in progress
+        self._speed_m_s = math.nan  # the touchdown speed it started with
+        self._retract_start_m = 0.0  # the leg's retraction at that touchdown
+        self._retract_m = 0.0  # the retraction its flight ends with
         self._visited: deque[tuple[float, float]] = deque(
             maxlen=max(2, math.ceil(2.0 * self.params.memory_hops)))
         self.period_model.reset()
@@ -316,21 +333,29 @@ class ModelLaw:
         if not math.isfinite(touchdown_speed_m_s):
             raise ModelError(f"touchdown_speed_m_s = {touchdown_speed_m_s!r}: must be finite")
         period = t_s - self._t_prev
-        z = self._z(touchdown_speed_m_s)
+        retract = self._retract_m  # the flight that just ended: it starts this stance
+        home_speed, delay = r.home_equivalent(touchdown_speed_m_s, retract, self._g)
+        z = self._z(home_speed)
         self.events, self.model_record = (), None
         if self._last is not None:
-            self._learn(t_s, period, touchdown_speed_m_s)
+            self._learn(t_s, period - delay, home_speed)
             self._learn_envelope(t_s, peak_accel_m_s2)
             z = self._smoothed_z(z)
-        theta = self.period_model.theta
-        u, reachable = q.solve_u(theta, z, next_demand_s, self._knot)
-        u_plain, prepared = u, False
+        if retract != 0.0:  # the models' state: the touchdown as it came
+            z = self._z(r.retracted(self._scale[2] + self._scale[3] * z, retract, self._g)[0])
+        u, reachable = self._solve(z, retract, next_demand_s)
+        u_plain, prepared, retract_next = u, False, 0.0
         if self.params.preview and math.isfinite(following_demand_s):
-            u, prepared = self._prepare(u, z, next_demand_s, following_demand_s)
-        u_safe = self._safe_u(z)
+            if self.params.retract_max_m > 0.0:
+                retract_next = self._plan_retraction(u, z, retract, next_demand_s,
+                                                     following_demand_s)
+            u, prepared = self._prepare(u, z, retract, retract_next, next_demand_s,
+                                        following_demand_s)
+        u_safe = self._safe_u(z, retract, retract_next)
         if u > u_safe:
-            u, prepared, reachable = u_safe, False, False
+            u, prepared, reachable, retract_next = u_safe, False, False, 0.0
             u_plain = min(u_plain, u_safe)
+        prepared = prepared or retract_next > 0.0
         v0, vs = self._scale[0], self._scale[1]
         offset = 0.0 if self._offset is None else float(self._offset(belt_speed_m_s))
         ff, p = v0 + vs * u_plain, vs * (u - u_plain)
@@ -338,19 +363,21 @@ class ModelLaw:
         v_c = min(max(v, self._v_min), self._v_max)
         saturated = (not reachable and not prepared) or v_c != v
         demand = self._demand
+        u_final = (v_c - offset - v0) / vs
         record = HopRecord(
             hop=self.hops, touchdown_s=t_s, period_s=period, demand_s=demand,
             error_s=demand - period, next_demand_s=next_demand_s, v_c=v_c, ff_v=ff, p_v=p,
             i_v=0.0, offset_v=offset, kp_v_per_s=0.0, ki_v_per_s=0.0, saturated=saturated,
             demand_clipped=False, touchdown_speed_m_s=touchdown_speed_m_s,
-            predicted_period_s=q.evaluate(theta, (v_c - offset - v0) / vs, z, self._knot), law=LAW,
-            reachable=reachable, prepared=prepared)
+            predicted_period_s=self._predict(u_final, z, retract, retract_next)[0], law=LAW,
+            reachable=reachable, prepared=prepared, retract_m=retract_next)
         if self.fallback is not None:
             shadow = self.fallback.on_touchdown(t_s, next_demand_s, belt_speed_m_s,
                                                 touchdown_speed_m_s, following_demand_s)
             if self._supervise(t_s):
                 record = shadow
         self._last = ((record.v_c - offset - v0) / vs, z)
+        self._retract_start_m, self._retract_m = retract, record.retract_m
         self._visited.append(self._last)
         self.hops += 1
         self._t_prev = t_s
@@ -383,8 +410,10 @@ class ModelLaw:
         """Update both models with the hop that just ended; refuse a model that no longer
         rises with ``V_c`` and speed."""
         u_prev, z_prev = self._last
-        residual = period - self.period_model.predict(u_prev, z_prev)
         region = self._region(self._z(speed_m_s))
+        gain_s, gain_m_s = self._stance_gain(self._retract_start_m, u_prev)
+        period, speed_m_s = period - gain_s, speed_m_s - gain_m_s
+        residual = period - self.period_model.predict(u_prev, z_prev)
         try:
             weight = self.period_model.update(u_prev, z_prev, period)
             self.speed_model.update(u_prev, z_prev, speed_m_s)
@@ -405,14 +434,86 @@ class ModelLaw:
             *q.to_physical(self.period_model.theta, *self._scale),
             *q.to_physical(self.speed_model.theta, *self._scale))
 
-    def _safe_u(self, z: float) -> float:
+    def _safe_u(self, z: float, retract_m: float = 0.0, retract_next_m: float = 0.0) -> float:
         """The safety envelope: the largest ``u`` on the speed model's rising branch
-        whose predicted next touchdown is no faster than ``max_touchdown_speed_m_s``.
+        whose predicted next touchdown is no faster than ``max_touchdown_speed_m_s``
+        (the stance starting ``retract_m`` short, its flight ending ``retract_next_m``
+        short: the stance's gain taken at the command limit).
 
         Past the speed model's peak a harder push buys no faster hop, only a harder
         stance (and the quadratic is extrapolating there); on a softer foot than the
         prior's, 10 V hops in a row drove the accelerometer out of its range."""
-        return q.solve_u(self.speed_model.theta, z, self.speed_ceiling_m_s, self._knot)[0]
+        ceiling = self.speed_ceiling_m_s
+        if retract_m != 0.0 or retract_next_m != 0.0:
+            ceiling = math.sqrt(max(ceiling * ceiling - 2.0 * self._g * retract_next_m, 0.0))
+            ceiling -= self._stance_gain(retract_m, 1.0)[1]
+        return q.solve_u(self.speed_model.theta, z, ceiling, self._knot)[0]
+
+    def _stance_gain(self, retract_m: float, u: float) -> tuple[float, float]:
+        """:func:`~hopper_rt.control.retraction.stance_gain` at the scaled command ``u``."""
+        if retract_m == 0.0:
+            return 0.0, 0.0
+        return r.stance_gain(retract_m, self._scale[0] + self._scale[1] * u, self._v_max)
+
+    def _predict(self, u: float, z: float, retract_m: float,
+                 retract_next_m: float) -> tuple[float, float, float]:
+        """``(period_s, z_next, speed_next_m_s)`` of a hop at ``u`` from ``z``, its stance
+        starting ``retract_m`` short and its flight ending ``retract_next_m`` short."""
+        gain_s, gain_m_s = self._stance_gain(retract_m, u)
+        k = self._knot
+        home = q.evaluate(self.speed_model.theta, u, z, k) + gain_m_s
+        speed, delay = r.retracted(home, retract_next_m, self._g)
+        period = q.evaluate(self.period_model.theta, u, z, k) + gain_s + delay
+        return period, self._z(speed), speed
+
+    def _solve(self, z: float, retract_m: float, target_s: float) -> tuple[float, bool]:
+        """:func:`~hopper_rt.control.quadratic.solve_u` for a stance starting
+        ``retract_m`` short. Its gain is nil up to ``V_from`` and linear in ``u`` above
+        (:func:`~hopper_rt.control.retraction.stance_gain_line`), so the period is still
+        a quadratic in ``u`` there: the plain solution stands if it is at or below
+        ``V_from`` (the gain only adds), else the solution with the line added."""
+        theta, k = self.period_model.theta, self._knot
+        u, ok = q.solve_u(theta, z, target_s, k)
+        if retract_m == 0.0:
+            return u, ok
+        v0, vs = self._scale[0], self._scale[1]
+        at_max, v_from = r.stance_gain_line(retract_m, self._v_max)
+        if at_max == 0.0 or v0 + vs * u <= v_from:
+            return u, ok
+        per_volt = at_max / (self._v_max - v_from)
+        shifted = list(theta)
+        shifted[0] += per_volt * (v0 - v_from)
+        shifted[1] += per_volt * vs
+        return q.solve_u(shifted, z, target_s, k)
+
+    def _plan_retraction(self, u: float, z: float, retract_m: float, demand: float,
+                         following: float) -> float:
+        """How short this hop's flight should end: 0 unless this hop or the next (its
+        command solved from the touchdown this one leads to) is predicted too short;
+        then the retraction on a grid up to ``retract_max_m`` that minimises the two
+        hops' summed squared error, this hop missing by at most ``preview_max_miss_s``
+        long and touching down no faster than the envelope's ceiling."""
+        max_miss, ceiling = self.params.preview_max_miss_s, self.speed_ceiling_m_s
+
+        def errors(retract_next: float) -> tuple[float, float]:
+            period, z2, speed = self._predict(u, z, retract_m, retract_next)
+            if speed > ceiling:
+                return math.inf, math.inf
+            u2 = self._solve(z2, retract_next, following)[0]
+            return period - demand, self._predict(u2, z2, retract_next, 0.0)[0] - following
+
+        e1, e2 = errors(0.0)
+        floor = -self.params.period_noise_s
+        if not (e1 < floor or e2 < floor):
+            return 0.0
+        best, best_cost = 0.0, e1 * e1 + e2 * e2
+        for k in range(1, _RETRACT_GRID + 1):
+            retract_next = self.params.retract_max_m * k / _RETRACT_GRID
+            e1, e2 = errors(retract_next)
+            cost = e1 * e1 + e2 * e2
+            if e1 <= max_miss and cost < best_cost:
+                best, best_cost = retract_next, cost
+        return best
 
     def _learn_envelope(self, t_s: float, peak_accel_m_s2: float) -> None:
         """Lower the touchdown-speed ceiling when the hop that just ended read more than
@@ -448,7 +549,8 @@ class ModelLaw:
 
         Each hop's command follows its touchdown speed, so the estimate's noise would
         otherwise make a constant demand dither by a tick or two."""
-        predicted = self._z(self.speed_model.predict(*self._last))
+        gain = self._stance_gain(self._retract_start_m, self._last[0])[1]
+        predicted = self._z(self.speed_model.predict(*self._last) + gain)
         if abs(z - predicted) * self._scale[3] >= SPEED_GATE_SD * self.params.speed_noise_m_s:
             return z
         return predicted + self.params.speed_smoothing * (z - predicted)
@@ -464,9 +566,10 @@ class ModelLaw:
         return (max(min(zs) - m, -1.0), min(max(zs) + m, 1.0),
                 max(min(us) - m, -1.0), min(max(us) + m, 1.0))
 
-    def _prepare(self, u: float, z: float, demand: float,
-                 following: float) -> tuple[float, bool]:
-        """This hop's ``u`` and whether it was chosen for the next hop.
+    def _prepare(self, u: float, z: float, retract_m: float, retract_next_m: float,
+                 demand: float, following: float) -> tuple[float, bool]:
+        """This hop's ``u`` and whether it was chosen for the next hop (the stance
+        starting ``retract_m`` short, its flight ending ``retract_next_m`` short).
 
         The plain solve ``u`` stands when the model says the next demand can be met from
         the touchdown speed it leads to. Otherwise this hop's ``u₁`` is chosen, with the
@@ -475,26 +578,27 @@ class ModelLaw:
         whose own hop misses by at most ``preview_max_miss_s``: a coarse grid over
         ``[-1, 1]``, then a finer one around its best point.
         """
-        tp, sp, k = self.period_model.theta, self.speed_model.theta, self._knot
-        if q.solve_u(tp, self._z(q.evaluate(sp, u, z, k)), following, k)[1]:
+        if self._solve(self._predict(u, z, retract_m, retract_next_m)[1], retract_next_m,
+                       following)[1]:
             return u, False
         max_miss = self.params.preview_max_miss_s
 
         def cost(u1: float) -> float:
-            e1 = q.evaluate(tp, u1, z, k) - demand
+            period, z2, _ = self._predict(u1, z, retract_m, retract_next_m)
+            e1 = period - demand
             if abs(e1) > max_miss:
                 return math.inf
-            z2 = self._z(q.evaluate(sp, u1, z, k))
-            e2 = q.evaluate(tp, q.solve_u(tp, z2, following, k)[0], z2, k) - following
+            u2 = self._solve(z2, retract_next_m, following)[0]
+            e2 = self._predict(u2, z2, retract_next_m, 0.0)[0] - following
             return e1 * e1 + e2 * e2
 
         best_u, best = u, cost(u)
         step = 2.0 / _PREVIEW_GRID
         grid = [-1.0 + step * k for k in range(_PREVIEW_GRID + 1)]
-        centre = min(grid, key=cost)
+        costs = [cost(u1) for u1 in grid]  # once each: the touchdown tick has a deadline
+        centre = grid[min(range(len(grid)), key=costs.__getitem__)]  # as min(grid, key=cost)
         fine = [min(max(centre + 0.05 * step * k, -1.0), 1.0) for k in range(-20, 21)]
-        for u1 in (*grid, *fine):
-            c = cost(u1)
+        for u1, c in (*zip(grid, costs, strict=True), *((u1, cost(u1)) for u1 in fine)):
             if c < best:
                 best_u, best = u1, c
         return best_u, best_u != u
