@@ -55,15 +55,15 @@ def test_the_flight_reference_holds_the_foot_under_the_hip_that_much_higher(retr
     assert (cmd.knee_ref_rad < home.knee_ref_rad) == (retract_m > 0.0)  # bent further
 
 
-def fly_retracting(model_law, demands, s0=1.8):
+def fly_retracting(model_law, demands, s0=1.8, stance_gain=1.0):
     """Hop on a noise-free plant that obeys the retraction's model (ballistics and the
-    stance gain); the records."""
+    stance gain, times ``stance_gain``); the records."""
     t, s, retract, out = 0.0, s0, 0.0, []
     for k, d in enumerate(demands):
         nxt = demands[k + 1] if k + 1 < len(demands) else math.nan
         rec = model_law.on_touchdown(t, d, 0.0, s, nxt)
         out.append(rec)
-        gain_s, gain_m_s = r.stance_gain(retract, rec.v_c, 10.0)
+        gain_s, gain_m_s = (stance_gain * g for g in r.stance_gain(retract, rec.v_c, 10.0))
         s_next, delay = r.retracted(phys(SPEED, rec.v_c, s) + gain_m_s, rec.retract_m, G)
         t += phys(PERIOD, rec.v_c, s) + gain_s + delay
         s, retract = s_next, rec.retract_m
@@ -122,3 +122,32 @@ def test_a_retracted_stance_is_solved_for_the_period_its_prediction_gives(retrac
             assert m._predict(u, z, retract_m, 0.0)[0] == pytest.approx(target_s, abs=1e-9)
         else:  # out of reach: the limit, and even it falls short
             assert u == 1.0 and m._predict(u, z, retract_m, 0.0)[0] < target_s
+
+
+def _late_step_errors(model_law, plant_gain):
+    """The errors of the hops that started retracted over the last two of eight
+    0.40 -> 0.56 s cycles, s (record ``k`` retracts the flight that starts hop ``k + 1``,
+    whose error record ``k + 2`` holds)."""
+    recs = fly_retracting(model_law, ([0.40] * 4 + [0.56] * 4) * 8, stance_gain=plant_gain)
+    return [abs(recs[k + 2].error_s) for k in range(48, len(recs) - 2)
+            if recs[k].retract_m > 0.0]
+
+
+def test_the_stance_gain_scale_follows_what_the_rig_shows(monkeypatch):
+    """Rigs whose retracted stances gain less or more than the nominal sim's: the scale
+    orders them (it also takes up the model's own error at those hops, so it is not the
+    plant's gain itself; its effect on tracking is measured by `bench robustness`, the
+    -30 % foot); with its rate at 0 it stays at the fitted gain."""
+    import hopper_rt.control.model_law as ml
+
+    scales = []
+    for plant_gain in (0.5, 1.0, 1.3):
+        m = law()
+        _late_step_errors(m, plant_gain)
+        scales.append(m.stance_gain_scale)
+    assert 0.0 < scales[0] < scales[1] < scales[2] <= ml.STANCE_GAIN_SCALE_MAX
+    assert scales[0] < 0.85 and scales[2] > 0.95  # measured 0.76, 0.94, 1.00
+    monkeypatch.setattr(ml, "STANCE_GAIN_RATE", 0.0)
+    fixed = law()
+    _late_step_errors(fixed, 0.5)
+    assert fixed.stance_gain_scale == 1.0

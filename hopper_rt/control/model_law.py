@@ -88,6 +88,17 @@ ENVELOPE_BACKOFF_M_S = 0.05
 #: about every 25 hops, at two thirds of the sensor's range (0.01 a hop probed every 5
 #: and lost to the paper law on two more seeds of the -30 % foot).
 ENVELOPE_RELAX_M_S = 0.002
+#: The retraction's stance gain (fitted on the nominal sim) is scaled by what the hops that
+#: started retracted showed: each moves the scale this share of the way to its own ratio
+#: (its period less the model's prediction, over the fitted gain; clipped to [0,
+#: STANCE_GAIN_SCALE_MAX]) if the fitted gain was over STANCE_GAIN_MIN_S (smaller ones
+#: are lost in the model's 2-3 ms of error). The scale takes up the model's error there
+#: too, which is what the plans need. On the -30 % foot the fitted gain was too large: 8.1
+#: -> 7.6 ms RMS over non-saturated hops (seeds 1, 2, 3, 34; shares 0.15-0.5 with a 1 ms
+#: floor: 7.4-7.8), nominal seeds 1-5 and 31-35 2.45 -> 2.38 ms.
+STANCE_GAIN_RATE = 0.2
+STANCE_GAIN_SCALE_MAX = 1.5
+STANCE_GAIN_MIN_S = 0.005
 
 
 @dataclass(frozen=True, slots=True)
@@ -287,6 +298,7 @@ class ModelLaw:
         self._speed_m_s = math.nan  # the touchdown speed it started with
         self._retract_start_m = 0.0  # the leg's retraction at that touchdown
         self._retract_m = 0.0  # the retraction its flight ends with
+        self.stance_gain_scale = 1.0  # the fitted stance gain, as this rig showed it
         self._visited: deque[tuple[float, float]] = deque(
             maxlen=max(2, math.ceil(2.0 * self.params.memory_hops)))
         self.period_model.reset()
@@ -411,6 +423,7 @@ class ModelLaw:
         rises with ``V_c`` and speed."""
         u_prev, z_prev = self._last
         region = self._region(self._z(speed_m_s))
+        self._learn_stance_gain(period, u_prev, z_prev)
         gain_s, gain_m_s = self._stance_gain(self._retract_start_m, u_prev)
         period, speed_m_s = period - gain_s, speed_m_s - gain_m_s
         residual = period - self.period_model.predict(u_prev, z_prev)
@@ -450,10 +463,28 @@ class ModelLaw:
         return q.solve_u(self.speed_model.theta, z, ceiling, self._knot)[0]
 
     def _stance_gain(self, retract_m: float, u: float) -> tuple[float, float]:
-        """:func:`~hopper_rt.control.retraction.stance_gain` at the scaled command ``u``."""
+        """:func:`~hopper_rt.control.retraction.stance_gain` at the scaled command ``u``,
+        times :attr:`stance_gain_scale`."""
         if retract_m == 0.0:
             return 0.0, 0.0
-        return r.stance_gain(retract_m, self._scale[0] + self._scale[1] * u, self._v_max)
+        k = self.stance_gain_scale
+        gain_s, gain_m_s = r.stance_gain(retract_m, self._scale[0] + self._scale[1] * u,
+                                         self._v_max)
+        return k * gain_s, k * gain_m_s
+
+    def _learn_stance_gain(self, period_s: float, u_prev: float, z_prev: float) -> None:
+        """Move :attr:`stance_gain_scale` towards what the hop that just ended showed, if
+        it started retracted (:data:`STANCE_GAIN_RATE`): its period less the period
+        model's prediction, over the fitted gain."""
+        if self._retract_start_m == 0.0:
+            return
+        fitted = r.stance_gain(self._retract_start_m, self._scale[0] + self._scale[1] * u_prev,
+                               self._v_max)[0]
+        if fitted <= STANCE_GAIN_MIN_S:
+            return
+        ratio = (period_s - self.period_model.predict(u_prev, z_prev)) / fitted
+        ratio = min(max(ratio, 0.0), STANCE_GAIN_SCALE_MAX)
+        self.stance_gain_scale += STANCE_GAIN_RATE * (ratio - self.stance_gain_scale)
 
     def _predict(self, u: float, z: float, retract_m: float,
                  retract_next_m: float) -> tuple[float, float, float]:
@@ -478,6 +509,7 @@ class ModelLaw:
             return u, ok
         v0, vs = self._scale[0], self._scale[1]
         at_max, v_from = r.stance_gain_line(retract_m, self._v_max)
+        at_max *= self.stance_gain_scale
         if at_max == 0.0 or v0 + vs * u <= v_from:
             return u, ok
         per_volt = at_max / (self._v_max - v_from)
