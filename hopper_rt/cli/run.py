@@ -132,11 +132,11 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
 
     The default hop law is `model`: it predicts each hop's period from V_c and the
     touchdown speed, learns that model as it hops, and solves it for the demand (looking
-    one hop ahead to prepare steps one hop cannot reach). On the sim, over all hops
-    against the demand asked (the summary's headline), it misses random demands by about
-    6 ms RMS where the paper's law (`--law paper`) misses by about 12 ms; over the hops
-    not saturated (secondary) about 3 against 11 ms (BENCHMARKS.md, `hopper-rt bench
-    tracking`).
+    one hop ahead to prepare steps one hop cannot reach, with V_c and by ending a flight
+    with the leg retracted). On the sim, over all hops against the demand asked (the
+    summary's headline), it misses random demands by about 2.5 ms RMS where the paper's
+    law (`--law paper`) misses by about 12 ms; over the hops not saturated (secondary)
+    about 2.5 against 11 ms (BENCHMARKS.md, `hopper-rt bench tracking`).
     """
     from hopper_rt.calibration.file import apply_calibration, find_calibration, read_calibration
     from hopper_rt.run import RunOptions, execute
