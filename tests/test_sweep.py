@@ -423,3 +423,61 @@ def test_the_shipped_example_specs_load(name, points):
 
     spec = load_spec(Path(__file__).parent.parent / "examples" / name)
     assert len(spec.points) == points
+
+
+# --- the results folder: one sweep at a time, never through a symlink (issue 25) ---------
+
+
+def test_a_second_sweep_into_a_folder_in_use_is_refused_and_loses_nothing(tmp_path):
+    """Before: two sweeps into one folder both exited 0, and each one's finish rewrote the
+    files from its own memory: rows of the first were lost."""
+    from hopper_rt.sweep.results import ResultsError, ResultsFolder
+
+    first = ResultsFolder(tmp_path / "F", resume=False)
+    first.add({"key": "a", "index": 0, "x": 1.0})
+    with pytest.raises(ResultsError, match="another sweep is writing its results here"):
+        ResultsFolder(tmp_path / "F", resume=True)
+    first.add({"key": "b", "index": 1, "x": 2.0})
+    rows = first.finish(["a", "b"], ["index", "x", "key"])
+    assert [r["key"] for r in rows] == ["a", "b"]
+    again = ResultsFolder(tmp_path / "F", resume=True)  # the lock went with the first
+    assert again.done("a") and again.done("b")
+    again.finish(["a", "b"], ["index", "x", "key"])
+    assert (tmp_path / "F" / "results.csv").read_text().splitlines()[1:] == [
+        "0,1.0,a", "1,2.0,b"]
+
+
+def test_the_csv_is_rebuilt_from_the_rows_on_disk(tmp_path):
+    from hopper_rt.sweep.results import ResultsFolder
+
+    folder = ResultsFolder(tmp_path / "F", resume=False)
+    folder.add({"key": "a", "index": 0, "x": 1.0})
+    with open(tmp_path / "F" / "results.jsonl", "ab") as fh:  # a row the memory never saw
+        fh.write(b'{"key": "b", "index": 1, "x": 2.0}\n')
+    rows = folder.finish(["a", "b"], ["index", "x", "key"])
+    assert [r["key"] for r in rows] == ["a", "b"]
+
+
+@pytest.mark.parametrize("dangling", [False, True])
+@pytest.mark.parametrize("resume", [False, True])
+def test_a_planted_results_symlink_is_refused_and_its_target_left_alone(tmp_path, dangling,
+                                                                        resume):
+    """Before: `--resume` appended rows to the link's target; a dangling link without it
+    created the target."""
+    from hopper_rt.sweep.results import ResultsError, ResultsFolder
+
+    folder, target = tmp_path / "F", tmp_path / "elsewhere.txt"
+    folder.mkdir()
+    if not dangling:
+        target.write_text("precious\n")
+    (folder / "results.jsonl").symlink_to(target)
+    message = "symlink" if resume else "already holds results.jsonl"
+    with pytest.raises(ResultsError, match=message):
+        ResultsFolder(folder, resume=resume)
+    if dangling:
+        assert not target.exists()
+    else:
+        assert target.read_text() == "precious\n"
+    ResultsFolder(tmp_path / "G", resume=False).finish([], ["key"])  # the lock was let go
+    with pytest.raises(ResultsError, match=message):  # ... and on the first folder too
+        ResultsFolder(folder, resume=resume)
