@@ -10,6 +10,7 @@ matplotlib.use("Agg")  # files only
 
 import matplotlib.pyplot as plt
 
+from hopper_rt.atomic import atomic_output
 from hopper_rt.mcaplog import log_info, read_messages
 
 #: When the asked window starts past the log's end (a short run), its last this-many s.
@@ -85,7 +86,8 @@ def plot_run(path: Path, out: Path, window_s: tuple[float, float]) -> tuple[int,
     ax_v.grid(alpha=0.3)
     _window(ax_w, data["ticks"], data["window_s"])
     fig.tight_layout()
-    fig.savefig(out, dpi=110)
+    with atomic_output(out) as fh:  # never through a planted symlink
+        fig.savefig(fh, format="png", dpi=110)
     plt.close(fig)
     return len(hops), note
 

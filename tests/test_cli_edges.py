@@ -279,3 +279,45 @@ def test_paper_figures_draw_demands_as_dashes_in_the_legend_too(tmp_path, drawn)
     ax = drawn[-1].axes[0]
     (demand,) = [h for h in ax.get_legend().legend_handles if h.get_label() == "demand"]
     assert demand.get_marker() == "_" and demand.get_linestyle() == "None"
+
+
+# --- outputs: checked before the work, never written through a symlink (issue 25) --------
+
+
+def test_plot_replaces_a_planted_symlink_and_leaves_its_target_alone(tmp_path):
+    """Before: `plot LOG -o link.png` overwrote the link's target."""
+    target = tmp_path / "precious.txt"
+    target.write_text("keep me\n")
+    link = tmp_path / "out.png"
+    link.symlink_to(target)
+    res = CliRunner().invoke(cli, ["plot", str(SAMPLE), "-o", str(link)])
+    assert res.exit_code == 0, res.output
+    assert target.read_text() == "keep me\n"
+    assert not link.is_symlink() and link.read_bytes().startswith(b"\x89PNG")
+
+
+@pytest.mark.parametrize("args", [
+    ["plot", str(SAMPLE), "-o", "/proc/x.png"],
+    ["calibrate", "--points", "3,4", "--speeds", "none", "-o", "/proc/cal.toml"],
+])
+def test_an_output_where_nothing_can_be_made_is_refused_before_the_work(args):
+    """Before: `plot` ended in a FileNotFoundError traceback; `calibrate` ran every point,
+    then said it could not write (os.access says yes for root in /proc)."""
+    if not Path("/proc/self").exists():
+        pytest.skip("needs /proc")
+    res = CliRunner().invoke(cli, args)
+    assert res.exit_code == 2, res.output
+    errors = [line for line in res.output.splitlines() if line.startswith("Error:")]
+    assert len(errors) == 1 and "cannot be written here" in errors[0]
+    assert "Traceback" not in res.output and "point" not in res.output.lower()
+
+
+def test_a_log_into_a_missing_folder_is_one_line_and_makes_no_folder(tmp_path):
+    """Before: `run --log /nonexist/dir/x.mcap` made /nonexist/dir and ran."""
+    missing = tmp_path / "nonexist" / "dir"
+    res = CliRunner().invoke(cli, ["run", "--driver", "sim", "--fast", "--hops", "5",
+                                   "--log", str(missing / "x.mcap")])
+    assert res.exit_code == 2
+    errors = [line for line in res.output.splitlines() if line.startswith("Error:")]
+    assert len(errors) == 1 and "does not exist" in errors[0] and "'--log'" in errors[0]
+    assert not (tmp_path / "nonexist").exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import tempfile
 from pathlib import Path
 
 import click
@@ -19,12 +20,21 @@ def png_path(path: Path | None, option: str) -> Path | None:
 
 
 def check_writable(path: Path, option: str) -> None:
-    """The output's folder exists (or is made now) and can be written."""
+    """The output's folder exists (or is made now) and a file can be made in it: tried,
+    with the exclusive temporary file :func:`~hopper_rt.atomic.atomic_output` writes
+    through (``os.access`` says yes for root in ``/proc``, where nothing can be made)."""
     folder = path.parent
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError as err:
         raise click.BadParameter(f"{path}: cannot make its folder {folder}: "
                                  f"{err.strerror or err}", param_hint=f"'{option}'") from None
-    if path.is_dir() or not os.access(folder, os.W_OK):
-        raise click.BadParameter(f"{path}: cannot be written here", param_hint=f"'{option}'")
+    if path.is_dir():
+        raise click.BadParameter(f"{path}: is a folder", param_hint=f"'{option}'")
+    try:
+        fd, probe = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".probe", dir=folder)
+        os.close(fd)
+        os.remove(probe)
+    except OSError as err:
+        raise click.BadParameter(f"{path}: cannot be written here: {err.strerror or err}",
+                                 param_hint=f"'{option}'") from None

@@ -166,6 +166,10 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
         raise click.UsageError("--fast runs on sim time: only with --driver sim")
     if port is not None and driver != "serial":
         raise click.UsageError("--port is for --driver serial")
+    if log_path is not None and not log_path.parent.is_dir():
+        # A mistyped folder is the user's to fix, not ours to make (run.log_dir is made).
+        raise click.BadParameter(f"{log_path}: its folder {log_path.parent} does not exist",
+                                 param_hint="'--log'")
     if live is not None:
         from hopper_rt.mcaplog.live import parse_live_address
 
