@@ -97,18 +97,29 @@ class LocalExecutor(Executor):
 
     def __init__(self, jobs: int, initializer: Callable[[], None] | None = None) -> None:
         self.workers = max(1, int(jobs))
+        self._initializer = initializer
         self._pool = None
         if self.workers > 1:
-            self._pool = cf.ProcessPoolExecutor(
-                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-                initializer=initializer)
+            self._pool = self._new_pool()
             self.description = f"{self.workers} local processes"
         else:
             self.description = "this process"
 
+    def _new_pool(self) -> cf.ProcessPoolExecutor:
+        return cf.ProcessPoolExecutor(
+            max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+            initializer=self._initializer)
+
     def submit(self, fn: Callable, /, *args: Any) -> cf.Future:
         if self._pool is not None:
-            return self._pool.submit(fn, *args)
+            try:
+                return self._pool.submit(fn, *args)
+            except cf.process.BrokenProcessPool:
+                # A worker died (killed, out of memory): the tasks the pool had get that
+                # error from result(); the ones still to come run on a new pool.
+                self._pool.shutdown(wait=False, cancel_futures=True)
+                self._pool = self._new_pool()
+                return self._pool.submit(fn, *args)
         future: cf.Future = cf.Future()
         try:
             future.set_result(fn(*args))

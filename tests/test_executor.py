@@ -128,3 +128,19 @@ def test_a_lockstep_run_works_in_a_worker_thread_and_a_real_time_run_refuses():
     assert isinstance(realtime, RuntimeError)
     assert str(realtime) == ("a real-time run must be in the main thread: its stop signals "
                              "and tick watchdog are signal handlers")
+
+
+def test_a_local_pool_whose_worker_died_is_rebuilt_for_the_tasks_still_to_come():
+    """Issue 25: `kill -9` of a sweep worker gave one "its worker died" row, then an
+    uncaught BrokenProcessPool from the next submit, and no row for the points not sent."""
+    import math
+
+    ex = LocalExecutor(2)
+    try:
+        dead = ex.submit(os._exit, 9)  # the worker process ends at once
+        with pytest.raises(Exception) as err:
+            dead.result(timeout=120)
+        assert worker_died(err.value)
+        assert ex.submit(math.sqrt, 4.0).result(timeout=120) == 2.0
+    finally:
+        ex.close()
