@@ -35,6 +35,7 @@ from hopper_rt.config.loader import read_toml
 from hopper_rt.config.schema import Config
 from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_demand, parse_event
 from hopper_rt.errors import HopperError
+from hopper_rt.inputs import MAX_DEPTH, InputFileError, check_depth
 from hopper_rt.mcaplog import LogError, log_info, read_messages
 from hopper_rt.mcaplog.errors import one_line
 
@@ -76,8 +77,12 @@ def config_from_toml(text: str, override: Path | str | None = None, *,
     """
     try:
         data = tomllib.loads(text)
+        check_depth(data)
     except tomllib.TOMLDecodeError as err:
         raise LogError(f"{where}: its config metadata is not valid TOML: {one_line(err)}") from err
+    except (InputFileError, RecursionError) as err:
+        raise LogError(f"{where}: its config metadata is nested more than {MAX_DEPTH} levels "
+                       "deep") from err
     hop = data.get("controller", {}).get("hop")
     if isinstance(hop, dict):
         # Logs made before the hop law was configurable ran the paper law; today's

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import os
 import tomllib
+from pathlib import Path
 
 import pytest
 
 from hopper_rt.config import dump_config, load_config
 from hopper_rt.config.loader import default_files
-from hopper_rt.errors import ConfigError
+from hopper_rt.errors import ConfigError, HopperError
 
 
 def write(tmp_path, text: str):
@@ -145,3 +147,49 @@ def test_a_nul_in_a_string_is_refused(tmp_path):
     f.write_text('[run]\nlog_dir = "a\\u0000b"\n')
     with pytest.raises(ConfigError, match="must be a string without NUL characters"):
         load_config(f)
+
+
+# --- input files: regular, bounded, not too deep (issue 25, cases 7-8) -------------------
+
+
+def _refused(load, path, match):
+    with pytest.raises(HopperError, match=match) as err:
+        load(path)
+    assert "\n" not in str(err.value) and str(path) in str(err.value)
+
+
+@pytest.mark.parametrize("make, match", [
+    (lambda d: Path("/dev/zero"), "not a regular file"),
+    (lambda d: (d / "fifo.toml", os.mkfifo(d / "fifo.toml"))[0], "not a regular file"),
+    (lambda d: (d / "big.toml", (d / "big.toml").write_text("#" * 2_000_000))[0],
+     "2,000,000 bytes, too large; a config file must be a regular file of at most"),
+    (lambda d: (d / "deep.toml", (d / "deep.toml").write_text(
+        "a = " + "{b = " * 3000 + "1" + "}" * 3000))[0], "nested more than 32 levels"),
+    (lambda d: (d / "dotted.toml", (d / "dotted.toml").write_text(
+        "[run]\n" + ".".join(["k"] * 1000) + " = 1\n"))[0], "nested more than 32 levels"),
+])
+def test_a_config_that_is_no_regular_bounded_shallow_file_is_one_line(tmp_path, make, match):
+    """Before: /dev/zero grew the read past 4 GB, a FIFO hung, deep nesting raised
+    RecursionError."""
+    if not Path("/dev/zero").exists() or not hasattr(os, "mkfifo"):
+        pytest.skip("needs /dev/zero and FIFOs")
+    _refused(load_config, make(tmp_path), match)
+
+
+def test_sweep_specs_and_their_base_configs_are_checked_the_same(tmp_path):
+    from hopper_rt.sweep.spec import load_spec
+
+    spec = tmp_path / "s.toml"
+    spec.write_text("[grid]\n" + ".".join(["k"] * 1000) + " = [1, 2]\n")
+    _refused(load_spec, spec, "nested more than 32 levels")
+    spec.write_text('[sweep]\nbase_config = "/dev/zero"\n[grid]\n"run.hops" = [5, 6]\n')
+    with pytest.raises(HopperError, match="/dev/zero: not a regular file"):
+        load_spec(spec)
+
+
+def test_a_log_whose_config_metadata_nests_too_deep_is_one_line():
+    from hopper_rt.mcaplog import LogError
+    from replay.log import config_from_toml
+
+    with pytest.raises(LogError, match="nested more than 32 levels"):
+        config_from_toml("a = " + "{b = " * 5000 + "1" + "}" * 5000, where="x.mcap")

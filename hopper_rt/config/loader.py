@@ -21,6 +21,7 @@ import tomli_w
 
 from hopper_rt.config.schema import Config
 from hopper_rt.errors import ConfigError
+from hopper_rt.inputs import MAX_DEPTH, TOML_MAX_BYTES, InputFileError, check_depth, read_bounded
 
 Sources = dict[str, str]  # dotted key -> the file that set it
 
@@ -45,16 +46,27 @@ def read_toml(path: Path, error: type[ConfigError] = ConfigError,
     """Parse one TOML file, wrapping every failure into a one-line ``error`` that names
     the file (``what`` says what kind of file was expected)."""
     try:
-        with open(path, "rb") as fh:
-            return tomllib.load(fh)
+        text = read_bounded(path, TOML_MAX_BYTES).decode("utf-8")
     except FileNotFoundError as err:
         raise error(f"{path}: no such {what}") from err
     except OSError as err:
         raise error(f"{path}: cannot read: {err.strerror}") from err
-    except tomllib.TOMLDecodeError as err:
-        raise error(f"{path}: not valid TOML: {err}") from err
+    except InputFileError as err:
+        raise error(f"{path}: {err}; a {what} must be a regular file of at most "
+                    f"{TOML_MAX_BYTES:,} bytes") from err
     except UnicodeDecodeError as err:
         raise error(f"{path}: not valid TOML: not UTF-8 text (byte {err.start})") from err
+    try:
+        doc = tomllib.loads(text)
+        check_depth(doc)
+    except InputFileError as err:
+        raise error(f"{path}: {err}") from err
+    except RecursionError as err:
+        raise error(f"{path}: nested more than {MAX_DEPTH} levels deep (at most "
+                    f"{MAX_DEPTH} allowed)") from err
+    except tomllib.TOMLDecodeError as err:
+        raise error(f"{path}: not valid TOML: {err}") from err
+    return doc
 
 
 def _merge(base: dict, over: dict, source: str, sources: Sources, prefix: str = "") -> None:
@@ -144,8 +156,11 @@ def config_from_text(text: str, where: str) -> Config:
     """
     try:
         data = tomllib.loads(text)
+        check_depth(data)
     except tomllib.TOMLDecodeError as err:
         raise ConfigError(f"{where}: not valid TOML: {err}") from err
+    except (InputFileError, RecursionError) as err:
+        raise ConfigError(f"{where}: nested more than {MAX_DEPTH} levels deep") from err
     return _resolve([(data, where)])
 
 
