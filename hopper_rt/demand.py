@@ -21,14 +21,18 @@ applied in the flight before touchdown ``HOP`` (after touchdown ``HOP - 1``), so
 from __future__ import annotations
 
 import csv
+import io
 import math
-import stat
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from hopper_rt.errors import HopperError
+from hopper_rt.inputs import InputFileError, read_bounded
+
+#: The most a demand CSV may hold, bytes (a row a hop: about 600,000 hops).
+CSV_MAX_BYTES = 16 << 20
 
 
 class DemandError(HopperError):
@@ -98,10 +102,11 @@ def parse_demand(spec: str, *, seed: int, hops: int, step_hops: int, random_hold
 
 def _read_csv(path: Path) -> tuple[float, ...]:
     try:
-        if not stat.S_ISREG(path.stat().st_mode):  # a FIFO or a device would hang the run
-            raise DemandError(f"{path}: not a regular file: a demand CSV must be one")
-        with open(path, newline="", encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
+        text = read_bounded(path, CSV_MAX_BYTES).decode("utf-8")
+        rows = list(csv.DictReader(io.StringIO(text, newline="")))
+    except InputFileError as err:  # a FIFO or a device would hang the run
+        raise DemandError(f"{path}: {err}; a demand CSV must be a regular file of at most "
+                          f"{CSV_MAX_BYTES:,} bytes") from err
     except OSError as err:
         raise DemandError(f"{path}: cannot read: {err.strerror}") from err
     except UnicodeDecodeError as err:

@@ -142,7 +142,15 @@ def test_csv_missing_file(tmp_path):
 def test_csv_that_is_a_directory(tmp_path):
     path = tmp_path / "dir.csv"
     path.mkdir()
-    assert one_line_error(str(path)) == f"{path}: not a regular file: a demand CSV must be one"
+    assert one_line_error(str(path)) == (
+        f"{path}: not a regular file (a device, a FIFO or a folder); a demand CSV must be a "
+        "regular file of at most 16,777,216 bytes")
+
+
+def test_csv_too_large_is_refused_before_it_is_parsed(tmp_path):
+    path = tmp_path / "big.csv"
+    path.write_bytes(b"period_s\n" + b"0.45\n" * 4_000_000)
+    assert "20,000,009 bytes, too large" in one_line_error(str(path))
 
 
 @pytest.mark.parametrize(("spec", "expected"), [
