@@ -645,3 +645,20 @@ def test_the_noise_stream_is_numpys_for_the_seed_drawn_a_block_at_a_time():
         drawn = [sim._normal() for _ in range(NORMAL_BLOCK + 5)]
     rng = np.random.default_rng(11)
     assert drawn == [rng.standard_normal() for _ in range(NORMAL_BLOCK + 5)]
+
+
+@pytest.mark.parametrize("key", ["sim.ground.hard.stiffness_n_m", "rig.foot.stiffness_n_m"])
+def test_a_sim_that_goes_unstable_is_a_fault_and_writes_no_mujoco_log(tmp_path, monkeypatch,
+                                                                       key):
+    """Issue 25: at 1e300 N/m MuJoCo reset its state every step, the board time stayed at
+    500 us, and the run said "0 hops in 0.0 s" with exit status 0."""
+    from hopper_rt.run import RunOptions, execute
+
+    monkeypatch.chdir(tmp_path)  # MuJoCo's own handler appends to ./MUJOCO_LOG.TXT
+    cfg = with_overrides(load_config(), {key: 1e300})
+    s = execute(cfg, RunOptions(driver="sim", fast=True, hops=5, log=False,
+                                print_hops=False))
+    assert s.exit_code == 1 and s.fault is not None
+    assert "the physics went unstable" in s.fault and "QACC" in s.fault
+    assert s.loop.ticks < 10
+    assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

@@ -29,6 +29,16 @@ from hopper_rt.config.schema import Config, GroundPresetConfig, SimNoiseConfig
 
 STATUS_DISARMED = 0x01  #: RawSample.status bit: the valve drivers are not armed
 NORMAL_BLOCK = 1024  #: noise normals drawn per numpy call (see SimBackend._normal)
+#: The last warning text MuJoCo gave (its default handler prints it and appends it to
+#: MUJOCO_LOG.TXT in the current folder; ours keeps it for the fault's message).
+_last_mujoco_warning: list[str] = [""]
+
+
+def _keep_warning(text: str) -> None:
+    _last_mujoco_warning[0] = text.strip()
+
+
+mujoco.set_mju_user_warning(_keep_warning)
 
 
 # Slotted, not frozen: built every tick when the truth is logged (a frozen dataclass sets
@@ -195,6 +205,7 @@ class SimBackend(Backend):
                 f"sim: the control period {period:g} s is not a whole number of physics "
                 f"steps of sim.physics_dt_s = {config.sim.physics_dt_s:g} s"
             )
+        self._period_s = period
         self.scaling = Scaling(config.rig.scaling)
         self._per_volt = 1.0 / config.rig.scaling.dac.range_v
         self.noise_scale = 1.0
@@ -300,6 +311,7 @@ class SimBackend(Backend):
         low_hip, low_knee = self._stroke_low
         ctrl = d.ctrl
         u_hip, u_knee = u
+        started = d.time
         last = self.steps_per_tick - 1
         for i in range(self.steps_per_tick):
             # Two list conversions, not four numpy scalars (this runs every physics step).
@@ -312,8 +324,17 @@ class SimBackend(Backend):
         # A full forward pass, so read() and truth() (acceleration and contact sensors
         # included) describe the state now, and the next step may start with mj_step2.
         mujoco.mj_forward(m, d)
+        # A bad state makes MuJoCo reset the data, time included: time that did not move
+        # on by the period is the cheap sign (reading its warning counters costs 7 us).
+        if not d.time > started + 0.5 * self._period_s:
+            said, _last_mujoco_warning[0] = _last_mujoco_warning[0] or "its time stopped", ""
+            raise DriverError(
+                f"sim: the physics went unstable (MuJoCo: {said}) and reset itself: a "
+                "stiffness, damping or step in the config is beyond what sim.physics_dt_s "
+                f"= {m.opt.timestep:g} s integrates")
         if self._mount is not None:
             self._mount.step(self._true_accel())
+
 
     # sim controls --------------------------------------------------------------------
     def set_ground(self, ground: str | GroundPresetConfig) -> None:
