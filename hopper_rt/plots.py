@@ -11,6 +11,7 @@ matplotlib.use("Agg")  # files only
 import matplotlib.pyplot as plt
 
 from hopper_rt.atomic import atomic_output
+from hopper_rt.errors import HopperError
 from hopper_rt.mcaplog import log_info, read_messages
 
 #: When the asked window starts past the log's end (a short run), its last this-many s.
@@ -51,6 +52,10 @@ def plot_run(path: Path, out: Path, window_s: tuple[float, float]) -> tuple[int,
     """Draw the run at ``path`` to ``out`` (PNG); returns the number of hops drawn and a
     note when the window was moved (a run shorter than the window's start)."""
     data = load_run(path, window_s)
+    if not data["hops"] and not data["ticks"]:
+        state = "complete" if data["complete"] else "damaged or cut short"
+        raise HopperError(f"{path}: nothing to draw: no hop and no sample in it (the log is "
+                          f"{state}; `hopper-rt log info` says what it holds)")
     note = None
     if data["window_s"] != window_s:
         lo, hi = data["window_s"]

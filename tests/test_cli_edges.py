@@ -321,3 +321,24 @@ def test_a_log_into_a_missing_folder_is_one_line_and_makes_no_folder(tmp_path):
     errors = [line for line in res.output.splitlines() if line.startswith("Error:")]
     assert len(errors) == 1 and "does not exist" in errors[0] and "'--log'" in errors[0]
     assert not (tmp_path / "nonexist").exists()
+
+
+def test_paper_into_a_folder_that_cannot_be_made_is_one_line_before_the_work():
+    """Issue 25: `paper --out /proc/p` ended in a FileNotFoundError traceback."""
+    if not Path("/proc/self").exists():
+        pytest.skip("needs /proc")
+    res = CliRunner().invoke(cli, ["paper", "--out", "/proc/p", "--figure", "3"])
+    assert res.exit_code == 2 and "Traceback" not in res.output
+    errors = [line for line in res.output.splitlines() if line.startswith("Error:")]
+    assert len(errors) == 1 and "/proc/p" in errors[0] and "'--out'" in errors[0]
+
+
+def test_plot_of_a_log_with_nothing_in_it_says_so_and_writes_no_figure(tmp_path):
+    """Issue 25: `plot` of an 8-byte file said "wrote ... (0 hops)" and exited 0."""
+    log = tmp_path / "eight.mcap"
+    log.write_bytes(SAMPLE.read_bytes()[:8])
+    out = tmp_path / "eight.png"
+    res = CliRunner().invoke(cli, ["plot", str(log), "-o", str(out)])
+    assert res.exit_code == 2
+    assert res.output.strip().splitlines()[-1].startswith(f"Error: {log}: nothing to draw")
+    assert not out.exists()

@@ -24,6 +24,8 @@ matplotlib.use("Agg")  # files only
 import matplotlib.pyplot as plt
 import numpy as np
 
+from hopper_rt.atomic import atomic_output
+
 #: Eq. 20, the paper's hard-ground lookup, for comparison.
 EQ20 = (437.12, -517.4, 210.08, -26.36)
 EQ20_RANGE_S = (0.38, 0.57)
@@ -43,7 +45,8 @@ def plot_calibration(lookup: dict, metadata: dict, out: Path | str,
                  f"{metadata.get('ground', '?')}, {metadata.get('date', '')}", fontsize=10)
     fig.tight_layout()
     out = Path(out)
-    fig.savefig(out, dpi=110)
+    with atomic_output(out) as fh:  # never through a planted symlink
+        fig.savefig(fh, format="png", dpi=110)
     plt.close(fig)
     return out
 

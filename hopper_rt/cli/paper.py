@@ -9,7 +9,9 @@ from pathlib import Path
 
 import click
 
+from hopper_rt.atomic import atomic_output
 from hopper_rt.cli.config_cmd import config_option
+from hopper_rt.cli.paths import check_writable
 from hopper_rt.config import load_config
 from hopper_rt.errors import HopperError
 
@@ -65,6 +67,11 @@ def _table(summaries: dict[int, dict], tolerance: float) -> str:
     return "\n".join(lines)
 
 
+def _write_json(path: Path, data) -> None:
+    with atomic_output(path) as fh:  # never through a planted symlink
+        fh.write(json.dumps(data, indent=1).encode())
+
+
 @click.command(short_help="Regenerate Figs. 3-7 of Section 3 as PNG and JSON.")
 @click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path),
               default=Path("paper-out"), show_default=True,
@@ -91,7 +98,7 @@ def paper(out_dir: Path, figures: tuple[str, ...], seed: int | None, hops: int |
     seed = cfg.seed if seed is None else seed
     hops = cfg.hops if hops is None else hops
     chosen = sorted({int(f) for f in figures}) or list(FIGURES)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    check_writable(out_dir / "summary.json", "--out")  # made, and tried, before the work
     total = sum(len(cfg.fig3.q_m_s) if f == 3 else hops for f in chosen)
     started = time.perf_counter()
     summaries: dict[int, dict] = {}
@@ -102,12 +109,12 @@ def paper(out_dir: Path, figures: tuple[str, ...], seed: int | None, hops: int |
                 data = _run_study(number, cfg, seed, hops, bar.update)
             except HopperError as err:  # say which figure's study could not be made
                 raise type(err)(f"Fig. {number}: {err}") from err
-            (out_dir / f"fig{number}.json").write_text(json.dumps(data, indent=1))
+            _write_json(out_dir / f"fig{number}.json", data)
             plot_figure(data, out_dir / f"fig{number}.png")
             summaries[number] = _summarise(data, cfg)
     elapsed = time.perf_counter() - started
     summary = {"seed": seed, "hops": hops, "elapsed_s": elapsed,
                "figures": {str(k): v for k, v in summaries.items()}}
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=1))
+    _write_json(out_dir / "summary.json", summary)
     click.echo(_table(summaries, cfg.reconverge_tolerance))
     click.echo(f"seed {seed}, {hops} hops; wrote {out_dir}/ in {elapsed:.1f} s")

@@ -10,6 +10,8 @@ matplotlib.use("Agg")  # files only: no display is needed or wanted
 
 import matplotlib.pyplot as plt
 
+from hopper_rt.atomic import atomic_output
+
 _TITLES = {
     3: "Fig. 3: next apex height against previous, Eq. 6 vs model (a)",
     4: "Fig. 4: fixed analytic gains, model (a)",
@@ -72,7 +74,8 @@ def _shade_soft(ax, hops: list[dict]) -> None:
 
 def _save(fig, path: Path) -> None:
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    with atomic_output(path) as fh:  # never through a planted symlink
+        fig.savefig(fh, format="png", dpi=120)
     plt.close(fig)
 
 
