@@ -24,6 +24,7 @@ import concurrent.futures as cf
 import multiprocessing
 import os
 import re
+import threading
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
@@ -31,6 +32,8 @@ from hopper_rt.errors import HopperError
 
 #: How long to wait for a Dask scheduler to answer, s.
 CONNECT_TIMEOUT_S = 10.0
+#: How much longer than its own timeout the Dask client is waited for, s.
+CONNECT_GRACE_S = 5.0
 CLUSTER_EXTRA = "pip install 'hopper-rt[cluster]'"
 _ADDRESS = re.compile(r"^(tcp|tls|inproc|ws|wss)://[^\s/]+(:\d+)?/?$")
 
@@ -159,13 +162,7 @@ class DaskExecutor(Executor):
             raise ExecutorError(f"--scheduler needs Dask's distributed client, which is not "
                                 f"installed: {CLUSTER_EXTRA}") from err
         self._distributed = distributed
-        try:
-            self._client = distributed.Client(address, timeout=timeout_s,
-                                              set_as_default=False)
-        except (OSError, TimeoutError) as err:
-            raise ExecutorError(f"--scheduler {address}: no Dask scheduler answered within "
-                                f"{timeout_s:g} s ({err}); start one with `dask scheduler` "
-                                "and workers with `dask worker ADDRESS`") from err
+        self._client = _connect(distributed, address, timeout_s)
         self.workers = max(1, sum(w.get("nthreads", 1) for w in
                                   self._client.scheduler_info()["workers"].values()))
         self.description = f"Dask at {address}: {self.workers} worker thread(s)"
@@ -187,6 +184,39 @@ class DaskExecutor(Executor):
 
     def close(self) -> None:
         self._client.close()
+
+
+def _connect(distributed, address: str, timeout_s: float):
+    """A Dask client of the scheduler at ``address``, or :class:`ExecutorError` within
+    about ``timeout_s``: the client is made in a thread that is waited for no longer (a
+    listener that accepts and never speaks held ``Client(timeout=...)`` for minutes; one
+    that answers garbage raised ``ValueError`` after 22 s)."""
+    outcome: list = []
+
+    def connect() -> None:
+        try:
+            outcome.append(distributed.Client(address, timeout=timeout_s,
+                                              set_as_default=False))
+        except BaseException as err:  # handed to the caller below
+            outcome.append(err)
+
+    worker = threading.Thread(target=connect, name="dask-connect", daemon=True)
+    worker.start()
+    worker.join(timeout_s + CONNECT_GRACE_S)
+    hint = "start one with `dask scheduler` and workers with `dask worker ADDRESS`"
+    if not outcome:
+        raise ExecutorError(f"--scheduler {address}: no Dask scheduler answered within "
+                            f"{timeout_s:g} s (something accepted the connection and said "
+                            f"nothing); {hint}")
+    got = outcome[0]
+    if isinstance(got, (OSError, TimeoutError)):
+        raise ExecutorError(f"--scheduler {address}: no Dask scheduler answered within "
+                            f"{timeout_s:g} s ({got}); {hint}") from got
+    if isinstance(got, BaseException):
+        said = (str(got).splitlines() or [""])[0][:200]
+        raise ExecutorError(f"--scheduler {address}: what answered is not a Dask scheduler "
+                            f"({type(got).__name__}: {said}); {hint}") from got
+    return got
 
 
 def open_executor(jobs: int | None = None, scheduler: str | None = None,

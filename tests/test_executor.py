@@ -3,6 +3,7 @@ errors, and what a task needs of the run (no log, not the main thread)."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import threading
@@ -144,3 +145,54 @@ def test_a_local_pool_whose_worker_died_is_rebuilt_for_the_tasks_still_to_come()
         assert ex.submit(math.sqrt, 4.0).result(timeout=120) == 2.0
     finally:
         ex.close()
+
+
+def _listener(answer: bytes | None):
+    """A local TCP server that accepts and sends ``answer`` (None: says nothing); its
+    address and a stop function."""
+    import socket
+
+    server = socket.socket()
+    server.bind(("127.0.0.1", 0))
+    server.listen(8)
+    held, stop = [], threading.Event()
+
+    def serve() -> None:
+        server.settimeout(0.2)
+        while not stop.is_set():
+            try:
+                conn, _ = server.accept()
+            except OSError:
+                continue
+            held.append(conn)
+            if answer is not None:
+                with contextlib.suppress(OSError):
+                    conn.sendall(answer)
+
+    thread = threading.Thread(target=serve, daemon=True)
+    thread.start()
+
+    def close() -> None:
+        stop.set()
+        thread.join()
+        for conn in held:
+            conn.close()
+        server.close()
+
+    return f"tcp://127.0.0.1:{server.getsockname()[1]}", close
+
+
+@pytest.mark.parametrize("answer, match", [
+    (None, "no Dask scheduler answered within 1 s"),
+    (bytes(range(256)) * 64, "not a Dask scheduler|no Dask scheduler answered"),
+])
+def test_a_scheduler_address_that_never_speaks_or_speaks_garbage_is_one_line(answer, match):
+    """Issue 25: a listener that never speaks hung `--scheduler` for more than 200 s; one
+    that answered random bytes gave a ValueError traceback after 22 s."""
+    address, close = _listener(answer)
+    try:
+        with pytest.raises(ExecutorError, match=match) as err:
+            DaskExecutor(address, timeout_s=1.0)
+        assert "\n" not in str(err.value) and address in str(err.value)
+    finally:
+        close()
