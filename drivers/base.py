@@ -152,6 +152,10 @@ class Backend(ABC):
     """
 
     name: str = "base"
+    #: The plant moves on wall-clock time (a rig, a board): a stalled loop leaves its last
+    #: command acting, so ``loop.max_lateness_s`` applies. False for a plant stepped once a
+    #: tick (the sim), which a stall only pauses.
+    plant_on_wall_clock: bool = True
 
     def __init__(self) -> None:
         self.state = State.CREATED

@@ -12,12 +12,13 @@ waiting, the sim's clock is the only clock; the loop runs as fast as the sim.
 Every tick: read, control, write, hand the records to the log writer (which never blocks),
 then account: lateness (start after deadline), compute time, overruns (the work of a tick
 ran past the next deadline; counted, logged at most once a second, and
-``overrun_burst`` of them within ``overrun_window_s`` is a fault). After an overrun the
+``overrun_burst`` of them within ``overrun_window_s`` is a fault, and so is one tick that
+ends more than ``max_lateness_s`` after its deadline: a stall). After an overrun the
 next deadline is re-aligned to now, so a late loop does not try to catch up with a burst of
 back-to-back ticks.
 
 Any fault (a rejected sample, a driver error such as a lost or stale serial link, a
-non-finite command, an overrun burst, an exception, SIGINT, SIGTERM) writes the safe
+non-finite command, an overrun burst, a stall, an exception, SIGINT, SIGTERM) writes the safe
 command in the same tick, logs it on ``/command`` and the fault on ``/events``, and ends
 the run; :class:`LoopResult` says why and in which tick. A backend with link statistics
 (``link_record()``, the serial one) gets them logged on ``/loop/link`` once a second.
@@ -29,6 +30,7 @@ import contextlib
 import ctypes
 import ctypes.util
 import gc
+import math
 import os
 import signal
 import threading
@@ -210,8 +212,10 @@ class ControlLoop:
     def __init__(self, backend: Backend, controller: HopperController, cfg: LoopConfig,
                  sink: Sink, realtime: bool = True,
                  after_tick: Callable[[TickOutput, int], None] | None = None,
-                 keep_timings: bool = False) -> None:
+                 keep_timings: bool = False,
+                 clock: Callable[[], int] = time.perf_counter_ns) -> None:
         self.backend, self.controller, self.cfg, self.sink = backend, controller, cfg, sink
+        self._clock = clock  # ns; the tests' own, so no timing rule needs a slow machine
         self.realtime = realtime
         self.keep_timings = keep_timings
         self.after_tick = after_tick
@@ -302,8 +306,11 @@ class ControlLoop:
                                f"{self.cfg.stuck_tick_s * 1e3:g} ms")
 
     def _ticks(self, result: LoopResult, max_ticks: int | None, max_hops: int | None) -> None:
-        clock, period, spin = time.perf_counter_ns, self.period_ns, self.spin_ns
+        clock, period, spin = self._clock, self.period_ns, self.spin_ns
         backend, controller, sink = self.backend, self.controller, self.sink
+        # A stall leaves the last command acting on a plant that runs on wall-clock time.
+        max_late = (round(self.cfg.max_lateness_s * 1e9) if backend.plant_on_wall_clock
+                    else math.inf)
         realtime, after = self.realtime, self.after_tick
         keep_late = result.lateness_ns.append if self.keep_timings else None
         keep_compute = result.compute_ns.append if self.keep_timings else None
@@ -391,6 +398,12 @@ class ControlLoop:
                 if len(bursts) >= self.cfg.overrun_burst:
                     self._fault(result, f"overrun burst: {len(bursts)} overruns within "
                                 f"{self.cfg.overrun_window_s:g} s", t_ns)
+                    return
+                if end - deadline - period > max_late:
+                    self._fault(result, f"the loop stalled: a tick ended "
+                                f"{(end - deadline - period) / 1e6:.1f} ms after its deadline "
+                                f"(limit loop.max_lateness_s = {self.cfg.max_lateness_s:g} s)",
+                                t_ns)
                     return
             sink.log("/loop/tick", t_ns, TimingRecord(late * 1e-9, compute * 1e-9,
                                                       result.overruns))

@@ -36,7 +36,8 @@ def _config(*, realtime: bool = False):
     """The emulator profile; lockstep: with the link timeout as a guard. Real time: a
     stale age as long as its link timeout (a scheduler pause of a VM, tens of ms and now
     and then more, must not be taken for the injected fault), nor a burst of loop
-    overruns (a busy machine's, not the fault's: the overrun rule has its own tests)."""
+    overruns or a stall (a busy machine's, not the fault's: those rules have their own
+    tests)."""
     cfg = emulator_config()
     if not realtime:  # these limits, not the profile's
         link = dataclasses.replace(cfg.serial, link_timeout_s=LINK_TIMEOUT_S,
@@ -44,7 +45,7 @@ def _config(*, realtime: bool = False):
         return dataclasses.replace(cfg, serial=link)
     link = dataclasses.replace(cfg.serial, stale_age_s=cfg.serial.link_timeout_s,
                                emulator_timing=False)
-    loop = dataclasses.replace(cfg.loop, overrun_burst=1000)
+    loop = dataclasses.replace(cfg.loop, overrun_burst=1000, max_lateness_s=1.0)
     return dataclasses.replace(cfg, serial=link, loop=loop)
 
 

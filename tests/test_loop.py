@@ -26,7 +26,9 @@ G = CFG.rig.scaling.accel.g_m_s2
 SCALING = Scaling(CFG.rig.scaling)
 # Real-time runs here must not change the test process's scheduling (as root the loop
 # would get SCHED_FIFO and lock all memory): no real-time requests.
-LOOP = dataclasses.replace(CFG.loop, realtime_priority=0, lock_memory=False, cpu=-1)
+# No stall fault from the machine: these tests run real time beside other work.
+LOOP = dataclasses.replace(CFG.loop, realtime_priority=0, lock_memory=False, cpu=-1,
+                          max_lateness_s=1.0)
 
 
 class ListSink(Sink):
@@ -433,3 +435,52 @@ def test_the_longest_run_of_refused_model_updates_is_counted():
         result.note_refusal(refused)
     assert result.longest_refusal_hops == 3 and result.model_refusals == 5
 
+
+
+class SteppingClock:
+    """A nanosecond clock for the loop that moves 20 us a reading, and once jumps."""
+
+    def __init__(self, jump_at_reading: int, jump_ns: int) -> None:
+        self.now, self.readings = 0, 0
+        self.jump_at, self.jump_ns = jump_at_reading, jump_ns
+
+    def __call__(self) -> int:
+        self.readings += 1
+        self.now += 20_000
+        if self.readings == self.jump_at:
+            self.now += self.jump_ns  # the machine stalled here
+        return self.now
+
+
+@pytest.mark.parametrize("stall_ms, faults", [(50, True), (30, False)])
+def test_one_long_stall_is_a_fault_with_the_safe_command(stall_ms, faults):
+    """Issue 25: a 50 ms stall counted as one overrun, and the run went on (the burst rule
+    needs 100 within 1 s). The clock is the test's: no real stall is needed."""
+    cfg = dataclasses.replace(LOOP, max_lateness_s=0.04)
+    with MockBackend(CFG) as mock:
+        controller = HopperController(CFG, constant(0.45))
+        sink = ListSink()
+        clock = SteppingClock(jump_at_reading=2000, jump_ns=stall_ms * 1_000_000)
+        loop = ControlLoop(mock, controller, cfg, sink, realtime=True, clock=clock)
+        result = loop.run(max_ticks=100)
+        commands = list(mock.commands)
+    if faults:
+        assert result.fault.startswith(f"the loop stalled: a tick ended {stall_ms - 1}.")
+        assert "limit loop.max_lateness_s = 0.04 s" in result.fault
+        assert commands[-1] == SAFE and result.ticks < 100
+    else:
+        assert result.fault is None and result.ticks == 100 and result.overruns == 1
+
+
+def test_a_stall_of_the_sim_is_no_fault_its_plant_only_pauses():
+    """The sim's plant is stepped once a tick: a stall of the loop changes nothing it does
+    (the README's real-time `run --driver sim` on a busy machine must not fault on one)."""
+    from drivers.sim.backend import SimBackend
+
+    cfg = dataclasses.replace(LOOP, max_lateness_s=0.04)
+    with SimBackend(CFG) as sim:
+        controller = HopperController(CFG, constant(0.45))
+        clock = SteppingClock(jump_at_reading=2000, jump_ns=200_000_000)
+        loop = ControlLoop(sim, controller, cfg, ListSink(), realtime=True, clock=clock)
+        result = loop.run(max_ticks=50)
+    assert result.fault is None and result.ticks == 50 and result.overruns == 1

@@ -188,6 +188,7 @@ class SimBackend(Backend):
     """
 
     name = "sim"
+    plant_on_wall_clock = False  # stepped once a tick: a stall of the loop only pauses it
 
     def __init__(self, config: Config, *, seed: int | None = None, ground: str | None = None,
                  belt_speed_m_s: float | None = None, drop_height_m: float | None = None):

@@ -398,6 +398,8 @@ class LoopConfig:
     overrun_burst: int = integer("this many overruns within overrun_window_s is a fault",
                                  ge=1, le=10000)
     overrun_window_s: float = number("window of the overrun burst", unit="s", gt=0, le=60)
+    max_lateness_s: float = number("real time: a tick that ends this long after its "
+                                   "deadline is a fault (a stall)", unit="s", gt=0, le=10)
     realtime_priority: int = integer("SCHED_FIFO priority in real-time mode (0: none)",
                                      ge=0, le=99)
     cpu: int = integer("CPU to pin the loop to in real-time mode (-1: none)", ge=-1)
