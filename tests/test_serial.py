@@ -224,7 +224,7 @@ def test_run_driver_serial_hops_against_the_emulator(tmp_path, clock):
     # The emulator shares this process (and its GIL) with the host, which a busy machine
     # turns into overrun bursts: this test is of the serial path, not of the scheduler.
     relaxed = tmp_path / "relaxed.toml"
-    relaxed.write_text("[loop]\noverrun_burst = 1000\n")
+    relaxed.write_text("[loop]\noverrun_burst = 1000\nmax_lateness_s = 1.0\n")
     summary = run_against_emulator(load_config(relaxed), tmp_path / "serial.mcap",
                                    fast=clock == "lockstep")
     assert summary.exit_code == 0, summary.fault
