@@ -94,11 +94,20 @@ class ResultsFolder:
         try:
             if holds:
                 self.rows, self.skipped_lines = self._read()
-            fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | _NOFOLLOW, 0o666)
-            self._out = os.fdopen(fd, "ab")
+            fd = os.open(self.path, os.O_RDWR | os.O_APPEND | os.O_CREAT | _NOFOLLOW, 0o666)
+            self._out = os.fdopen(fd, "a+b")
+            self._end_line()
         except OSError as err:
             raise ResultsError(f"{self.path}: cannot write results: "
                                f"{_why(err)}") from err
+
+    def _end_line(self) -> None:
+        """Start the next row on a line of its own: a kill can leave the last line cut
+        without its newline, and a row appended to it would be lost with it."""
+        size = os.fstat(self._out.fileno()).st_size
+        if size and os.pread(self._out.fileno(), 1, size - 1) != b"\n":
+            self._out.write(b"\n")
+            self._out.flush()
 
     def _read(self) -> tuple[dict[str, dict], int]:
         """The rows of ``results.jsonl`` by key (the last row of a key wins) and how many
