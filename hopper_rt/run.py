@@ -225,6 +225,7 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     backend = _backend(cfg, opts, seed)
     belt = opts.treadmill_speed_m_s or 0.0
     controller = HopperController(cfg, demand, belt_speed_m_s=belt)
+    _check_envelope(spec, demand, controller.envelope, opts.warn)
     if opts.log:
         path = opts.log_path or default_log_path(cfg, opts.driver)
         writer = _log_writer(cfg, opts, path, _metadata(cfg, opts, seed, spec, demand,
@@ -318,6 +319,23 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         warnings=result.warnings, timing_us=timing, loop=result, link=link,
         law=cfg.controller.hop.law, safe_state=safe_state, writer_cpu_s=stats.cpu_s,
     )
+
+
+def _check_envelope(spec: str, demand: DemandSchedule, envelope: tuple[float, float],
+                    warn: Callable[[str], None] | None) -> None:
+    """Refuse a schedule whose every period is outside the controller's envelope (each
+    hop would be clipped: ``--demand 4.72`` ran a whole run at 0.57 s); say before the
+    run, not in the middle of its table, when some are."""
+    lo, hi = envelope
+    outside = sum(1 for v in demand.values if not lo <= v <= hi)
+    if outside == len(demand.values):
+        raise DemandError(f"--demand {spec}: every period is outside the controller's "
+                          f"envelope {lo:.3f}-{hi:.3f} s (what its lookup and V_c limits "
+                          "reach); ask within it")
+    if outside and warn is not None:
+        warn(f"--demand {spec}: {outside} of its {len(demand.values)} periods are outside "
+             f"the controller's envelope {lo:.3f}-{hi:.3f} s: those hops are clipped into "
+             "it and scored against what was asked")
 
 
 def _log_writer(cfg: Config, opts: RunOptions, path: Path, metadata: dict) -> LogWriter:

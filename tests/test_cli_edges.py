@@ -342,3 +342,25 @@ def test_plot_of_a_log_with_nothing_in_it_says_so_and_writes_no_figure(tmp_path)
     assert res.exit_code == 2
     assert res.output.strip().splitlines()[-1].startswith(f"Error: {log}: nothing to draw")
     assert not out.exists()
+
+
+def test_a_demand_wholly_outside_the_envelope_is_refused_and_a_partly_outside_one_warned_first():
+    """Issue 25: `--demand 4.72` ran a whole run clipped to 0.57 s, and the clipping's
+    warning came in the middle of the table."""
+    from hopper_rt.config import load_config
+    from hopper_rt.run import RunOptions, execute
+
+    res = CliRunner().invoke(cli, ["run", "--driver", "sim", "--fast", "--hops", "5",
+                                   "--demand", "4.72"])
+    assert res.exit_code == 2
+    assert res.output.strip().splitlines()[-1] == (
+        "Error: --demand 4.72: every period is outside the controller's envelope "
+        "0.380-0.570 s (what its lookup and V_c limits reach); ask within it")
+    said = []
+    s = execute(load_config(), RunOptions(driver="sim", fast=True, hops=8, seed=1,
+                                          demand="steps:0.45,0.7", log=False,
+                                          print_hops=False, warn=said.append))
+    assert s.exit_code == 0
+    assert said[0] == ("--demand steps:0.45,0.7: 1 of its 2 periods are outside the "
+                       "controller's envelope 0.380-0.570 s: those hops are clipped into it "
+                       "and scored against what was asked")
