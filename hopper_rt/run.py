@@ -48,6 +48,9 @@ class RunOptions:
     hops: int | None = None
     duration_s: float | None = None
     demand: str | None = None
+    #: The schedule itself, instead of parsing ``demand`` (replay --sim: the log's own,
+    #: so no path its metadata names is opened); ``demand`` is then only its name.
+    schedule: DemandSchedule | None = None
     ground: str | None = None
     treadmill_speed_m_s: float | None = None
     seed: int | None = None
@@ -218,8 +221,9 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     max_hops, max_ticks = _limits(cfg, opts)
     spec = opts.demand or cfg.run.demand
     expected_hops = max_hops if max_hops is not None else math.ceil(max_ticks / 1000 / 0.3)
-    demand = parse_demand(spec, seed=seed, hops=expected_hops + 10, step_hops=cfg.run.step_hops,
-                          random_hold=cfg.run.random_hold_hops, start_hops=cfg.run.start_hops)
+    demand = opts.schedule or parse_demand(
+        spec, seed=seed, hops=expected_hops + 10, step_hops=cfg.run.step_hops,
+        random_hold=cfg.run.random_hold_hops, start_hops=cfg.run.start_hops)
     if opts.events and opts.driver != "sim":
         raise DemandError("--at: scenario events (ground, belt) need --driver sim")
     backend = _backend(cfg, opts, seed)

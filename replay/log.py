@@ -100,13 +100,44 @@ def config_from_toml(text: str, override: Path | str | None = None, *,
         os.unlink(name)
 
 
+#: What a log's run metadata may say, as `hopper-rt run` accepts it: (low, high) for the
+#: run's hops, its duration (s), its seed and its treadmill speed (m/s).
+RUN_LIMITS = {"hops": (1, 100_000), "duration_s": (0.001, 86_400.0),
+              "seed": (0, 2**63 - 1), "treadmill_speed_m_s": (-5.0, 5.0)}
+
+
+def run_value(run: dict[str, str], key: str, default=None):
+    """The run metadata's ``key`` as a number within :data:`RUN_LIMITS` (an int for hops
+    and seed), or ``default`` when it is absent or empty.
+
+    Raises
+    ------
+    DemandError
+        A value that is not such a number (a log is data: ``hops = 1e11`` tried to
+        allocate 248 GiB, ``duration_s = 86400`` ran for minutes, seed ``abc`` raised).
+    """
+    text = run.get(key, "")
+    if text in ("", None):
+        return default
+    lo, hi = RUN_LIMITS[key]
+    integer = isinstance(lo, int) and isinstance(hi, int)
+    try:
+        value = int(text) if integer else float(text)
+    except (TypeError, ValueError):
+        value = None
+    if value is None or not (lo <= value <= hi):  # NaN fails the compare too
+        kind = "a whole number" if integer else "a number"
+        raise DemandError(f"run metadata {key} = {str(text)[:40]!r}: must be {kind} in "
+                          f"{lo:g}..{hi:g}")
+    return value
+
+
 def _limits(cfg: Config, run: dict[str, str]) -> int:
     """The hops :func:`hopper_rt.run.execute` sized the demand schedule for."""
-    hops = run.get("hops", "")
-    duration = run.get("duration_s", "")
-    if hops:
-        return int(hops)
-    seconds = float(duration) if duration else cfg.run.duration_s
+    hops = run_value(run, "hops")
+    if hops is not None:
+        return hops
+    seconds = run_value(run, "duration_s", cfg.run.duration_s)
     max_ticks = round(seconds * cfg.loop.rate_hz)
     return math.ceil(max_ticks / 1000 / 0.3)
 
@@ -130,7 +161,7 @@ def build_demand(cfg: Config, run: dict[str, str]) -> DemandSchedule:
         raise DemandError(f"its demand is a file ({spec!r}) and it does not carry the "
                           "schedule itself (made before logs did): replay does not open "
                           "paths a log names")
-    seed = int(run.get("seed", cfg.run.seed))
+    seed = run_value(run, "seed", cfg.run.seed)
     return parse_demand(spec, seed=seed, hops=_limits(cfg, run) + 10,
                         step_hops=cfg.run.step_hops, random_hold=cfg.run.random_hold_hops,
                         start_hops=cfg.run.start_hops)
@@ -343,7 +374,9 @@ def open_run_log(path: str | os.PathLike, config_override: Path | str | None = N
             cfg = apply_calibration(cfg, calibration, warn=warn)
         demand = build_demand(cfg, run)
         events = build_events(run)
-        belt = float(run.get("treadmill_speed_m_s") or 0.0)
+        belt = run_value(run, "treadmill_speed_m_s", 0.0)
+        for key in ("hops", "duration_s", "seed"):
+            run_value(run, key)  # each checked here, before any command uses it
     except (DemandError, ValueError) as err:
         raise LogError(f"{name}: cannot rebuild the run from its metadata: {one_line(err)}") \
             from err

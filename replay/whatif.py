@@ -18,7 +18,7 @@ from pathlib import Path
 from hopper_rt.mcaplog import read_messages
 from hopper_rt.metrics import TrackingStats, tracking
 from hopper_rt.records import HopRecord
-from replay.log import open_run_log
+from replay.log import open_run_log, run_value
 
 
 @dataclass(frozen=True)
@@ -78,13 +78,14 @@ def whatif_on_sim(path: str | os.PathLike, config_override=None, calibration=Non
     recorded = tracking(_recorded_hops(log.path))
     with tempfile.TemporaryDirectory() as tmp:
         target = Path(out_log) if out_log is not None else Path(tmp) / "whatif.mcap"
+        # Every value as open_run_log checked it; the demand is the schedule the log
+        # carries, never a path its metadata names.
         opts = RunOptions(
             driver="sim", fast=True, print_hops=False, log_path=target,
-            hops=int(meta["hops"]) if meta.get("hops") else None,
-            duration_s=float(meta["duration_s"]) if meta.get("duration_s") else None,
-            demand=meta.get("demand") or None, ground=meta.get("ground") or None,
-            treadmill_speed_m_s=float(meta.get("treadmill_speed_m_s") or 0.0),
-            seed=int(meta["seed"]), events=log.events,
+            hops=run_value(meta, "hops"), duration_s=run_value(meta, "duration_s"),
+            demand=meta.get("demand") or None, schedule=log.demand,
+            ground=meta.get("ground") or None, treadmill_speed_m_s=log.belt_speed_m_s,
+            seed=run_value(meta, "seed", log.config.run.seed), events=log.events,
         )
         summary = execute(log.config, opts)
     return WhatIfReport(log.path, recorded, summary.tracking,

@@ -313,3 +313,60 @@ def test_a_hop_logged_before_retraction_existed_replays_as_unchanged():
     old = {k: v for k, v in replayed.items() if k != "retract_m"}
     assert not HopDiff(3, old, replayed).changed
     assert HopDiff(3, old, replayed | {"retract_m": 0.01}).changed
+
+
+def _with_run_metadata(src: Path, path: Path, **changes: str) -> Path:
+    """A copy of the log ``src`` whose run metadata has ``changes``."""
+    from mcap.writer import Writer
+
+    from replay.log import RUN_METADATA
+
+    with open(src, "rb") as fin, open(path, "wb") as f:
+        reader = make_reader(fin)
+        w = Writer(f)
+        w.start()
+        schemas, channels = {}, {}
+        for schema, channel, msg in reader.iter_messages():
+            if schema is not None and schema.id not in schemas:
+                schemas[schema.id] = w.register_schema(schema.name, schema.encoding,
+                                                       schema.data)
+            if channel.id not in channels:
+                channels[channel.id] = w.register_channel(
+                    channel.topic, channel.message_encoding,
+                    schemas.get(channel.schema_id, 0), channel.metadata)
+            w.add_message(channels[channel.id], msg.log_time, msg.data, msg.publish_time)
+        for m in make_reader(open(src, "rb")).iter_metadata():  # noqa: SIM115
+            data = dict(m.metadata) | (changes if m.name == RUN_METADATA else {})
+            w.add_metadata(m.name, data)
+        w.finish()
+    return path
+
+
+@pytest.mark.parametrize("key, value", [("hops", "1e11"), ("hops", "100000000000"),
+                                        ("duration_s", "1e300"), ("seed", "-5"),
+                                        ("seed", "abc"), ("treadmill_speed_m_s", "nan")])
+def test_run_metadata_out_of_what_run_accepts_is_one_line(logs, tmp_path, key, value):
+    """Issue 25: `replay --sim` on metadata hops = 1e11 tried to allocate 248 GiB, seed
+    `abc` or -5 raised a traceback, duration_s = 1e300 ran until a writer stall."""
+    from hopper_rt.mcaplog import LogError
+    from replay.whatif import whatif_on_sim
+
+    bad = _with_run_metadata(logs["plain"], tmp_path / "bad.mcap", **{key: value})
+    for open_it in (open_run_log, whatif_on_sim):
+        with pytest.raises(LogError, match=f"run metadata {key} = '{value}': must be a"):
+            open_it(bad)
+
+
+def test_replay_on_the_sim_runs_the_logged_schedule_and_opens_no_path_it_names(tmp_path):
+    """Issue 25: `replay --sim` opened the CSV the log's metadata named (any file: its
+    periods were used; a missing one was named in the error)."""
+    from replay.whatif import whatif_on_sim
+
+    csv = tmp_path / "demand.csv"
+    csv.write_text("period_s\n0.45\n0.5\n0.47\n")
+    log = _record(tmp_path / "csv.mcap", demand=str(csv), hops=12)
+    csv.write_text("period_s\n0.38\n")  # what replay must not read ...
+    report = whatif_on_sim(log)
+    assert report.fault is None and report.rerun.hops > 0
+    csv.unlink()  # ... nor need
+    assert whatif_on_sim(log).rerun.rms_error_s == report.rerun.rms_error_s
