@@ -481,3 +481,40 @@ def test_a_planted_results_symlink_is_refused_and_its_target_left_alone(tmp_path
     ResultsFolder(tmp_path / "G", resume=False).finish([], ["key"])  # the lock was let go
     with pytest.raises(ResultsError, match=message):  # ... and on the first folder too
         ResultsFolder(folder, resume=resume)
+
+
+def test_a_grid_too_large_is_refused_before_it_is_expanded(tmp_path, monkeypatch):
+    """Issue 25: 8 keys x 10 values (10^8 points) grew about 80 MB/s to 4.5 GB before the
+    size check."""
+    import itertools
+
+    from hopper_rt.sweep import load_spec
+    from hopper_rt.sweep.spec import SweepSpecError
+
+    def no_expansion(*lists):
+        raise AssertionError("the grid was expanded")
+
+    monkeypatch.setattr(itertools, "product", no_expansion)
+    keys = [f'"controller.model.{k}" = [{", ".join(str(0.1 * (i + 1)) for i in range(10))}]'
+            for k in ("memory_hops", "huber_k", "speed_smoothing", "speed_carryover",
+                      "contact_time_s", "prior_period_sd_s", "prior_speed_sd_m_s",
+                      "period_noise_s")]
+    spec = tmp_path / "big.toml"
+    spec.write_text("[grid]\n" + "\n".join(keys) + "\n")
+    with pytest.raises(SweepSpecError, match="100000000 points: at most 100000 in one sweep"):
+        load_spec(spec)
+
+
+def test_checking_many_points_reports_its_progress(tmp_path):
+    from hopper_rt.sweep import load_spec
+    from hopper_rt.sweep.spec import PROGRESS_EVERY_SETS
+
+    spec = tmp_path / "many.toml"
+    values = ", ".join(str(0.30 + 0.0001 * i) for i in range(2 * PROGRESS_EVERY_SETS + 1))
+    spec.write_text(f'[grid]\n"run.random_hold_hops" = [3]\n'
+                    f'"controller.model.speed_min_m_s" = [{values}]\n')
+    heard = []
+    s = load_spec(spec, progress=lambda done, total: heard.append((done, total)))
+    total = 2 * PROGRESS_EVERY_SETS + 1
+    assert len(s.points) == total
+    assert heard == [(PROGRESS_EVERY_SETS, total), (2 * PROGRESS_EVERY_SETS, total)]

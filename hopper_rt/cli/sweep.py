@@ -35,9 +35,10 @@ def sweep(spec_path: Path, output: Path | None, resume: bool, jobs: int | None,
     """
     from hopper_rt.sweep import load_spec, run_sweep
 
-    spec = load_spec(spec_path)
-    folder = output or Path(f"sweep-{spec_path.stem}")
     say = lambda line: click.echo(line, err=True)  # noqa: E731
+    spec = load_spec(spec_path, progress=lambda done, total: say(
+        f"sweep {spec_path}: checked {done} of {total} override sets"))
+    folder = output or Path(f"sweep-{spec_path.stem}")
     with open_executor(jobs, scheduler, max_useful=len(spec.points)) as executor:
         say(f"sweep {spec_path}: {len(spec.points)} points on {executor.description}; "
             f"results in {folder}")

@@ -39,6 +39,7 @@ import hashlib
 import itertools
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -54,6 +55,8 @@ RUN_KEYS = ("hops", "duration_s", "demand", "ground", "treadmill_speed_m_s", "at
 TABLES = ("sweep", "run", "grid", "points", "scenarios")
 DEFAULT_PLOT = "rms_period_error_s"
 MAX_POINTS = 100_000
+#: load_spec reports its progress this often, in override sets checked.
+PROGRESS_EVERY_SETS = 200
 MAX_SEED = 2**63 - 1  # what a row's JSON keeps as an integer
 
 
@@ -228,7 +231,11 @@ def _scenarios(path: Path, data: dict) -> list[tuple[str, dict]]:
     return out
 
 
-def _override_sets(path: Path, data: dict) -> tuple[list[dict[str, Any]], list[str]]:
+def _override_sets(path: Path, data: dict,
+                   runs_each: int) -> tuple[list[dict[str, Any]], list[str]]:
+    """The override sets (the grid's combinations, then the listed points) and the swept
+    keys; ``runs_each``: the points each set makes (scenarios × seeds), so the size is
+    refused before the grid is expanded (8 keys × 10 values grew 4.5 GB first)."""
     grid = _flatten(data.get("grid", {}))
     listed = [_flatten(p) for p in data.get("points", [])]
     if "run.seed" in grid or any("run.seed" in p for p in listed):
@@ -237,6 +244,10 @@ def _override_sets(path: Path, data: dict) -> tuple[list[dict[str, Any]], list[s
     for key, values in grid.items():
         if not isinstance(values, list) or not values:
             raise _fail(path, f"[grid] {key} = {values!r}: must be a non-empty list of values")
+    n_grid = math.prod(len(values) for values in grid.values()) if grid else 0
+    total = (n_grid + len(listed) or 1) * runs_each
+    if total > MAX_POINTS:
+        raise _fail(path, f"{total} points: at most {MAX_POINTS} in one sweep")
     combos = [dict(zip(grid, values, strict=True))
               for values in itertools.product(*grid.values())] if grid else []
     sets = combos + listed
@@ -271,8 +282,11 @@ def _key(overrides: dict, scenario: str, seed: int, config_toml: str, run: dict)
                        "run": digest.hexdigest()[:16]}, sort_keys=True)
 
 
-def load_spec(path: str | Path) -> SweepSpec:
-    """Read and validate a spec file (see the module docstring).
+def load_spec(path: str | Path,
+              progress: Callable[[int, int], None] | None = None) -> SweepSpec:
+    """Read and validate a spec file (see the module docstring); ``progress(done, total)``
+    hears of the override sets checked every :data:`PROGRESS_EVERY_SETS` (a config is
+    validated for each: 2,000 took 31 s without a word).
 
     Raises
     ------
@@ -295,15 +309,16 @@ def load_spec(path: str | Path) -> SweepSpec:
     if not isinstance(log, bool):
         raise _fail(path, f"[sweep] log = {log!r}: must be true or false")
     scenarios = _scenarios(path, data)
-    sets, swept = _override_sets(path, data)
-    total = len(scenarios) * len(sets) * len(seeds)
-    if total > MAX_POINTS:
-        raise _fail(path, f"{total} points: at most {MAX_POINTS} in one sweep")
+    sets, swept = _override_sets(path, data, len(scenarios) * len(seeds))
     points: list[SweepPoint] = []
     seen: dict[str, int] = {}
+    checked, to_check = 0, len(scenarios) * len(sets)
     for name, run in scenarios:
         variant = run.get("variant")
         for n, overrides in enumerate(sets):
+            if progress is not None and checked and checked % PROGRESS_EVERY_SETS == 0:
+                progress(checked, to_check)
+            checked += 1
             label = f"override set {n + 1} of scenario {name!r}"
             toml = dump_config(_config(path, base, variant, overrides, label))
             keys = {k: v for k, v in run.items() if k != "variant"}
