@@ -240,8 +240,8 @@ class HopperController:
                 "hopping (resting, held or lifted?)")
 
     def _time_to_touchdown(self, state: StateRecord) -> float:
-        """Ballistic prediction: when the foot, held at the home pose, meets the ground
-        (s from now; 0 if it should be there already)."""
+        """Ballistic prediction: when the foot, held at the home pose (less the flight's
+        retraction), meets the ground (s from now; 0 if it should be there already)."""
         h = state.hip_height_m - self._home_drop_m + self.retract_m
         v = state.hip_speed_m_s
         if h <= 0.0:

@@ -295,7 +295,6 @@ class ModelLaw:
         self._t_prev = math.nan
         self._demand = math.nan
         self._last = None  # (u, z) of the hop in progress
-        self._speed_m_s = math.nan  # the touchdown speed it started with
         self._retract_start_m = 0.0  # the leg's retraction at that touchdown
         self._retract_m = 0.0  # the retraction its flight ends with
         self.stance_gain_scale = 1.0  # the fitted stance gain, as this rig showed it
