@@ -87,8 +87,7 @@ class ResultsFolder:
 
     def _open(self, resume: bool) -> None:
         holds = os.path.lexists(self.path)
-        if holds and not resume:
-            self._lock.close()
+        if holds and not resume:  # (the caller lets the lock go)
             raise ResultsError(f"{self.folder}: already holds {JSONL}: --resume to go on "
                                "with it, or -o another folder")
         try:
