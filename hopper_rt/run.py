@@ -37,6 +37,11 @@ MAX_HOP_S = 2.0
 SCORED_FROM_HOP = 5
 #: A demand step is met within a hop when that hop's period is this close, s.
 STEP_TOLERANCE_S = 0.010
+#: A run this long that made no hop did not do its job (the leg hops within 1.5 s of
+#: its start at any demand of the envelope), s.
+NO_HOP_AFTER_S = 3.0
+#: The exit status of a run that ended without a fault or a signal but made no hop.
+NO_HOP_EXIT = 3
 
 
 @dataclass(frozen=True)
@@ -279,6 +284,13 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                 result.warnings.append(text)
                 if opts.warn is not None:
                     opts.warn(text)
+            no_hop = _no_hop_text(result, sim_time - scenario_start_s)
+            if no_hop is not None:  # e.g. a plant that cannot lift the leg: not a result
+                result.warnings.append(no_hop)
+                writer.log("/events", round(sim_time * 1e9),
+                           EventRecord(sim_time, "warning", no_hop))
+                if opts.warn is not None:
+                    opts.warn(no_hop)
             for event in scenario.pending:  # the run ended first: say so, never silently
                 text = (f"--at {event.hop}:{event.key}={event.value} never applied: the "
                         f"run ended after hop {max(result.hops - 1, 0)}")
@@ -308,6 +320,8 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         exit_code = STOP_SIGNALS[result.signal]
     elif result.fault is not None:
         exit_code = 1
+    elif no_hop is not None:
+        exit_code = NO_HOP_EXIT
     timing = {}
     if opts.keep_timings:
         timing = {f"lateness_{k}": v for k, v in _percentiles(result.lateness_ns).items()}
@@ -323,6 +337,18 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         warnings=result.warnings, timing_us=timing, loop=result, link=link,
         law=cfg.controller.hop.law, safe_state=safe_state, writer_cpu_s=stats.cpu_s,
     )
+
+
+def _no_hop_text(result: LoopResult, run_time_s: float) -> str | None:
+    """What to say of a run that ran :data:`NO_HOP_AFTER_S` or longer, neither faulted nor
+    stopped, and made no hop (``result.hops`` counts touchdowns: one is no hop yet)."""
+    if result.fault is not None or result.signal is not None or result.hops > 1:
+        return None
+    if run_time_s < NO_HOP_AFTER_S:
+        return None
+    return (f"the run made no hop in its {run_time_s:.1f} s: the leg never completed a "
+            "touchdown-to-touchdown cycle (check the config's plant values); exit status "
+            f"{NO_HOP_EXIT}")
 
 
 def _check_envelope(spec: str, demand: DemandSchedule, envelope: tuple[float, float],

@@ -377,6 +377,33 @@ def test_a_mock_sensor_fault_through_execute_leaves_a_complete_log(tmp_path):
     assert "/sim/truth" not in info.topics
 
 
+def test_a_run_that_makes_no_hop_warns_and_exits_3(tmp_path):
+    """Issue 25, case 13: a run that hopped not once in its time is not a result. The leg
+    rests on the mock at its home pose, the flight timeout (the fault that would end it
+    first) is off."""
+    from hopper_rt.mcaplog import read_messages
+    from hopper_rt.run import NO_HOP_EXIT
+
+    cfg = dataclasses.replace(CFG, safety=dataclasses.replace(CFG.safety, flight_timeout_s=0.0))
+    log = tmp_path / "rest.mcap"
+    warned = []
+    s = execute(cfg, RunOptions(driver="mock", fast=True, duration_s=3.5, log_path=log,
+                                print_hops=False, warn=warned.append))
+    assert s.fault is None and s.hops == 0 and s.sim_time_s == pytest.approx(3.5, abs=0.002)
+    assert s.exit_code == NO_HOP_EXIT == s.as_dict()["exit_code"] == 3
+    text = "the run made no hop in its 3.5 s"
+    assert warned[-1].startswith(text) and s.warnings[-1] == warned[-1]
+    events = [m for _, _, m in read_messages(log, ["/events"]) if m["kind"] == "warning"]
+    assert events[-1]["text"] == warned[-1]
+
+
+def test_a_short_run_without_a_hop_is_no_failure(tmp_path):
+    cfg = dataclasses.replace(CFG, safety=dataclasses.replace(CFG.safety, flight_timeout_s=0.0))
+    s = execute(cfg, RunOptions(driver="mock", fast=True, duration_s=1.0,
+                                log_path=tmp_path / "short.mcap", print_hops=False))
+    assert s.exit_code == 0 and s.hops == 0 and s.warnings == []
+
+
 # --- SIGKILL of a real-time run, and recovery ------------------------------------------------
 
 

@@ -344,6 +344,29 @@ def test_a_point_a_stop_signal_cut_short_is_an_error_row_that_resume_runs_again(
                             "--resume runs it again")
 
 
+def test_a_point_that_made_no_hop_says_so_in_its_row(monkeypatch, tmp_path):
+    """Issue 25, case 13: a run with no hop is exit status 3 and its row's fault says why
+    (on the mock at rest: the sim with a plant that cannot hop faults first)."""
+    import dataclasses
+
+    from hopper_rt.sweep import task
+
+    def execute(cfg, opts):
+        return REAL_EXECUTE(cfg, dataclasses.replace(opts, driver="mock", hops=None,
+                                                      duration_s=3.5))
+
+    monkeypatch.setattr("hopper_rt.run.execute", execute)
+    (tmp_path / "base.toml").write_text("[safety]\nflight_timeout_s = 0.0\n"
+                                        "analog_freeze_s = 0.0\nencoder_freeze_s = 0.0\n")
+    spec = write_spec(tmp_path, "[sweep]\nbase_config = 'base.toml'\n[run]\nhops = 4\n")
+    spec_toml = load_spec(spec).points[0].config_toml
+    row = task.run_point({"index": 0, "config_toml": spec_toml, "seed": 1,
+                          "run": {"hops": 4}, "figures": ["hops", "exit_code"],
+                          "log_path": str(tmp_path / "p.mcap")})
+    assert row["error"] is None and row["exit_code"] == 3 and row["hops"] == 0
+    assert row["fault"].startswith("the run made no hop in its 3.5 s")
+
+
 def load_spec_text(text):
     import tempfile
     from pathlib import Path

@@ -139,7 +139,7 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
     about 2.5 against 11 ms (BENCHMARKS.md, `hopper-rt bench tracking`).
     """
     from hopper_rt.calibration.file import apply_calibration, find_calibration, read_calibration
-    from hopper_rt.run import RunOptions, execute
+    from hopper_rt.run import NO_HOP_EXIT, RunOptions, execute
 
     def warn(text: str) -> None:
         click.echo(f"hopper-rt: warning: {text}", err=True)
@@ -209,7 +209,7 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
         if summary.link:
             print_or_discard(click.echo, _link_line(summary.link))
     if summary.exit_code:
-        reason = summary.fault or "stopped"
+        reason = summary.fault or ("no hop" if summary.exit_code == NO_HOP_EXIT else "stopped")
         click.echo(f"hopper-rt: {reason}; {summary.safe_state}; log: {summary.log_path}",
                    err=True)
         sys.exit(summary.exit_code)

@@ -52,7 +52,7 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
     """Run one point in lockstep on the sim; its row (figures, fault, error, wall time)."""
     from hopper_rt.config import config_from_text
     from hopper_rt.mcaplog.errors import one_line
-    from hopper_rt.run import execute
+    from hopper_rt.run import NO_HOP_EXIT, execute
 
     start = time.perf_counter()
     row: dict[str, Any] = dict.fromkeys(task["figures"])
@@ -67,6 +67,8 @@ def run_point(task: dict[str, Any]) -> dict[str, Any]:
         summary = execute(cfg, _options(task)).as_dict()
         row.update({k: summary[k] for k in task["figures"]})
         row.update(fault=summary["fault"], log=summary["log"] or None)
+        if summary["exit_code"] == NO_HOP_EXIT:  # no fault, but no result either: say so
+            row["fault"] = summary["warnings"][-1]
         if summary["exit_code"] > 128:  # Ctrl-C reached the worker: not the point's result
             row["error"] = (f"stopped by a signal before its end (exit status "
                             f"{summary['exit_code']}); --resume runs it again")
