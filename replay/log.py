@@ -37,7 +37,9 @@ from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_d
 from hopper_rt.errors import HopperError
 from hopper_rt.inputs import MAX_DEPTH, InputFileError, check_depth
 from hopper_rt.mcaplog import LogError, log_info, read_messages
+from hopper_rt.mcaplog.decode import record_from_json
 from hopper_rt.mcaplog.errors import one_line
+from hopper_rt.records import HopRecord, ModelRecord
 
 RAW, COMMAND, HOP, EVENTS = "/sensors/raw", "/command", "/hop", "/events"
 MODEL = "/controller/model"
@@ -247,10 +249,15 @@ class RunLog:
         """A batch's ``/hop`` records, phase events and how the run ended."""
         hops = per_topic.get(HOP)
         if hops:
-            self.hops.extend(hops[1])
+            for msg in hops[1]:  # checked as records, kept as the dicts compared
+                record_from_json(HopRecord, msg, f"{self.path}: /hop message {len(self.hops)}")
+                self.hops.append(msg)
         models = per_topic.get(MODEL)
         if models:
-            self.models.extend(models[1])
+            for msg in models[1]:
+                record_from_json(ModelRecord, msg,
+                                 f"{self.path}: {MODEL} message {len(self.models)}")
+                self.models.append(msg)
         events = per_topic.get(EVENTS)
         if events:
             for t_ns, msg in zip(*events, strict=True):

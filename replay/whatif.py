@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from hopper_rt.mcaplog import read_messages
+from hopper_rt.mcaplog.decode import record_from_json
 from hopper_rt.metrics import TrackingStats, tracking
 from hopper_rt.records import HopRecord
 from replay.log import open_run_log, run_value
@@ -65,7 +66,8 @@ def _num(x: float) -> float | None:
 
 
 def _recorded_hops(path: str) -> list[HopRecord]:
-    return [HopRecord(**msg) for _, _, msg in read_messages(path, ["/hop"])]
+    return [record_from_json(HopRecord, msg, f"{path}: /hop message {i}")
+            for i, (_, _, msg) in enumerate(read_messages(path, ["/hop"]))]
 
 
 def whatif_on_sim(path: str | os.PathLike, config_override=None, calibration=None,

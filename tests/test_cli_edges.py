@@ -344,6 +344,55 @@ def test_plot_of_a_log_with_nothing_in_it_says_so_and_writes_no_figure(tmp_path)
     assert not out.exists()
 
 
+def test_the_run_plot_draws_hop_0s_command_names_saturated_hops_and_ends_with_the_log(
+        tmp_path, drawn):
+    """Issue 25, case 19: the V_c panel started at hop 1, its saturated dots had no
+    legend entry, and the default window 5:7 s ran past the end of a 6 s log (a blank
+    strip). The sample log (6 s) with hops 3 and 4 marked saturated."""
+    import json
+
+    from logcraft import copy_log, on_topic
+
+    from hopper_rt.mcaplog import read_messages
+
+    def saturate(data: bytes) -> bytes:
+        hop = json.loads(data)
+        return json.dumps(hop | {"saturated": hop["hop"] in (3, 4)}).encode()
+
+    log = copy_log(SAMPLE, tmp_path / "sat.mcap", payload=on_topic("/hop", saturate))
+    hops = [m for _, _, m in read_messages(log, ["/hop"])]
+    res = CliRunner().invoke(cli, ["plot", str(log), "-o", str(tmp_path / "sat.png")])
+    assert res.exit_code == 0 and res.stderr == "", res.output
+    top, v_c, window = drawn[-1].axes
+    circled = next(line for line in top.lines if line.get_label() == "V_c saturated")
+    assert list(circled.get_xdata()) == [3, 4]  # the hops whose command saturated
+    command = v_c.lines[0]
+    assert list(command.get_xdata()) == [h["hop"] for h in hops]  # from hop 0
+    assert command.get_ydata()[0] == hops[0]["v_c"]
+    labels = [t.get_text() for t in v_c.get_legend().get_texts()]
+    assert labels == ["V_c", "saturated"]
+    end_s = log_info(log).duration_s
+    assert window.get_xlim() == pytest.approx((5.0, end_s)) and end_s < 6.1
+
+
+def test_the_run_plot_of_a_log_with_no_hop_says_so_on_a_readable_axis(tmp_path, drawn):
+    """Issue 25, case 19: a log of no hop drew empty panels with a hop axis from -0.04
+    to 0.04, silently."""
+    from hopper_rt.config import load_config
+    from hopper_rt.run import RunOptions, execute
+
+    log = tmp_path / "none.mcap"
+    execute(load_config(), RunOptions(driver="sim", fast=True, duration_s=0.1, log_path=log,
+                                      print_hops=False))
+    res = CliRunner().invoke(cli, ["plot", str(log), "-o", str(tmp_path / "n.png")])
+    assert res.exit_code == 0, res.output
+    assert "no hop completed in this log: the hop panels are empty" in res.stderr
+    assert "(0 hops)" in res.stdout
+    top = drawn[-1].axes[0]
+    assert top.get_xlim() == (-0.5, 0.5)
+    assert [t.get_text() for t in top.texts] == ["no hop completed"]
+
+
 def test_a_demand_wholly_outside_the_envelope_is_refused_and_a_partly_outside_one_warned_first():
     """Issue 25: `--demand 4.72` ran a whole run clipped to 0.57 s, and the clipping's
     warning came in the middle of the table."""

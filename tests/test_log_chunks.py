@@ -107,8 +107,8 @@ def _indexed_log(path, payload_bytes: int) -> None:
         writer.start(profile="", library="test")
         schema = writer.register_schema("x", "jsonschema", b"{}")
         channel = writer.register_channel("/x", "json", schema)
-        writer.add_message(channel, log_time=1, data=b'"' + b"a" * payload_bytes + b'"',
-                           publish_time=1)
+        writer.add_message(channel, log_time=1,
+                           data=b'{"a": "' + b"a" * payload_bytes + b'"}', publish_time=1)
         writer.finish()
 
 
@@ -125,7 +125,7 @@ def test_a_complete_log_within_the_bound_reads_every_message(tmp_path):
     path = tmp_path / "ok.mcap"
     _indexed_log(path, 1000)
     ((topic, _time, value),) = list(read_messages(path))
-    assert topic == "/x" and value == "a" * 1000
+    assert topic == "/x" and value == {"a": "a" * 1000}
 
 
 def test_recover_cli_names_the_chunk(tmp_path, small_bound):

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import pytest
 from click.testing import CliRunner
+from logcraft import copy_log, on_topic
 from mcap.reader import make_reader
 from scripted import with_law
 
@@ -317,29 +318,10 @@ def test_a_hop_logged_before_retraction_existed_replays_as_unchanged():
 
 def _with_run_metadata(src: Path, path: Path, **changes: str) -> Path:
     """A copy of the log ``src`` whose run metadata has ``changes``."""
-    from mcap.writer import Writer
-
     from replay.log import RUN_METADATA
 
-    with open(src, "rb") as fin, open(path, "wb") as f:
-        reader = make_reader(fin)
-        w = Writer(f)
-        w.start()
-        schemas, channels = {}, {}
-        for schema, channel, msg in reader.iter_messages():
-            if schema is not None and schema.id not in schemas:
-                schemas[schema.id] = w.register_schema(schema.name, schema.encoding,
-                                                       schema.data)
-            if channel.id not in channels:
-                channels[channel.id] = w.register_channel(
-                    channel.topic, channel.message_encoding,
-                    schemas.get(channel.schema_id, 0), channel.metadata)
-            w.add_message(channels[channel.id], msg.log_time, msg.data, msg.publish_time)
-        for m in make_reader(open(src, "rb")).iter_metadata():  # noqa: SIM115
-            data = dict(m.metadata) | (changes if m.name == RUN_METADATA else {})
-            w.add_metadata(m.name, data)
-        w.finish()
-    return path
+    return copy_log(src, path, metadata=lambda name, data: data | (
+        changes if name == RUN_METADATA else {}))
 
 
 @pytest.mark.parametrize("key, value", [("hops", "1e11"), ("hops", "100000000000"),
@@ -370,3 +352,51 @@ def test_replay_on_the_sim_runs_the_logged_schedule_and_opens_no_path_it_names(t
     assert report.fault is None and report.rerun.hops > 0
     csv.unlink()  # ... nor need
     assert whatif_on_sim(log).rerun.rms_error_s == report.rerun.rms_error_s
+
+
+def _hop_json(change):
+    """A ``copy_log`` payload that rewrites each ``/hop`` message through ``change``."""
+    import json
+
+    return on_topic("/hop", lambda data: json.dumps(change(json.loads(data))).encode())
+
+
+BAD_HOPS = [
+    (_hop_json(lambda m: m | {"period_s": "abc"}),
+     "/hop message 0: period_s = 'abc': must be a number (or null)"),
+    (_hop_json(lambda m: m | {"saturated": 1}),
+     "/hop message 0: saturated = 1: must be true or false"),
+    (_hop_json(lambda m: m | {"hop": 2.5}), "/hop message 0: hop = 2.5: must be an integer"),
+    (_hop_json(lambda m: {k: v for k, v in m.items() if k != "hop"}),
+     "/hop message 0: has no field 'hop' (a HopRecord needs it)"),
+    (_hop_json(lambda m: None), "message 0 of its channel is null, not a JSON object"),
+    (_hop_json(lambda m: [1, 2]), "message 0 of its channel is an array, not a JSON object"),
+    (on_topic("/hop", lambda data: b"\x00garbage"), "message 0 of its channel is not JSON"),
+]
+
+
+@pytest.mark.parametrize("payload, message", BAD_HOPS)
+def test_a_hop_message_that_is_not_a_hop_record_is_one_line(logs, tmp_path, payload, message):
+    """Issue 25, case 10: `replay --sim` and `plot` gave tracebacks (TypeError,
+    AttributeError, KeyError) for `/hop` messages with a field missing, of the wrong type,
+    or no object at all; plain `replay` gave "cannot replay: TypeError: ..."."""
+    from hopper_rt.cli import cli
+
+    bad = copy_log(logs["plain"], tmp_path / "bad.mcap", payload=payload)
+    for args in (["replay", bad], ["replay", "--sim", bad], ["plot", bad, "-o",
+                                                             tmp_path / "p.png"]):
+        result = CliRunner().invoke(cli, [str(a) for a in args])
+        assert result.exit_code == 2, (args, result.output)
+        (line,) = result.stderr.strip().splitlines()
+        assert line.startswith(f"Error: {bad}: ") and message in line, (args, line)
+    assert not (tmp_path / "p.png").exists()
+
+
+def test_a_hop_with_a_field_this_version_does_not_know_still_replays(logs, tmp_path):
+    """A log of a newer hopper-rt (a field added to /hop) reads: the field is left out."""
+    from replay.whatif import whatif_on_sim
+
+    newer = copy_log(logs["plain"], tmp_path / "newer.mcap",
+                     payload=_hop_json(lambda m: m | {"bogus_m": 1.0}))
+    assert replay(newer).identical
+    assert whatif_on_sim(newer).recorded.hops == whatif_on_sim(logs["plain"]).recorded.hops

@@ -15,6 +15,7 @@ import orjson
 from mcap.records import Channel, Message, Metadata, Schema
 
 from hopper_rt.mcaplog.chunks import indexed_chunk_data, message_index_bytes, verify_chunks
+from hopper_rt.mcaplog.decode import json_kind
 from hopper_rt.mcaplog.errors import LogError, TruncatedLogError, one_line
 from hopper_rt.mcaplog.fastread import chunk_payloads, decode_json_batch, indexed_payloads
 from hopper_rt.mcaplog.scan import DamagedChunk, Scan, open_log, read_summary, scan_messages
@@ -290,7 +291,7 @@ class LogMessages:
             # merge here, in file order either way.)
             if len({topic[cid] for cid in per}) < len(per):
                 per = _merge_by_topic(per, order, topic)
-                yield ({name: (times, [decoders[cid].decode_one(p) for cid, p in msgs])
+                yield ({name: (times, [decoders[cid].decode_one(p, where) for cid, p in msgs])
                         for name, (times, msgs) in per.items()},
                        [topic[cid] for cid in order])
                 continue
@@ -330,7 +331,8 @@ class LogMessages:
         decoder = decoders.get(channel.id)
         if decoder is None:
             decoder = decoders[channel.id] = self._decoder(channel, schema)
-        return channel.topic, message.log_time, decoder(message.data)
+        return channel.topic, message.log_time, decoder(message.data,
+                                                        f"{self.path}: {channel.topic}")
 
 
 class _Decoder:
@@ -357,14 +359,31 @@ class _Decoder:
                         or (isinstance(kind, list) and "number" in kind and "null" in kind)):
                     self.nan_fields.append(name)
 
-    def __call__(self, data: bytes) -> dict:
-        return self._fix(orjson.loads(data))
+    def __call__(self, data: bytes, where: str) -> dict:
+        """One message; ``where`` names it in an error (:class:`LogError`: not a JSON
+        object)."""
+        try:
+            message = orjson.loads(data)
+        except orjson.JSONDecodeError as err:
+            raise LogError(f"{where}: a message is not JSON ({err})") from None
+        if type(message) is not dict:
+            raise LogError(f"{where}: a message is {json_kind(message)}, not a JSON object")
+        return self._fix(message)
 
     decode_one = __call__
 
     def batch(self, payloads: list[bytes], where: str) -> list[dict]:
-        """Many messages of this channel at once (one ``orjson`` call)."""
+        """Many messages of this channel at once (one ``orjson`` call).
+
+        Raises
+        ------
+        LogError
+            A message is not JSON, or not a JSON object (every record is one)."""
         messages = decode_json_batch(payloads, where)
+        for i, message in enumerate(messages):
+            if type(message) is not dict:
+                raise LogError(f"{where}: message {i} of its channel is "
+                               f"{json_kind(message)}, not a JSON object")
         if self.as_event:
             for message in messages:
                 self._fix(message)
