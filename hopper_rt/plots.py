@@ -29,14 +29,17 @@ _SCENARIO = re.compile(r"hop (\d{1,9}): ")
 
 def load_run(path: Path, window_s: tuple[float, float] | None) -> dict:
     """The ``/hop`` records, ``/state``/``/command`` within ``window_s`` (seconds from the
-    log's first message; a window past the log's end becomes its last
+    log's first sample; a window past the log's end becomes its last
     ``FALLBACK_WINDOW_S``, one running past it ends there, and ``window_s`` in the result
     says which), and the ground changes (``/events`` ``scenario``: hop, text). Of
     ``/state`` only the chunks that overlap the window are read. A message that is not
     the record of its topic is a :class:`LogError` naming it."""
     info = log_info(path, verify=False, faults=False)
-    t0 = info.start_ns or 0
-    end_s = (info.end_ns - t0) * 1e-9 if info.end_ns is not None else 0.0
+    # Time counts from the first sample: start-up events are stamped 0, and a real
+    # board's clock (or an emulated one past its wrap) starts anywhere.
+    first, last = info.samples_ns or (info.start_ns or 0, info.end_ns or 0)
+    t0 = first
+    end_s = (last - t0) * 1e-9
     if window_s is not None:
         window_s = _within(window_s, end_s)
     window_ns = None if window_s is None else (t0 + round(window_s[0] * 1e9),
@@ -152,7 +155,7 @@ def _window(ax, ticks: list, window_s: tuple[float, float]) -> None:
                     step="mid", label="stance")
     ax.set_xlim(*window_s)
     ax.set_ylim(-10.5, 10.5)
-    ax.set_xlabel("time from start of log (s)")
+    ax.set_xlabel("time from the first sample (s)")
     ax.set_ylabel("valve command (V)")
     ax.legend(fontsize=8, loc="upper right")
     ax.grid(alpha=0.3)

@@ -11,7 +11,10 @@ import contextlib
 import os
 import sys
 
-__all__ = ["discard_stdout", "print_or_discard"]
+__all__ = ["discard_stdout", "print_or_discard", "printable"]
+
+#: The longest text from a file that a summary prints whole, characters.
+PRINTABLE_MAX = 200
 
 
 def discard_stdout() -> None:
@@ -31,3 +34,14 @@ def print_or_discard(write, *args, **kwargs) -> bool:
         discard_stdout()
         return False
     return True
+
+
+def printable(text: object, limit: int = PRINTABLE_MAX) -> str:
+    """``text`` from a file (a log's topic names, event texts, metadata) made safe to
+    print on one line: control characters (a newline, an escape sequence) shown escaped,
+    and at most ``limit`` characters, with how many more were left out."""
+    text = str(text)
+    shown = "".join(c if c.isprintable() else repr(c)[1:-1] for c in text[:limit])
+    if len(text) > limit:
+        return f"{shown}... ({len(text) - limit:,} more characters)"
+    return shown

@@ -8,6 +8,7 @@ import re
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -95,6 +96,62 @@ def test_sighup_stops_a_run_in_the_safe_state_with_129(tmp_path):
     assert re.search(r"hopper-rt: stopped by SIGHUP( inside a backend call)?; valves "
                      r"nulled and disarmed", err), err
     assert log_info(log).complete
+    # Issue 25, case 14: `log info` said "complete", no word that it was stopped.
+    listed = CliRunner().invoke(cli, ["log", "info", str(log)]).output.splitlines()
+    assert listed[0].startswith(f"{log}: complete, the run stopped from outside, ")
+    assert any(re.fullmatch(r"  stopped: stopped by SIGHUP.*", line) for line in listed)
+
+
+def test_log_info_of_a_run_killed_with_its_writer_alive_says_so(tmp_path):
+    """Issue 25, case 14: `kill -9` of the run (its log writer lives on, sees its parent
+    gone and finishes the file): `log info` said "complete"."""
+    log = tmp_path / "k.mcap"
+    proc = _hopper("run", "--fast", "--duration", "3600", "--log", str(log), cwd=tmp_path)
+    proc.stdout.readline()
+    proc.stdout.readline()  # the loop runs
+    proc.kill()
+    proc.wait(timeout=60)
+    deadline = time.monotonic() + 60  # a guard: the writer finishes within its drain time
+    while time.monotonic() < deadline and not _complete(log):
+        time.sleep(0.05)
+    listed = CliRunner().invoke(cli, ["log", "info", str(log)]).output.splitlines()
+    assert listed[0].startswith(f"{log}: complete, but the run's process died before it "
+                                "closed the log (killed?)"), listed[0]
+
+
+def _complete(log: Path) -> bool:
+    try:
+        return log_info(log).ended is not None
+    except Exception:  # the writer is still at it
+        return False
+
+
+def test_log_info_prints_what_a_file_names_on_one_line_and_bounded(tmp_path):
+    """Issue 25, case 18: a topic named with a newline printed a line of its own ("FAKE
+    LINE: log is complete"), and a 100 KB event text was printed whole."""
+    import json
+
+    from mcap.writer import Writer
+
+    log = tmp_path / "crafted.mcap"
+    with open(log, "wb") as f:
+        w = Writer(f)
+        w.start()
+        schema = w.register_schema("x", "jsonschema", b"{}")
+        fake = w.register_channel("/x\nFAKE LINE: log is complete", "json", schema)
+        events = w.register_channel("/events", "json", schema)
+        w.add_message(fake, 1, b"{}", 1)
+        text = "\x1b[2J" + "y" * 100_000
+        w.add_message(events, 2, json.dumps({"t_s": 0, "kind": "fault", "text": text}).encode(),
+                      2)
+        w.finish()
+    listed = CliRunner().invoke(cli, ["log", "info", str(log)]).output.splitlines()
+    assert not any(line.startswith("FAKE LINE") for line in listed)
+    assert "  /x\\nFAKE LINE: log is complete         1" in listed
+    assert max(len(line) for line in listed) < 300
+    (fault,) = [line for line in listed if line.startswith("  fault: ")]
+    assert fault.startswith("  fault: \\x1b[2Jyyy") and fault.endswith(
+        "... (99,804 more characters)")
 
 
 def test_plot_of_a_run_shorter_than_its_window_says_what_it_shows(tmp_path):
@@ -413,3 +470,18 @@ def test_a_demand_wholly_outside_the_envelope_is_refused_and_a_partly_outside_on
     assert said[0] == ("--demand steps:0.45,0.7: 1 of its 2 periods are outside the "
                        "controller's envelope 0.380-0.570 s: those hops are clipped into it "
                        "and scored against what was asked")
+
+
+def test_log_info_samples_prints_the_raw_fields_median_and_range():
+    """Issue 25, case 18: README's bring-up said `log info` shows the /sensors/raw values
+    (it showed counts of messages)."""
+    import statistics
+
+    from hopper_rt.mcaplog import read_messages
+
+    rows = [m for _, _, m in read_messages(SAMPLE, ["/sensors/raw"])]
+    out = CliRunner().invoke(cli, ["log", "info", "--samples", str(SAMPLE)]).output
+    hip = [r["hip_counts"] for r in rows]
+    assert f"/sensors/raw, {len(rows)} samples: median (least .. greatest)" in out
+    assert (f"  hip_counts        {statistics.median(hip):>9g} ({min(hip)} .. {max(hip)})"
+            in out.splitlines())

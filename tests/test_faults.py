@@ -278,6 +278,20 @@ def test_the_host_carries_on_through_a_wrap(tmp_path):
     assert summary.hops == 8
     hops = [t for topic, t, _ in read_messages(tmp_path / "w.mcap", ["/hop"])]
     assert sum(t >= (1 << 32) * 1000 for t in hops) >= 5  # log times run on past 2**32 µs
+    # Issue 25, case 18: the log's duration and the plot's time count from the first
+    # sample (start-up events are stamped 0: `log info` said 4302.54 s, and plot's
+    # window 0:2 s held no tick).
+    from hopper_rt.mcaplog import log_info
+    from hopper_rt.plots import load_run
+
+    info = log_info(tmp_path / "w.mcap")
+    assert info.duration_s == pytest.approx(summary.sim_time_s, abs=0.002)
+    assert info.duration_s < 10
+    assert info.start_ns == 0 and info.samples_ns[0] > 4290e9
+    data = load_run(tmp_path / "w.mcap", (0.0, 2.0))
+    times = [t for topic, t, _ in data["ticks"] if topic == "/state"]
+    assert times[0] == pytest.approx(0.0, abs=0.002)
+    assert times[-1] == pytest.approx(2.0, abs=0.002)
 
 
 def test_corrupt_tx(link):

@@ -115,6 +115,55 @@ def test_recover_skips_the_damaged_chunk_and_keeps_every_intact_one_after_it(dam
     assert kept[-1] == everything[-1]  # the chunks after the damage are all there
 
 
+def test_recover_of_a_complete_log_whose_first_chunk_length_is_broken_keeps_the_rest(
+        tmp_path):
+    """Issue 25, case 14: recover scanned in file order, stopped at chunk 1 (its length
+    field broken) and wrote 0 messages with exit 0, while replay, which seeks through the
+    index, read the rest in full."""
+    from click.testing import CliRunner
+
+    from hopper_rt.cli import cli
+    from hopper_rt.mcaplog import read_messages
+    from hopper_rt.mcaplog.scan import open_log, read_summary
+
+    good = tmp_path / "good.mcap"
+    _short_log(good)
+    with open_log(good) as f:
+        _, summary = read_summary(f)
+    first = min(summary.chunk_indexes, key=lambda i: i.chunk_start_offset)
+    data = bytearray(good.read_bytes())
+    data[first.chunk_start_offset + 1:first.chunk_start_offset + 9] = (1 << 60).to_bytes(
+        8, "little")
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    fixed = tmp_path / "fixed.mcap"
+    result = CliRunner().invoke(cli, ["log", "recover", str(bad), "-o", str(fixed)])
+    assert result.exit_code == 0, result.output
+    assert "skipped 1 damaged chunk(s): chunk 1" in result.output
+    kept = [t for _, t, _ in read_messages(fixed, ["/events"])]
+    everything = [t for _, t, _ in read_messages(good, ["/events"])]
+    assert kept == [t for t in everything if t > first.message_end_time]
+    assert 2000 < len(kept) < 3000
+
+
+def test_recover_of_a_file_it_can_take_nothing_from_exits_non_zero(tmp_path):
+    """Issue 25, case 14: "wrote ...: 0 messages" and exit 0."""
+    from click.testing import CliRunner
+
+    from hopper_rt.cli import cli
+
+    good = tmp_path / "good.mcap"
+    _short_log(good)
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(good.read_bytes()[:200])  # the header and the start of chunk 1
+    fixed = tmp_path / "fixed.mcap"
+    result = CliRunner().invoke(cli, ["log", "recover", str(cut), "-o", str(fixed)])
+    assert result.exit_code == 2, result.output
+    (line,) = result.output.strip().splitlines()
+    assert line.startswith(f"Error: {cut}: no message could be recovered (")
+    assert line.endswith(f"{fixed} not written") and not fixed.exists()
+
+
 def test_plot_and_replay_of_a_damaged_log_give_one_line(tmp_path):
     """Before, `plot` printed a traceback."""
     from click.testing import CliRunner

@@ -52,7 +52,7 @@ def chunk_records(chunk: Chunk, *, where: str = "a chunk",
         The chunk declares or decompresses to more than ``limit_bytes`` or than it
         declares, its compression is unknown, its data is damaged or its CRC is wrong.
     """
-    return _records(chunk_data(chunk, where=where, limit_bytes=limit_bytes), where)
+    return data_records(chunk_data(chunk, where=where, limit_bytes=limit_bytes), where)
 
 
 def chunk_data(chunk: Chunk, *, where: str = "a chunk", limit_bytes: int | None = None
@@ -107,7 +107,7 @@ def _read_up_to(reader, most: int) -> bytes:
     return bytes(out)
 
 
-def _records(data: bytes, where: str) -> list[McapRecord]:
+def data_records(data: bytes, where: str) -> list[McapRecord]:
     stream = ReadDataStream(io.BytesIO(data))
     records: list[McapRecord] = []
     try:

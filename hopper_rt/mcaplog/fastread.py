@@ -82,6 +82,18 @@ def chunk_payloads(data: bytes, wanted: Container[int] | None, where: str
     return out, order
 
 
+def index_times(indexes: bytes, pos: int, channel: int) -> list[int]:
+    """The log times of the message index record of ``channel`` at ``pos`` in
+    ``indexes`` (empty when the record there is not that channel's index)."""
+    if pos < 0 or pos + 15 > len(indexes):
+        return []
+    opcode, _, cid, nbytes = _INDEX.unpack_from(indexes, pos)
+    if opcode != _INDEX_OPCODE or cid != channel or pos + 15 + nbytes > len(indexes):
+        return []
+    pairs = np.frombuffer(indexes, dtype="<u8", count=nbytes // 16 * 2, offset=pos + 15)
+    return pairs[0::2].tolist()
+
+
 def indexed_payloads(data: bytes, indexes: bytes, index_start: int,
                      offsets: dict[int, int], wanted: Container[int]
                      ) -> tuple[dict[int, tuple[list[int], list[bytes]]], list[int]] | None:

@@ -17,9 +17,14 @@ from mcap.records import Channel, Message, Metadata, Schema
 from hopper_rt.mcaplog.chunks import indexed_chunk_data, message_index_bytes, verify_chunks
 from hopper_rt.mcaplog.decode import json_kind
 from hopper_rt.mcaplog.errors import LogError, TruncatedLogError, one_line
-from hopper_rt.mcaplog.fastread import chunk_payloads, decode_json_batch, indexed_payloads
+from hopper_rt.mcaplog.fastread import (
+    chunk_payloads,
+    decode_json_batch,
+    index_times,
+    indexed_payloads,
+)
 from hopper_rt.mcaplog.scan import DamagedChunk, Scan, open_log, read_summary, scan_messages
-from hopper_rt.mcaplog.topics import END_METADATA, EVENTS, FOXGLOVE_LOG, HOP
+from hopper_rt.mcaplog.topics import END_METADATA, EVENTS, FOXGLOVE_LOG, HOP, SENSORS_RAW
 
 RUN_METADATA = "hopper-rt"  #: metadata record with the run's version, driver and seed
 
@@ -52,6 +57,10 @@ class LogInfo:
         Chunks whose content is damaged (CRC, compression): every chunk is checked. A cut
         file's :attr:`topics` leave their messages out; a complete file's count them (they
         come from its statistics).
+    stops : list of (int, str)
+        ``/events`` of kind ``"operator"``: the run was stopped from outside (a signal).
+    samples_ns : tuple of (int, int) or None
+        Log times of the first and last ``/sensors/raw`` message (None without one).
     """
 
     path: str
@@ -65,10 +74,16 @@ class LogInfo:
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
     bytes: int = 0
     damaged: tuple[DamagedChunk, ...] = ()
+    stops: list[tuple[int, str]] = field(default_factory=list)
+    samples_ns: tuple[int, int] | None = None
 
     @property
     def duration_s(self) -> float:
-        """From the first to the last log time."""
+        """The run's duration: from its first to its last sample (start-up events are
+        stamped 0, a real board's clock does not start at 0); without samples, from the
+        first to the last log time."""
+        if self.samples_ns is not None:
+            return (self.samples_ns[1] - self.samples_ns[0]) * 1e-9
         if self.start_ns is None or self.end_ns is None:
             return 0.0
         return (self.end_ns - self.start_ns) * 1e-9
@@ -129,7 +144,7 @@ def log_info(path: str | os.PathLike, *, verify: bool = True, faults: bool = Tru
                 count = stats.channel_message_counts.get(cid, 0)
                 topics[channel.topic] = topics.get(channel.topic, 0) + count
             metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-            found_faults: list[tuple[int, str]] = []
+            ended = _Ended()
             events = {c.id for c in summary.channels.values() if c.topic == EVENTS.name}
             if events and faults:
                 skip = {d.offset for d in damaged}
@@ -137,16 +152,18 @@ def log_info(path: str | os.PathLike, *, verify: bool = True, faults: bool = Tru
                                                          skip_offsets=skip):
                     for times, payloads in chunk_payloads(data, events, where)[0].values():
                         for t_ns, payload in zip(times, payloads, strict=True):
-                            _add_fault(found_faults, t_ns, payload)
+                            ended.add(t_ns, payload)
             has = stats.message_count > 0
             return LogInfo(name, True, _damage_problem(name, damaged), topics,
                            stats.message_start_time if has else None,
                            stats.message_end_time if has else None,
-                           topics.get(HOP.name, 0), found_faults, metadata, size, damaged)
+                           topics.get(HOP.name, 0), ended.faults, metadata, size, damaged,
+                           ended.stops, _sample_span(f, summary, damaged))
     scan = Scan(name, skip_damaged=True)
     topics, metadata, channels = {}, {}, {}
-    found_faults = []
+    ended = _Ended()
     start = end = None
+    samples: list[int] = []  # the first and the latest sample's time
     for record in scan.records():
         if isinstance(record, Message):
             channel = channels.get(record.channel_id)
@@ -157,7 +174,9 @@ def log_info(path: str | os.PathLike, *, verify: bool = True, faults: bool = Tru
             start = t if start is None or t < start else start
             end = t if end is None or t > end else end
             if channel.topic == EVENTS.name:
-                _add_fault(found_faults, record.log_time, record.data)
+                ended.add(record.log_time, record.data)
+            elif channel.topic == SENSORS_RAW.name:
+                samples[1:] = [t] if samples else [t, t]
         elif isinstance(record, Channel):
             channels.setdefault(record.id, record)
             topics.setdefault(record.topic, 0)
@@ -166,7 +185,8 @@ def log_info(path: str | os.PathLike, *, verify: bool = True, faults: bool = Tru
     damaged = tuple(scan.damaged)
     problem = "; ".join(p for p in (scan.problem, _damage_problem(name, damaged)) if p) or None
     return LogInfo(name, scan.complete, problem, topics, start, end,
-                   topics.get(HOP.name, 0), found_faults, metadata, scan.size, damaged)
+                   topics.get(HOP.name, 0), ended.faults, metadata, scan.size, damaged,
+                   ended.stops, (samples[0], samples[1]) if samples else None)
 
 
 def _damage_problem(name: str, damaged: tuple[DamagedChunk, ...]) -> str | None:
@@ -177,16 +197,43 @@ def _damage_problem(name: str, damaged: tuple[DamagedChunk, ...]) -> str | None:
                     f"{damaged[0].describe()}{more}; `hopper-rt log recover` keeps the rest")
 
 
-def _add_fault(faults: list, log_time_ns: int, data: bytes) -> None:
-    try:
-        event = orjson.loads(data)
-    except orjson.JSONDecodeError:
-        return
-    if not isinstance(event, dict):
-        return
-    kind = event.get("kind", event.get("name"))  # this project's, or foxglove.Log's
-    if kind == "fault":
-        faults.append((log_time_ns, str(event.get("text", event.get("message", "")))))
+class _Ended:
+    """The ``/events`` that say how a run ended: faults, and stops from outside."""
+
+    def __init__(self) -> None:
+        self.faults: list[tuple[int, str]] = []
+        self.stops: list[tuple[int, str]] = []
+
+    def add(self, log_time_ns: int, data: bytes) -> None:
+        try:
+            event = orjson.loads(data)
+        except orjson.JSONDecodeError:
+            return
+        if not isinstance(event, dict):
+            return
+        kind = event.get("kind", event.get("name"))  # this project's, or foxglove.Log's
+        found = {"fault": self.faults, "operator": self.stops}.get(kind)
+        if found is not None:
+            found.append((log_time_ns, str(event.get("text", event.get("message", "")))))
+
+
+def _sample_span(f, summary, damaged) -> tuple[int, int] | None:
+    """First and last ``/sensors/raw`` log time of a complete file, from the message
+    indexes of the first and the last chunk that hold the topic (None: no sample, or an
+    index that does not read)."""
+    raw = {c.id for c in summary.channels.values() if c.topic == SENSORS_RAW.name}
+    skip = {d.offset for d in damaged}
+    chunks = [i for i in summary.chunk_indexes if raw & set(i.message_index_offsets)
+              and i.chunk_start_offset not in skip]
+    if not raw or not chunks:
+        return None
+    times = []
+    for index in (min(chunks, key=lambda i: i.message_start_time),
+                  max(chunks, key=lambda i: i.message_end_time)):
+        indexes, at = message_index_bytes(f, index)
+        for cid in raw & set(index.message_index_offsets):
+            times += index_times(indexes, index.message_index_offsets[cid] - at, cid)
+    return (min(times), max(times)) if times else None
 
 
 class LogMessages:

@@ -19,8 +19,9 @@ from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 from mcap.writer import Writer
 
 from hopper_rt.atomic import atomic_output
+from hopper_rt.mcaplog.chunks import data_records, indexed_chunk_data, verify_chunks
 from hopper_rt.mcaplog.errors import LogError, one_line
-from hopper_rt.mcaplog.scan import DamagedChunk, Scan
+from hopper_rt.mcaplog.scan import DamagedChunk, Scan, open_log, read_summary
 from hopper_rt.mcaplog.topics import DEFAULT_CHUNK_SIZE
 
 RECOVERED_METADATA = "hopper-rt.recovered"
@@ -84,16 +85,23 @@ def recover(path_in: str | os.PathLike, path_out: str | os.PathLike, *,
     and renamed at the end, so a failure
     never leaves a half-written output.
 
+    A complete file with damaged chunks is read through its index (a chunk whose length
+    is broken hides nothing after it); any other through a scan in file order.
+
     Raises
     ------
     LogError
-        ``path_in`` is not an MCAP log, or ``path_out`` is the input or cannot be written.
+        ``path_in`` is not an MCAP log or holds no message that can be kept (nothing is
+        written then), or ``path_out`` is the input or cannot be written.
     """
     src, dst = os.fspath(path_in), os.fspath(path_out)
     if os.path.abspath(src) == os.path.abspath(dst) or (
             os.path.exists(dst) and os.path.samefile(src, dst)):
         raise LogError(f"{dst}: recover needs an output file other than its input")
-    scan = Scan(src, skip_damaged=True)
+    indexed = _Indexed.of(src)
+    if indexed is not None and not indexed.damaged:
+        indexed = None  # nothing to skip: the scan keeps every record, in file order
+    scan = indexed or Scan(src, skip_damaged=True)
     records = scan.records()
     first = next(records, None)  # LogError here: not an MCAP log at all
     try:
@@ -101,6 +109,48 @@ def recover(path_in: str | os.PathLike, path_out: str | os.PathLike, *,
             return _copy(scan, first, records, out, src, dst, chunk_size, compression)
     except OSError as err:
         raise LogError(f"{dst}: cannot write: {err.strerror or err}") from err
+
+
+class _Indexed:
+    """A complete file's records through its summary and chunk indexes, the damaged
+    chunks skipped: a chunk whose own length is broken stops a scan in file order (and
+    everything after it would be lost) but not a reader that seeks (``replay``)."""
+
+    def __init__(self, src: str, summary, metadata: list, damaged: list, size: int):
+        self.src, self.summary, self.metadata = src, summary, metadata
+        self.damaged, self.size, self.complete, self.problem = damaged, size, True, None
+        self.good_bytes = size - sum(_length(i) for i in summary.chunk_indexes
+                                     if i.chunk_start_offset in {d.offset for d in damaged})
+
+    @classmethod
+    def of(cls, src: str) -> _Indexed | None:
+        """The file read through its index, or None when it has no readable one."""
+        with open_log(src) as f:
+            found = read_summary(f)
+            if found is None:
+                return None
+            reader, summary = found
+            try:
+                metadata = list(reader.iter_metadata())
+            except Exception:  # a damaged metadata index: let the scan try
+                return None
+            damaged = verify_chunks(f, summary, name=src)
+            return cls(src, summary, metadata, damaged, os.fstat(f.fileno()).st_size)
+
+    def records(self):
+        yield Header(profile="", library="hopper-rt recover")
+        yield from self.summary.schemas.values()
+        yield from self.summary.channels.values()
+        skip = {d.offset for d in self.damaged}
+        with open_log(self.src) as f:
+            for data, where, _ in indexed_chunk_data(f, self.summary, None, name=self.src,
+                                                     skip_offsets=skip):
+                yield from (r for r in data_records(data, where) if isinstance(r, Message))
+        yield from self.metadata
+
+
+def _length(index) -> int:
+    return index.chunk_length + index.message_index_length
 
 
 def _copy(scan: Scan, first, records, out, src: str, dst: str, chunk_size: int,
@@ -165,6 +215,10 @@ def _copy(scan: Scan, first, records, out, src: str, dst: str, chunk_size: int,
                            f"damaged chunk(s): {what}")
     if orphans and problem is None:
         problem = one_line(f"{src}: {orphans} messages on channels never defined were left out")
+    if not any(counts.values()):  # an output of nothing is no recovery: write none
+        why = problem or "the file holds none"
+        raise LogError(one_line(f"{src}: no message could be recovered ({why}); {dst} not "
+                                "written"))
     writer.add_metadata(RECOVERED_METADATA, {
         "from": src,
         "input_complete": "true" if scan.complete else "false",
