@@ -24,11 +24,14 @@ import concurrent.futures as cf
 import multiprocessing
 import os
 import re
+import signal
 import threading
+import time
 from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from hopper_rt.errors import HopperError
+from hopper_rt.held_signals import STOP_SIGNALS, release_stop_signals, stop_signals_held
 
 #: How long to wait for a Dask scheduler to answer, s.
 CONNECT_TIMEOUT_S = 10.0
@@ -109,20 +112,24 @@ class LocalExecutor(Executor):
             self.description = "this process"
 
     def _new_pool(self) -> cf.ProcessPoolExecutor:
-        return cf.ProcessPoolExecutor(
-            max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
-            initializer=self._initializer)
+        # (Its queues' locks may start multiprocessing's resource tracker: held too.)
+        with stop_signals_held():
+            return cf.ProcessPoolExecutor(
+                max_workers=self.workers, mp_context=multiprocessing.get_context("spawn"),
+                initializer=_worker_start, initargs=(self._initializer,))
 
     def submit(self, fn: Callable, /, *args: Any) -> cf.Future:
         if self._pool is not None:
-            try:
-                return self._pool.submit(fn, *args)
-            except cf.process.BrokenProcessPool:
-                # A worker died (killed, out of memory): the tasks the pool had get that
-                # error from result(); the ones still to come run on a new pool.
-                self._pool.shutdown(wait=False, cancel_futures=True)
-                self._pool = self._new_pool()
-                return self._pool.submit(fn, *args)
+            # A submit may spawn a worker: it starts with the stop signals held.
+            with stop_signals_held():
+                try:
+                    return self._pool.submit(_run_task, fn, args)
+                except cf.process.BrokenProcessPool:
+                    # A worker died (killed, out of memory): the tasks the pool had get
+                    # that error from result(); the ones still to come run on a new pool.
+                    self._pool.shutdown(wait=False, cancel_futures=True)
+                    self._pool = self._new_pool()
+                    return self._pool.submit(_run_task, fn, args)
         future: cf.Future = cf.Future()
         try:
             future.set_result(fn(*args))
@@ -217,6 +224,54 @@ def _connect(distributed, address: str, timeout_s: float):
         raise ExecutorError(f"--scheduler {address}: what answered is not a Dask scheduler "
                             f"({type(got).__name__}: {said}); {hint}") from got
     return got
+
+
+# --- in a local worker process --------------------------------------------------------
+
+#: In a local worker: a task is running (a stop signal outside one is only noted).
+_task_running = False
+#: How often a local worker checks that its parent is alive, s.
+ORPHAN_CHECK_S = 1.0
+
+
+def task_running() -> bool:
+    """In a local worker process: whether a task is running now."""
+    return _task_running
+
+
+def _worker_start(initializer: Callable[[], None] | None) -> None:
+    """A local worker's first code: a stop signal while it is idle ends nothing (its
+    parent stops the pool), one during a task ends the task; then ``initializer`` (its
+    own handlers, if any), then the signals held since its spawn are let through."""
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _stop_in_task)
+    if initializer is not None:
+        initializer()
+    release_stop_signals()
+    threading.Thread(target=_exit_when_orphaned, args=(os.getppid(),), daemon=True,
+                     name="hopper-rt-parent-watch").start()
+
+
+def _exit_when_orphaned(parent: int) -> None:
+    """A pool's idle worker waits on its queue for ever once its parent is gone (killed):
+    it ends then, within :data:`ORPHAN_CHECK_S`."""
+    while os.getppid() == parent:
+        time.sleep(ORPHAN_CHECK_S)
+    os._exit(1)
+
+
+def _stop_in_task(signum, frame) -> None:
+    if _task_running:  # the pool hands the exception back as the task's result
+        raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
+
+
+def _run_task(fn: Callable, args: tuple) -> Any:
+    global _task_running
+    _task_running = True
+    try:
+        return fn(*args)
+    finally:
+        _task_running = False
 
 
 def open_executor(jobs: int | None = None, scheduler: str | None = None,

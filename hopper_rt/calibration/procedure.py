@@ -93,7 +93,7 @@ from hopper_rt.controller import HopperController, make_lookup
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.derived import replay_records
 from hopper_rt.errors import HopperError
-from hopper_rt.executor import open_executor, worker_died
+from hopper_rt.executor import open_executor, task_running, worker_died
 from hopper_rt.loop import STOP_SIGNALS, ControlLoop, Sink
 from hopper_rt.records import HopRecord
 from hopper_rt.run import MAX_HOP_S
@@ -693,11 +693,14 @@ _worker_stopped: int | None = None
 
 
 def _worker_signal(signum, frame) -> None:
-    """A worker's SIGINT/SIGTERM outside the loop (the loop has its own handlers)."""
+    """A worker's stop signal outside the loop (the loop has its own handlers): the
+    point it runs ends; an idle worker only notes it (raised there, it was a traceback
+    from the pool's worker code)."""
     global _worker_stopped
     _worker_stopped = signum
-    raise CalibrationInterrupted(
-        f"calibration stopped by {signal.Signals(signum).name}", signum)
+    if task_running():
+        raise CalibrationInterrupted(
+            f"calibration stopped by {signal.Signals(signum).name}", signum)
 
 
 def _worker_init() -> None:

@@ -15,6 +15,7 @@ import click
 
 from hopper_rt import __version__
 from hopper_rt.errors import HopperError
+from hopper_rt.held_signals import interrupted_status, stop_like_ctrl_c
 
 #: Each command's name and where it lives (``module:attribute``).
 COMMANDS = {
@@ -38,7 +39,7 @@ class UserError(click.ClickException):
 
 
 #: The exit status of a command interrupted from the keyboard, for every command (the
-#: shell's 128 + SIGINT; a run also has 143 for SIGTERM and 129 for SIGHUP).
+#: shell's 128 + SIGINT; SIGTERM gives 143 and SIGHUP 129).
 INTERRUPTED = 130
 
 
@@ -62,10 +63,11 @@ class _Group(click.Group):
             return super().invoke(ctx)
         except HopperError as err:
             raise UserError(str(err)) from err
-        except KeyboardInterrupt:
-            click.echo(f"hopper-rt {ctx.invoked_subcommand or ''}: interrupted".replace(
+        except KeyboardInterrupt as err:  # Ctrl-C, or SIGTERM/SIGHUP (Stopped)
+            status, words = interrupted_status(err)
+            click.echo(f"hopper-rt {ctx.invoked_subcommand or ''}: {words}".replace(
                 " :", ":"), err=True)
-            ctx.exit(INTERRUPTED)
+            ctx.exit(status)
 
 
 @click.group(cls=_Group, context_settings={"help_option_names": ["-h", "--help"]})
@@ -80,4 +82,5 @@ def cli() -> None:
 
 def main() -> None:
     """Console-script entry point."""
+    stop_like_ctrl_c()
     cli(prog_name="hopper-rt")

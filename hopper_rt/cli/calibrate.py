@@ -226,9 +226,12 @@ def calibrate(driver, points, demanded, speeds, reference_s, ground, output, plo
                    jobs, max_hops, fit_all, seed, log_dir, config_path,
                    transient=not no_transient, transient_hops=transient_hops,
                    scheduler=scheduler)
-    except KeyboardInterrupt:
-        click.echo("hopper-rt: calibration interrupted; valves nulled and disarmed", err=True)
-        sys.exit(130)
+    except KeyboardInterrupt as err:  # Ctrl-C, or SIGTERM/SIGHUP (Stopped)
+        from hopper_rt.held_signals import interrupted_status
+
+        status, words = interrupted_status(err)
+        click.echo(f"hopper-rt: calibration {words}; valves nulled and disarmed", err=True)
+        sys.exit(status)
     except HopperError as err:
         from hopper_rt.calibration.procedure import CalibrationInterrupted
 

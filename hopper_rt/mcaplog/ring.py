@@ -55,6 +55,7 @@ import zlib
 from collections.abc import Callable
 from multiprocessing import shared_memory
 
+from hopper_rt.held_signals import stop_signals_held
 from hopper_rt.mcaplog.errors import LogError
 
 MAGIC = b"HRTRING1"
@@ -157,7 +158,10 @@ class Ring:
         size = HEADER_BYTES + n_slots * slot_size
         remove_stale_rings()
         try:
-            shm = shared_memory.SharedMemory(name=_new_name(), create=True, size=size)
+            # (The first segment starts multiprocessing's resource tracker, in this
+            # process group: held, a closed terminal's SIGHUP never kills it.)
+            with stop_signals_held():
+                shm = shared_memory.SharedMemory(name=_new_name(), create=True, size=size)
         except OSError as err:
             raise LogError(f"cannot create a {size} byte log ring: {err}") from err
         zero = bytes(1 << 20)

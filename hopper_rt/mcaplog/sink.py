@@ -29,6 +29,7 @@ from math import isfinite, nan
 import orjson
 from mcap.writer import CompressionType
 
+from hopper_rt.held_signals import release_stop_signals
 from hopper_rt.mcaplog.errors import LogError, one_line
 from hopper_rt.mcaplog.loopstats import LoopStats
 from hopper_rt.mcaplog.mcapfile import GroupedWriter
@@ -304,6 +305,7 @@ def _settle(flags: _Flags) -> None:
         flags.terminate = True
 
     signal.signal(signal.SIGTERM, on_term)
+    release_stop_signals()  # held from the spawn (hopper_rt.held_signals)
     if hasattr(os, "sched_getscheduler"):
         with contextlib.suppress(OSError):
             if os.sched_getscheduler(0) in (os.SCHED_FIFO, os.SCHED_RR):
@@ -318,20 +320,24 @@ def writer_main(job: WriterJob, conn) -> None:
     try:
         ring = Ring.attach(job.ring_name)
     except LogError as err:
-        conn.send(("error", str(err)))
+        _tell(conn, ("error", str(err)))
         return
     try:
         sink = Sink(job, ring)
     except Exception as err:  # report at start(), in one line
         text = str(err) if isinstance(err, LogError) else f"{job.path}: {type(err).__name__}: {err}"
-        conn.send(("error", one_line(text)))
+        _tell(conn, ("error", one_line(text)))
         ring.close()
         return
     cpu_start = time.process_time()  # user + system of this process, from here
-    conn.send(("ready", {"live_port": None if sink.live is None else sink.live.port}))
     ended, error = "closed", None
     try:
-        ended = _run(job, ring, sink, conn, flags)
+        conn.send(("ready", {"live_port": None if sink.live is None else sink.live.port}))
+    except OSError:  # the parent went before the run began (stopped): finish the file
+        ended = "parent-died"
+    try:
+        if ended != "parent-died":
+            ended = _run(job, ring, sink, conn, flags)
     except Exception as err:  # keep what was written: finish the file below
         ended, error = "error", one_line(f"{type(err).__name__}: {err}")
     try:
@@ -348,6 +354,13 @@ def writer_main(job: WriterJob, conn) -> None:
         with contextlib.suppress(OSError):
             conn.send(("done", stats))
     sys.stdout.flush()
+
+
+def _tell(conn, message: tuple) -> None:
+    """``message`` to the LogWriter, if it is still there to hear it (a run stopped
+    while its writer came up has gone: the ring is unlinked already, nothing to say)."""
+    with contextlib.suppress(OSError):
+        conn.send(message)
 
 
 def _run(job: WriterJob, ring: Ring, sink: Sink, conn, flags: _Flags) -> str:

@@ -35,6 +35,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from hopper_rt import __version__
+from hopper_rt.held_signals import stop_signals_held
 from hopper_rt.mcaplog.errors import LogError, WriterLost, one_line
 from hopper_rt.mcaplog.ring import MAX_TOPICS, Ring, slot_size_for
 from hopper_rt.mcaplog.sink import WriterJob, compression_type, writer_main
@@ -221,12 +222,19 @@ class LogWriter:
         process = ctx.Process(target=writer_main, args=(job, child_conn),
                               name="hopper-rt-log", daemon=False)
         try:
-            process.start()
-        except Exception as err:
+            try:
+                with stop_signals_held():  # the writer's until it has set its handlers
+                    process.start()
+            except Exception as err:
+                raise LogError(one_line(f"{self.path}: cannot start the log writer: {err}")) \
+                    from err
+            child_conn.close()
+            reply = _wait_reply(parent_conn, process, timeout_s)
+        except BaseException:  # also stopped (Ctrl-C, SIGTERM, SIGHUP) while it came up
+            if process.pid is not None:  # (one stopped inside start() sees us gone)
+                _stop(process)
             ring.close(unlink=True)
-            raise LogError(one_line(f"{self.path}: cannot start the log writer: {err}")) from err
-        child_conn.close()
-        reply = _wait_reply(parent_conn, process, timeout_s)
+            raise
         if reply is None or reply[0] != "ready":
             if reply is None:
                 why = f"{self.path}: the log writer did not start within {timeout_s:g} s"

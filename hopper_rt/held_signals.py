@@ -1,0 +1,72 @@
+"""Stop signals held while a helper process starts, so it is never caught half-born.
+
+Ctrl-C and a closed terminal's SIGHUP reach the whole process group: the log writer, the
+local workers of a sweep or a calibration, and the resource tracker that
+:mod:`multiprocessing` starts for the log's shared memory. A child spawned now starts
+with Python's default handlers until its own code sets its own: a SIGINT then was a
+``KeyboardInterrupt`` traceback from the spawn bootstrap ("Process SpawnProcess-1:
+Traceback ..."), and a SIGHUP killed the resource tracker (its warning, then a
+``KeyError`` traceback when the ring was unlinked).
+
+A blocked signal stays blocked across ``fork`` and ``exec``, and stays pending: a child
+started inside :func:`stop_signals_held` receives a signal sent to the group only once it
+unblocks it (:func:`release_stop_signals`, after setting its handlers), and a child that
+never unblocks it (the resource tracker) never receives it. The parent's own mask is put
+back at once, and a signal it got meanwhile is delivered then: none is lost.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import signal
+from collections.abc import Iterator
+
+#: The signals that stop a run (Ctrl-C, ``kill``, a closed terminal).
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+@contextlib.contextmanager
+def stop_signals_held() -> Iterator[None]:
+    """Block :data:`STOP_SIGNALS` in this thread (and so in any child started here)."""
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+
+
+def release_stop_signals() -> None:
+    """In a child started in :func:`stop_signals_held`: its handlers are set, deliver."""
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, STOP_SIGNALS)
+
+
+class Stopped(KeyboardInterrupt):
+    """SIGTERM or SIGHUP outside a run's loop (which has its own handlers): unwound like
+    Ctrl-C (every ``finally`` runs: workers stopped, logs closed), with the status
+    128 + the signal's number."""
+
+    def __init__(self, signum: int) -> None:
+        self.signum = signum
+        super().__init__(f"stopped by {signal.Signals(signum).name}")
+
+    @property
+    def exit_status(self) -> int:
+        return 128 + self.signum
+
+
+def stop_like_ctrl_c() -> None:
+    """In this process, SIGTERM and SIGHUP raise :class:`Stopped` (the command line's
+    main: by default they ended the process at once, its workers left running)."""
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, _raise_stopped)
+
+
+def _raise_stopped(signum, frame) -> None:
+    raise Stopped(signum)
+
+
+def interrupted_status(err: KeyboardInterrupt) -> tuple[int, str]:
+    """Exit status and words for a command stopped by ``err`` (Ctrl-C or :class:`Stopped`)."""
+    if isinstance(err, Stopped):
+        return err.exit_status, str(err)
+    return 130, "interrupted"
