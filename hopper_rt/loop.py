@@ -4,16 +4,18 @@ Real time (the default, as on hardware): absolute deadlines on a monotonic clock
 (``time.perf_counter_ns``), each tick sleeps until ``spin_s`` before its deadline and then
 spins, because a sleep wakes up late by a scheduler quantum. ``gc.freeze()`` after
 start-up keeps the collector off the objects that live for the whole run; SCHED_FIFO,
-memory locking and CPU pinning are asked for, with a one-line warning for each the process
-is not allowed, and put back when the run ends (a process left SCHED_FIFO hands the
-policy to everything it forks or spawns later). Lockstep (``--fast``, sim only): no
-waiting, the sim's clock is the only clock; the loop runs as fast as the sim.
+memory locking and CPU pinning are asked for, with one warning line for what the process
+is not allowed and how to grant it, and put back when the run ends (a process left
+SCHED_FIFO hands the policy to everything it forks or spawns later). Lockstep
+(``--fast``, sim only): no waiting, the sim's clock is the only clock; the loop runs as
+fast as the sim.
 
 Every tick: read, control, write, hand the records to the log writer (which never blocks),
 then account: lateness (start after deadline), compute time, overruns (the work of a tick
 ran past the next deadline; counted, logged at most once a second, and
 ``overrun_burst`` of them within ``overrun_window_s`` is a fault, and so is one tick that
-ends more than ``max_lateness_s`` after its deadline: a stall). After an overrun the
+ends more than ``max_lateness_s`` after its deadline: a stall; both only for a backend
+whose plant runs on the wall clock, not the sim's). After an overrun the
 next deadline is re-aligned to now, so a late loop does not try to catch up with a burst of
 back-to-back ticks.
 
@@ -185,6 +187,18 @@ def request_realtime(cfg: LoopConfig) -> list[str]:
     return warnings
 
 
+def privileges_warning(lacking: list[str], cfg: LoopConfig, plant_on_wall_clock: bool) -> str:
+    """The one line a real-time run says at its start when it lacks privileges: what,
+    what that means here, and how to grant them."""
+    means = ("a late tick leaves the last command acting: runs may fault on overruns"
+             if plant_on_wall_clock else "the sim only pauses through a late tick")
+    return (f"running without real-time privileges ({'; '.join(lacking)}): {means}; to "
+            f"grant them, /etc/security/limits.d/hopper-rt.conf with '@GROUP - rtprio "
+            f"{max(cfg.realtime_priority, 1)}' and '@GROUP - memlock unlimited' for your "
+            "group (then log in again), or a root shell's 'ulimit -r 99 -l unlimited' "
+            "before the run")
+
+
 def _why(err: BaseException) -> str:
     return err.strerror if isinstance(err, OSError) and err.strerror else str(err)
 
@@ -254,8 +268,11 @@ class ControlLoop:
         try:
             if self.realtime:  # inside the try: a failing warn() still puts it all back
                 restore_scheduling = saved_scheduling()
-                result.warnings = request_realtime(self.cfg)
-                for warning in result.warnings:
+                lacking = request_realtime(self.cfg)
+                if lacking:
+                    warning = privileges_warning(lacking, self.cfg,
+                                                 self.backend.plant_on_wall_clock)
+                    result.warnings = [warning]
                     self.sink.log("/events", 0, EventRecord(0.0, "warning", warning))
                     if warn is not None:
                         warn(warning)
@@ -311,6 +328,10 @@ class ControlLoop:
         # A stall leaves the last command acting on a plant that runs on wall-clock time.
         max_late = (round(self.cfg.max_lateness_s * 1e9) if backend.plant_on_wall_clock
                     else math.inf)
+        # The same for a burst of overruns: a plant stepped once a tick (the sim) is not
+        # harmed by late ticks, which are counted and reported (an ordinary user's
+        # machine, busy and without SCHED_FIFO, has bursts: the Quick start must run).
+        burst_is_fault = backend.plant_on_wall_clock
         realtime, after = self.realtime, self.after_tick
         keep_late = result.lateness_ns.append if self.keep_timings else None
         keep_compute = result.compute_ns.append if self.keep_timings else None
@@ -395,7 +416,7 @@ class ControlLoop:
                         raw.board_time_us * 1e-6, "overrun",
                         f"tick took {compute / 1e6:.2f} ms, started {late / 1e6:.2f} ms late "
                         f"({result.overruns} overruns so far)"))
-                if len(bursts) >= self.cfg.overrun_burst:
+                if len(bursts) >= self.cfg.overrun_burst and burst_is_fault:
                     self._fault(result, f"overrun burst: {len(bursts)} overruns within "
                                 f"{self.cfg.overrun_window_s:g} s", t_ns)
                     return

@@ -254,6 +254,53 @@ def test_an_overrun_burst_is_a_fault_with_the_safe_command_in_that_tick(monkeypa
     assert sink.records[-1][2] is fault
 
 
+class SteppedMock(MockBackend):
+    """A mock whose plant is stepped once a tick, as the sim's (a late tick pauses it)."""
+
+    plant_on_wall_clock = False
+
+
+def test_an_overrun_burst_of_a_plant_stepped_once_a_tick_is_counted_not_a_fault(monkeypatch):
+    """Issue 25, case 17: an ordinary user's busy machine (no SCHED_FIFO) ended the Quick
+    start's sim run in an overrun burst within a second, in 2 of 3 runs; the sim is not
+    harmed by a late tick."""
+    cfg = dataclasses.replace(LOOP, overrun_burst=3, overrun_window_s=1.0)
+    with SteppedMock(CFG) as mock:
+        loop, controller, sink = make_loop(mock, realtime=True, loop_cfg=cfg)
+        step = controller.step
+
+        def slow(raw):  # 3 ms of work in a 1 ms period: every tick overruns
+            time.sleep(0.003)
+            return step(raw)
+
+        monkeypatch.setattr(controller, "step", slow)
+        result = loop.run(max_ticks=20)
+    assert result.fault is None and result.ticks == 20 and result.overruns == 20
+    assert len(sink.events("overrun")) == 1  # logged at most once a second
+
+
+def test_missing_real_time_privileges_are_one_line_saying_how_to_grant_them(monkeypatch):
+    """Issue 25, case 17: a warning line per privilege, and no word of how to get them."""
+    import hopper_rt.loop as loop_module
+
+    monkeypatch.setattr(loop_module, "saved_scheduling", lambda: lambda: None)
+    monkeypatch.setattr(loop_module, "request_realtime", lambda cfg: [
+        "no SCHED_FIFO priority 80: Operation not permitted",
+        "memory not locked (mlockall): Cannot allocate memory"])
+    warned = []
+    with SteppedMock(CFG) as mock:  # (the config's SCHED_FIFO priority: 80)
+        loop, _, sink = make_loop(mock, realtime=True, loop_cfg=CFG.loop)
+        result = loop.run(max_ticks=3, warn=warned.append)
+    (line,) = warned
+    assert line == result.warnings[0] == sink.events("warning")[0][1].text
+    assert line.startswith("running without real-time privileges (no SCHED_FIFO priority "
+                           "80: Operation not permitted; memory not locked (mlockall): "
+                           "Cannot allocate memory): the sim only pauses through a late tick")
+    assert "/etc/security/limits.d/hopper-rt.conf with '@GROUP - rtprio 80'" in line
+    assert "'@GROUP - memlock unlimited'" in line and "ulimit -r 99 -l unlimited" in line
+    assert "\n" not in line
+
+
 @pytest.mark.parametrize("sig", list(STOP_SIGNALS))
 def test_a_stop_signal_ends_the_run_with_the_safe_command(sig):
     sent_at = 7

@@ -395,8 +395,8 @@ class LoopConfig:
     rate_hz: float = number("control rate", unit="Hz", ge=100, le=20000)
     spin_s: float = number("busy-wait this long before each deadline", unit="s", ge=0,
                            le=0.01)
-    overrun_burst: int = integer("this many overruns within overrun_window_s is a fault",
-                                 ge=1, le=10000)
+    overrun_burst: int = integer("this many overruns within overrun_window_s is a fault "
+                                 "(a plant on wall-clock time: not the sim)", ge=1, le=10000)
     overrun_window_s: float = number("window of the overrun burst", unit="s", gt=0, le=60)
     max_lateness_s: float = number("real time: a tick that ends this long after its "
                                    "deadline is a fault (a stall)", unit="s", gt=0, le=10)
