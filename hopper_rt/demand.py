@@ -102,7 +102,7 @@ def parse_demand(spec: str, *, seed: int, hops: int, step_hops: int, random_hold
 
 def _read_csv(path: Path) -> tuple[float, ...]:
     try:
-        text = read_bounded(path, CSV_MAX_BYTES).decode("utf-8")
+        text = read_bounded(path, CSV_MAX_BYTES).decode("utf-8-sig")  # (a BOM: Excel)
         rows = list(csv.DictReader(io.StringIO(text, newline="")))
     except InputFileError as err:  # a FIFO or a device would hang the run
         raise DemandError(f"{path}: {err}; a demand CSV must be a regular file of at most "

@@ -246,7 +246,9 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         path, writer = Path(""), _Unlogged()
     writer.start()
     if opts.live is not None and opts.say is not None:
-        opts.say(f"live view: ws://{opts.live[0]}:{writer.live_port} (Foxglove: Open "
+        from hopper_rt.mcaplog.live import live_url
+
+        opts.say(f"live view: {live_url(opts.live[0], writer.live_port)} (Foxglove: Open "
                  "connection, Foxglove WebSocket)")
     try:
         try:

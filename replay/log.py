@@ -19,19 +19,16 @@ import json
 import math
 import os
 import re
-import tempfile
 import tomllib
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from operator import itemgetter
 from pathlib import Path
 
-import tomli_w
-
 from drivers.base import RawSample
 from hopper_rt import __version__
 from hopper_rt.config import load_config
-from hopper_rt.config.loader import read_toml
+from hopper_rt.config.loader import config_from_data, read_toml
 from hopper_rt.config.schema import Config
 from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_demand, parse_event
 from hopper_rt.errors import HopperError
@@ -90,16 +87,12 @@ def config_from_toml(text: str, override: Path | str | None = None, *,
         # Logs made before the hop law was configurable ran the paper law; today's
         # default (the model law) would not replay them.
         hop.setdefault("law", "paper")
+    source = f"{where}: its config metadata"
     if override is not None:
         load_config(override)  # the override's own problems, named by its file
         _merge(data, read_toml(Path(override)))
-    fd, name = tempfile.mkstemp(prefix="hopper-rt-replay-", suffix=".toml")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            tomli_w.dump(data, fh)
-        return load_config(name)
-    finally:
-        os.unlink(name)
+        source += f" with {override} on top"
+    return config_from_data(data, source)
 
 
 #: What a log's run metadata may say, as `hopper-rt run` accepts it: (low, high) for the

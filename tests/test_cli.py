@@ -111,7 +111,7 @@ def test_bench_rejects_unknown_name(runner):
     assert result.exit_code == 2
     from hopper_rt.bench import REGISTRY
 
-    known = ", ".join(f"'{name}'" for name in sorted(REGISTRY))
+    known = ", ".join(f"'{name}'" for name in [*sorted(REGISTRY), "list"])
     assert f"Invalid value for 'NAME': 'nope' is not one of {known}." in result.output
 
 
@@ -121,3 +121,15 @@ def test_a_belt_speed_that_is_not_finite_or_beyond_the_rig_is_refused(runner, sp
     result = runner.invoke(cli, ["run", "--fast", "--hops", "2", "--treadmill-speed", speed])
     assert result.exit_code == 2
     assert "the belt speed must be a finite number within +/-3 m/s" in result.output
+
+
+def test_bench_list_and_help_name_every_benchmark():
+    """Issue 25, case 18: `bench list` was refused and `bench --help` named none."""
+    from hopper_rt.bench import REGISTRY, SUMMARIES
+
+    listed = CliRunner().invoke(cli, ["bench", "list"])
+    assert listed.exit_code == 0
+    assert [line.split()[0] for line in listed.output.splitlines()] == sorted(REGISTRY)
+    assert set(SUMMARIES) == set(REGISTRY)
+    helped = CliRunner().invoke(cli, ["bench", "--help"]).output
+    assert all(f"  {name}  " in helped for name in REGISTRY)

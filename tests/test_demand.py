@@ -234,3 +234,10 @@ def test_a_demand_csv_that_is_not_utf8_or_not_a_file_is_one_line(tmp_path):
     os.mkfifo(fifo)  # opening it would wait for a writer for ever
     with pytest.raises(DemandError, match=r"fifo\.csv: not a regular file"):
         parse_demand(str(fifo), seed=1, hops=10, step_hops=6, random_hold=3, start_hops=4)
+
+
+def test_a_demand_csv_with_a_byte_order_mark_reads(tmp_path):
+    """Issue 25, case 18: a CSV saved by a spreadsheet (UTF-8 with a BOM) was refused."""
+    path = tmp_path / "excel.csv"
+    path.write_bytes("period_s\r\n0.45\r\n0.5\r\n".encode("utf-8-sig"))
+    assert demand(str(path)).values == (0.45, 0.5)

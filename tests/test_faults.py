@@ -80,7 +80,9 @@ def test_parse_good(text, expected):
     ("disconnect:rx@1", "disconnect takes no target"),
     ("drop@soon", "WHEN 'soon' must be a number of seconds >= 0 or 'rand'"),
     ("drop@-1", "WHEN '-1' must be"),
-    ("drop@", "WHEN '' must be"),
+    ("drop@", "'' after '@' does not start with WHEN, a number of seconds >= 0 or 'rand'"),
+    # Issue 25, case 18: said "WHEN '' must be ..." (the 'x' was read as COUNT's).
+    ("drop@x", "'x' after '@' does not start with WHEN, a number of seconds >= 0 or 'rand'"),
     ("drop@1+0", "DURATION '0' must be a number of seconds > 0"),
     ("drop@1+abc", "DURATION 'abc' must be"),
     ("drop@1x0", "COUNT '0' must be a whole number >= 1"),

@@ -133,3 +133,15 @@ def test_live_addresses(text, want):
 def test_a_bad_live_address_is_one_line(text):
     with pytest.raises(LogError, match=r"expected \[HOST:\]PORT"):
         parse_live_address(text)
+
+
+@pytest.mark.parametrize("host, url", [("127.0.0.1", "ws://127.0.0.1:8765"),
+                                       ("::1", "ws://[::1]:8765"),
+                                       ("fe80::1", "ws://[fe80::1]:8765")])
+def test_the_live_address_printed_is_one_a_viewer_opens(host, url):
+    """Issue 25, case 18: `--live [::1]:0` printed ws://::1:PORT (no brackets)."""
+    from hopper_rt.mcaplog.live import live_url, parse_live_address
+
+    assert parse_live_address(f"[{host}]:8765" if ":" in host else f"{host}:8765") == (
+        host, 8765)
+    assert live_url(host, 8765) == url

@@ -400,3 +400,21 @@ def test_a_hop_with_a_field_this_version_does_not_know_still_replays(logs, tmp_p
                      payload=_hop_json(lambda m: m | {"bogus_m": 1.0}))
     assert replay(newer).identical
     assert whatif_on_sim(newer).recorded.hops == whatif_on_sim(logs["plain"]).recorded.hops
+
+
+def test_a_bad_config_in_a_log_is_named_by_the_log_not_a_temporary_file(logs, tmp_path):
+    """Issue 25, case 18: the error named a deleted temporary file
+    (/tmp/hopper-rt-replay-XXXX.toml)."""
+    from hopper_rt.errors import ConfigError
+
+    def bad_rate(name, data):
+        if name == "config":
+            data = data | {"toml": data["toml"].replace("rate_hz = 1000.0", "rate_hz = -5.0")}
+        return data
+
+    bad = copy_log(logs["plain"], tmp_path / "bad.mcap", metadata=bad_rate)
+    with pytest.raises(ConfigError) as err:
+        open_run_log(bad)
+    assert str(err.value) == (f"{bad}: its config metadata: loop.rate_hz = -5.0: must be a "
+                              "number >= 100 and <= 20000 (Hz)")
+    assert "hopper-rt-replay-" not in str(err.value)

@@ -388,3 +388,19 @@ def test_a_board_that_takes_nothing_is_a_write_timeout(pty, monkeypatch):
             with pytest.raises(DriverError,
                                match=r"has taken nothing for 50 ms \(write timeout\)"):
                 backend.write(ValveCommand.safe())
+
+
+def test_low_latency_on_a_pseudo_terminal_is_not_supported_not_an_error(pty):
+    """Issue 25, case 18: every emulator run's summary said "low latency: refused: [Errno
+    25] Inappropriate ioctl for device"."""
+    import serial
+
+    from drivers.serial.backend import _ask_low_latency
+
+    _, name = pty
+    port = serial.Serial(name, timeout=0)
+    try:
+        assert _ask_low_latency(port, True) == "not supported by this port"
+        assert _ask_low_latency(port, False) == "not asked"
+    finally:
+        port.close()

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import errno
 import os
 import select
 import time
@@ -514,6 +515,9 @@ def _ask_low_latency(port, wanted: bool) -> str:
     try:
         setter(True)
     except (OSError, ValueError, NotImplementedError) as err:
+        cause = err if isinstance(err, OSError) else err.__context__  # pyserial's ValueError
+        if isinstance(cause, OSError) and cause.errno in (errno.ENOTTY, errno.EINVAL):
+            return "not supported by this port"  # a pseudo-terminal, a non-USB port
         return f"refused: {err}"
     return "on"
 

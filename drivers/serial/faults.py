@@ -170,6 +170,9 @@ def parse_fault(text: str, *, rng: np.random.Generator | None = None,
         raise _bad(text, f"{tail!r} after '@' is not WHEN[+DURATION][/EVERY][xCOUNT]")
     when_txt, dur_txt, count_txt = m.group("when"), m.group("dur"), m.group("count")
     every_txt = m.group("every")
+    if not when_txt:  # "drop@x": the 'x' was read as COUNT's, and WHEN as nothing
+        raise _bad(text, f"{tail!r} after '@' does not start with WHEN, a number of "
+                         "seconds >= 0 or 'rand'")
 
     # TARGET, per kind.
     if kind in ("drop", "corrupt"):

@@ -32,6 +32,23 @@ REGISTRY: dict[str, str] = {
     "tracking": "hopper_rt.bench.tracking:bench_tracking",
 }
 
+#: name -> what it measures, one line (``hopper-rt bench list``, ``bench --help``).
+SUMMARIES: dict[str, str] = {
+    "calibration": "calibrate --driver sim: its time, the fit's residual, what it buys",
+    "faults": "the fault campaign against the board emulator: every fault ends safe",
+    "kill": "how much a SIGKILLed run loses, and that its log recovers",
+    "loop": "the real-time loop's timing against a bare loop",
+    "paper": "how long the Section 3 studies of `hopper-rt paper` take",
+    "replay": "replay speed of a 60 s log; memory of replay, log info and plot",
+    "robustness": "every hop law on rigs that differ from the one it was tuned on",
+    "serial": "60 hops over the serial link against --driver sim",
+    "sim": "how much faster than real time the sim runs in lockstep",
+    "sim-fidelity": "the sim against the paper's rig, fitted or validated",
+    "sweep": "a 30-run sweep on one worker, two processes and a Dask cluster",
+    "tick": "the controller's compute and the log writer's CPU per tick",
+    "tracking": "both hop laws against their demands on the sim, side by side",
+}
+
 
 @dataclass
 class BenchResult:

@@ -6,7 +6,7 @@ import json
 
 import click
 
-from hopper_rt.bench import REGISTRY, run_benchmark
+from hopper_rt.bench import REGISTRY, SUMMARIES, run_benchmark
 
 
 def format_table(rows: list[dict[str, str]]) -> list[str]:
@@ -19,8 +19,20 @@ def format_table(rows: list[dict[str, str]]) -> list[str]:
     return lines
 
 
-@click.command(short_help="Run a benchmark (ratios against a baseline of the same run).")
-@click.argument("name", metavar="NAME", type=click.Choice(sorted(REGISTRY)))
+def _listing() -> str:
+    width = max(map(len, SUMMARIES))
+    return "\n".join(f"{name:<{width}}  {SUMMARIES[name]}" for name in sorted(REGISTRY))
+
+
+class _Bench(click.Command):
+    def format_epilog(self, ctx: click.Context, formatter: click.HelpFormatter) -> None:
+        with formatter.section("Benchmarks"):
+            formatter.write_dl([(name, SUMMARIES[name]) for name in sorted(REGISTRY)])
+
+
+@click.command(cls=_Bench,
+               short_help="Run a benchmark (ratios against a baseline of the same run).")
+@click.argument("name", metavar="NAME", type=click.Choice([*sorted(REGISTRY), "list"]))
 @click.option("--repeat", type=click.IntRange(1, 100), default=3, show_default=True,
               help="Runs of each measurement; the best counts.")
 @click.option("--json", "as_json", is_flag=True, help="Print the result as JSON.")
@@ -31,8 +43,11 @@ def bench(name: str, repeat: int, as_json: bool, scheduler: str | None) -> None:
     """Run benchmark NAME and print what it measured, with the machine it ran on.
 
     Times are in seconds; *_ratio figures compare against the baseline measured in the
-    same run. BENCHMARKS.md keeps the latest results.
+    same run. BENCHMARKS.md keeps the latest results. `hopper-rt bench list` names them.
     """
+    if name == "list":
+        click.echo(_listing())
+        return
     result = run_benchmark(name, repeat, scheduler)
     if as_json:
         click.echo(json.dumps({"name": result.name, "figures": result.figures,

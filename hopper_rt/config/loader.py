@@ -164,6 +164,12 @@ def config_from_text(text: str, where: str) -> Config:
     return _resolve([(data, where)])
 
 
+def config_from_data(data: dict[str, Any], where: str) -> Config:
+    """A config from parsed TOML (``tomllib.loads``'s dict), validated as a file would
+    be; ``where`` names it in errors (a log's metadata: no temporary file to name)."""
+    return _resolve([(data, where)])
+
+
 def _resolve(layers: list[tuple[dict[str, Any], str]]) -> Config:
     """The defaults with each ``(data, source)`` layer merged on top, in order, validated."""
     merged: dict[str, Any] = {}

@@ -42,6 +42,11 @@ def parse_live_address(text: str) -> tuple[str, int]:
     return host, port
 
 
+def live_url(host: str, port: int) -> str:
+    """The address a viewer opens: ``ws://HOST:PORT``, an IPv6 host in brackets."""
+    return f"ws://[{host}]:{port}" if ":" in host else f"ws://{host}:{port}"
+
+
 class LiveServer:
     """A Foxglove WebSocket server with one channel per log topic.
 
