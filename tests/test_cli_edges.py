@@ -485,3 +485,100 @@ def test_log_info_samples_prints_the_raw_fields_median_and_range():
     assert f"/sensors/raw, {len(rows)} samples: median (least .. greatest)" in out
     assert (f"  hip_counts        {statistics.median(hip):>9g} ({min(hip)} .. {max(hip)})"
             in out.splitlines())
+
+
+# --- plots in words and units (issue 25, case 19) --------------------------------------
+
+
+def _renderer(fig):
+    """A renderer of ``fig`` as saved (a closed figure's canvas draws nothing)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    return canvas.get_renderer()
+
+
+def _inside_figure(fig, artist) -> bool:
+    box = artist.get_window_extent(_renderer(fig))
+    whole = fig.bbox
+    return whole.x0 <= box.x0 and box.x1 <= whole.x1 and whole.y0 <= box.y0 and (
+        box.y1 <= whole.y1)
+
+
+def test_the_sweep_plot_says_its_axes_in_words_with_units_and_shows_its_whole_title(
+        tmp_path, drawn):
+    """Before: the title was cut off ("bar: their r"), the y label was the raw key
+    rms_period_error_unsaturated_s in seconds, the x label a raw key with no unit."""
+    from hopper_rt.sweep import load_spec
+    from hopper_rt.sweep.plot import plot_sweep
+
+    spec_path = tmp_path / "a-sweep-with-a-rather-long-name.toml"
+    spec_path.write_text('[sweep]\nseeds = [1, 2]\nplot = "rms_period_error_unsaturated_s"\n'
+                         '[grid]\n"controller.hop.kp_v_per_s" = [20.0, 30.0]\n'
+                         '"controller.hop.law" = ["paper", "model"]\n')
+    spec = load_spec(spec_path)
+    rows = [{"seed": seed, "controller.hop.kp_v_per_s": kp, "controller.hop.law": law,
+             "rms_period_error_unsaturated_s": 0.001 * kp / 10 + 0.0001 * seed, "error": None}
+            for seed in (1, 2) for kp in (20.0, 30.0) for law in ("paper", "model")]
+    plot_sweep(spec, rows, tmp_path)
+    fig = drawn[-1]
+    ax = fig.axes[0]
+    assert ax.get_ylabel() == "RMS period error, hops not saturated (ms)"
+    assert ax.get_xlabel() == "initial K_P (V/s)\n[controller.hop.kp_v_per_s]"
+    means = sorted(y for line in ax.lines if line.get_marker() == "o"
+                   for y in line.get_ydata())
+    assert means == pytest.approx([2.15, 2.15, 3.15, 3.15])  # ms: (2.1 + 2.2) / 2, ...
+    assert _inside_figure(fig, ax.title)
+
+
+def test_fig3s_legend_names_each_speed_once_and_each_style_once(tmp_path, drawn):
+    """Before: "model (a)" three times, told apart only by colour."""
+    from hopper_rt.config import load_config
+    from hopper_rt.section3 import studies
+    from hopper_rt.section3.figures import plot_figure
+
+    cfg = load_config().paper
+    plot_figure(studies.fig3(cfg), tmp_path / "f3.png")
+    labels = [t.get_text() for t in drawn[-1].axes[0].get_legend().get_texts()]
+    assert len(labels) == len(set(labels))
+    assert labels == [f"q = {q:g} m/s" for q in cfg.fig3.q_m_s] + [
+        "line: Eq. 6 (analytic)", "crosses: model (a) (simulated)", "no change"]
+
+
+def test_fig7s_legend_is_beside_the_data_not_on_it(tmp_path, drawn):
+    from hopper_rt.config import load_config
+    from hopper_rt.section3 import studies
+    from hopper_rt.section3.figures import plot_figure
+
+    plot_figure(studies.fig7(load_config().paper, 1, 12), tmp_path / "f7.png")
+    fig = drawn[-1]
+    renderer = _renderer(fig)
+    for ax in fig.axes:
+        legend = ax.get_legend().get_window_extent(renderer)
+        assert legend.x0 >= ax.get_window_extent(renderer).x1  # right of the axes
+        assert _inside_figure(fig, ax.get_legend())
+
+
+def test_the_calibration_plot_never_says_minus_zero(tmp_path, drawn):
+    """Before: the speed-offset line's legend said "-0.000 V"."""
+    from hopper_rt.calibration.plot import plot_calibration
+
+    lookup = {"coefficients": [0.3, 0.05], "period_min_s": 0.38, "period_max_s": 0.57,
+              "speed_offset_v": -0.0000004, "speed_offset_v_per_m_s": 2.5}
+    meta = {"steady": [], "speed": [{"speed_m_s": 0.0, "offset_v": 0.0},
+                                    {"speed_m_s": 0.5, "offset_v": 1.25}]}
+    plot_calibration(lookup, meta, tmp_path / "cal.png")
+    texts = [t.get_text() for ax in drawn[-1].axes if ax.get_legend()
+             for t in ax.get_legend().get_texts()]
+    assert "+0.000 V +2.500 V s/m × v" in texts and not any("-0.000" in t for t in texts)
+
+
+def test_paper_says_each_figure_when_its_output_is_not_a_terminal(tmp_path):
+    """Before: 27 s with no output when stderr was not a terminal (the bar draws on a
+    terminal only)."""
+    res = CliRunner().invoke(cli, ["paper", "--out", str(tmp_path / "p"), "--figure", "3",
+                                   "--figure", "6", "--hops", "8"])
+    assert res.exit_code == 0, res.output
+    said = [line for line in res.stderr.splitlines() if line.startswith("paper: Fig.")]
+    assert [line.split(" written")[0] for line in said] == ["paper: Fig. 3", "paper: Fig. 6"]

@@ -116,10 +116,16 @@ def _offsets(ax, lookup: dict, meta: dict) -> None:
                 label="measured")
     v = np.linspace(0.0, max(r["speed_m_s"] for r in got) * 1.05 or 1.0, 50)
     a, b = lookup["speed_offset_v"], lookup["speed_offset_v_per_m_s"]
-    ax.plot(v, a + b * v, "k-", lw=1.2, label=f"{a:+.3f} V {b:+.3f} V s/m × v")
+    ax.plot(v, a + b * v, "k-", lw=1.2,
+            label=f"{_rounded(a, 3):+.3f} V {_rounded(b, 3):+.3f} V s/m × v")
     ax.axhline(0.0, color="grey", lw=0.8)
     ax.legend(fontsize=8)
     sweep = meta.get("foot_sweep_s", 0.0)
     note = (f"foot sweep {sweep * 1e3:.0f} ms before touchdown" if sweep
             else "no foot sweep: the foot is dragged by the belt")
     ax.text(0.02, 0.02, note, fontsize=7, transform=ax.transAxes, color="0.4")
+
+
+def _rounded(x: float, digits: int) -> float:
+    """``x`` to ``digits`` decimals, a negative zero made zero (no "-0.000 V")."""
+    return round(x, digits) + 0.0

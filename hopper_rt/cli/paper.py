@@ -112,6 +112,9 @@ def paper(out_dir: Path, figures: tuple[str, ...], seed: int | None, hops: int |
             _write_json(out_dir / f"fig{number}.json", data)
             plot_figure(data, out_dir / f"fig{number}.png")
             summaries[number] = _summarise(data, cfg)
+            if not sys.stderr.isatty():  # (the bar draws on a terminal only)
+                click.echo(f"paper: Fig. {number} written "
+                           f"({time.perf_counter() - started:.1f} s)", err=True)
     elapsed = time.perf_counter() - started
     summary = {"seed": seed, "hops": hops, "elapsed_s": elapsed,
                "figures": {str(k): v for k, v in summaries.items()}}

@@ -131,3 +131,24 @@ def numbers(doc: str, *, unit: str = "", min_items: int = 1, gt=None, ge=None, l
     """A list of finite floats, held as a tuple."""
     check = Check("float_list", gt=gt, ge=ge, lt=lt, le=le, min_items=min_items, unit=unit)
     return _declare(check, doc)
+
+
+def describe_key(root: type, key: str) -> tuple[str, str] | None:
+    """``(doc, unit)`` of the dotted config ``key`` (``controller.hop.kp_v_per_s``) under
+    the dataclass ``root``; None when it names no declared field."""
+    import dataclasses
+    import typing
+
+    cls = root
+    *tables, name = key.split(".")
+    for table in tables:
+        if not dataclasses.is_dataclass(cls):
+            return None
+        cls = typing.get_type_hints(cls).get(table)
+    if cls is None or not dataclasses.is_dataclass(cls):
+        return None
+    found = next((f for f in dataclasses.fields(cls) if f.name == name), None)
+    if found is None or "doc" not in found.metadata:
+        return None
+    check = found.metadata.get("check")
+    return found.metadata["doc"], check.unit if check is not None else ""

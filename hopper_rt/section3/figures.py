@@ -27,8 +27,11 @@ def plot_return_map(data: dict, path: Path) -> None:
     x = data["previous_height"]
     for i, curve in enumerate(data["curves"]):
         colour = f"C{i}"
-        ax.plot(x, curve["analytic"], "-", color=colour, label=f"Eq. 6, q = {curve['q']:g} m/s")
-        ax.plot(x, curve["simulated"], "x", color=colour, ms=4, label="model (a)")
+        ax.plot(x, curve["analytic"], "-", color=colour, label=f"q = {curve['q']:g} m/s")
+        ax.plot(x, curve["simulated"], "x", color=colour, ms=4)
+    # The colour says the speed; the style, which is which (one entry each, not per q).
+    ax.plot([], [], "-", color="grey", label="line: Eq. 6 (analytic)")
+    ax.plot([], [], "x", color="grey", label="crosses: model (a) (simulated)")
     ax.plot(x, x, ":", color="grey", lw=0.8, label="no change")
     ax.set_xlabel("previous apex height h_n (m)")
     ax.set_ylabel("next apex height h_n+1 (m)")
@@ -42,7 +45,7 @@ def plot_tracking(data: dict, path: Path) -> None:
     """Figs. 4-7: demanded (dashes) and achieved (crosses) apex heights, gains below."""
     hops = data["hops"]
     n = [h["n"] for h in hops]
-    fig, (ax, ax_k) = plt.subplots(2, 1, figsize=(7.0, 5.6), sharex=True,
+    fig, (ax, ax_k) = plt.subplots(2, 1, figsize=(8.2, 5.6), sharex=True,
                                    gridspec_kw={"height_ratios": [2, 1]})
     demanded = [(h["n"], h["demand"]) for h in hops if h["demand"] is not None]
     # A dash per hop, and the legend shows a dash too (hlines' legend entry is a line).
@@ -53,13 +56,13 @@ def plot_tracking(data: dict, path: Path) -> None:
     _shade_soft(ax_k, hops)
     ax.set_ylabel("apex height (m)")
     ax.set_title(_TITLES[data["figure"]], fontsize=9)
-    ax.legend(fontsize=8, loc="best", framealpha=0.8)  # where it hides the fewest points
+    ax.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # off the data
     ax.grid(alpha=0.3)
     ax_k.step(n, [h["k1"] for h in hops], where="post", label="K1 (K_a)")
     ax_k.step(n, [h["k2"] for h in hops], where="post", label="K2 (K_b)")
     ax_k.set_xlabel("hop n")
     ax_k.set_ylabel("gain (m^0.5/s)")
-    ax_k.legend(fontsize=8)
+    ax_k.legend(fontsize=8, loc="upper left", bbox_to_anchor=(1.01, 1.0))
     ax_k.grid(alpha=0.3)
     _save(fig, path)
 
