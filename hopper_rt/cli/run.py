@@ -128,7 +128,8 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
     With no option: about 20 s of random demands (0.38-0.57 s) on the simulated rig in
     real time. Prints a table row per hop, then a summary; the log opens in Foxglove and
     replays with `hopper-rt replay`. Exit status: 0 done, 1 fault (valves nulled and
-    disarmed), 130 Ctrl-C, 143 SIGTERM, 129 SIGHUP (each a controlled stop).
+    disarmed), 3 a run of 3 s or more that made no hop, 130 Ctrl-C, 143 SIGTERM, 129
+    SIGHUP (each a controlled stop).
 
     The default hop law is `model`: it predicts each hop's period from V_c and the
     touchdown speed, learns that model as it hops, and solves it for the demand (looking
