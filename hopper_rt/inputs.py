@@ -56,6 +56,31 @@ def read_bounded(path: str | os.PathLike, max_bytes: int) -> bytes:
         os.close(fd)
 
 
+def open_regular(path: str | os.PathLike):
+    """``path`` opened for binary reading, once it is checked to be a regular file (a
+    log is read in pieces, not whole: its size bound is each reader's, per chunk).
+
+    Raises
+    ------
+    InputFileError
+        Not a regular file (a device, a FIFO: the open would wait for a writer; a folder).
+    OSError
+        It cannot be opened.
+    """
+    flags = os.O_RDONLY | getattr(os, "O_NONBLOCK", 0) | getattr(os, "O_CLOEXEC", 0)
+    fd = os.open(path, flags)
+    try:
+        mode = os.fstat(fd).st_mode
+        if not stat.S_ISREG(mode):
+            raise InputFileError("is a folder" if stat.S_ISDIR(mode) else
+                                 "not a regular file (a device or a FIFO)")
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "rb")
+    except BaseException:
+        os.close(fd)
+        raise
+
+
 def check_depth(doc: object, max_depth: int = MAX_DEPTH) -> None:
     """Raise :class:`InputFileError` if ``doc`` (dicts and lists) nests deeper than
     ``max_depth`` (walked without recursion)."""

@@ -584,25 +584,32 @@ def _bad_file(tmp_path, kind) -> Path:
         path.write_text("not a log\n")
     elif kind == "empty":
         path.write_bytes(b"")
+    elif kind == "fifo":  # issue 25: opening it waited for a writer for ever
+        os.mkfifo(path)
     return path
 
 
 BAD = {
     "text": "not an MCAP file (it does not start with the MCAP magic)",
     "empty": "empty file, not an MCAP log",
+    "fifo": "not a regular file (a device or a FIFO); a log is a regular MCAP file",
 }
 
 
-@pytest.mark.parametrize("command", [["log", "info"], ["log", "recover"], ["plot"]])
-@pytest.mark.parametrize("kind", ["text", "empty", "missing"])
+@pytest.mark.parametrize("command", [["log", "info"], ["log", "recover"], ["plot"],
+                                     ["replay"]])
+@pytest.mark.parametrize("kind", ["text", "empty", "missing", "fifo"])
 def test_bad_inputs_are_one_line_and_exit_2(tmp_path, command, kind):
     path = _bad_file(tmp_path, kind)
     out = tmp_path / ("out.png" if command == ["plot"] else "out.mcap")
-    extra = ["-o", str(out)] if command != ["log", "info"] else []
+    extra = ["-o", str(out)] if command not in (["log", "info"], ["replay"]) else []
     result = CliRunner().invoke(cli, [*command, str(path), *extra])
     assert result.exit_code == 2
     assert result.stdout == ""
-    if kind == "missing":  # click's usage error
+    if kind == "missing" and command == ["replay"]:  # (LOG...: checked as it is opened)
+        assert one_error_line(result.stderr) == (f"Error: {path}: cannot read: No such "
+                                                 "file or directory")
+    elif kind == "missing":  # click's usage error
         errors = [line for line in result.stderr.splitlines() if line.startswith("Error:")]
         assert errors == [f"Error: Invalid value for 'LOG': File '{path}' does not exist."]
     else:

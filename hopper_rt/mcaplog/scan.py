@@ -32,6 +32,7 @@ from mcap.records import (
 from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
+from hopper_rt.inputs import InputFileError, open_regular
 from hopper_rt.mcaplog.chunks import chunk_records
 from hopper_rt.mcaplog.errors import LogError, one_line
 from hopper_rt.mcaplog.summary import fast_summary
@@ -51,10 +52,10 @@ def open_log(path: str | os.PathLike) -> BinaryIO:
     """
     name = os.fspath(path)
     try:
-        f = open(name, "rb")  # noqa: SIM115 - returned to the caller
+        f = open_regular(name)  # a FIFO would block the open, a device feed it for ever
         size = os.fstat(f.fileno()).st_size
-    except IsADirectoryError:
-        raise LogError(f"{name}: is a directory, not an MCAP log") from None
+    except InputFileError as err:
+        raise LogError(f"{name}: {err}; a log is a regular MCAP file") from None
     except OSError as err:
         raise LogError(f"{name}: cannot read: {err.strerror}") from err
     head = f.read(len(MAGIC))
