@@ -21,6 +21,7 @@ ran it. Transport failures become :class:`ExecutorError`, one line each.
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import multiprocessing
 import os
 import re
@@ -85,8 +86,13 @@ class Executor:
     def __enter__(self) -> Executor:
         return self
 
-    def __exit__(self, *exc) -> None:
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None and issubclass(exc_type, KeyboardInterrupt):
+            self.interrupt()  # stopped: so are the tasks still running
         self.close()
+
+    def interrupt(self) -> None:
+        """Stop the tasks running now, as a Ctrl-C would (local workers only)."""
 
 
 class LocalExecutor(Executor):
@@ -142,6 +148,13 @@ class LocalExecutor(Executor):
 
     def wait_first(self, futures: Iterable) -> set:
         return cf.wait(list(futures), return_when=cf.FIRST_COMPLETED).done
+
+    def interrupt(self) -> None:
+        # A worker spawned after the group's signal never had it, and would run the tasks
+        # queued for it to their end while close() waits.
+        for pid in list(getattr(self._pool, "_processes", None) or ()):
+            with contextlib.suppress(OSError):
+                os.kill(pid, signal.SIGINT)
 
     def close(self) -> None:
         if self._pool is not None:
@@ -228,8 +241,10 @@ def _connect(distributed, address: str, timeout_s: float):
 
 # --- in a local worker process --------------------------------------------------------
 
-#: In a local worker: a task is running (a stop signal outside one is only noted).
+#: In a local worker: a task is running (a stop signal outside one is only noted), and
+#: the stop signal it got, if any.
 _task_running = False
+_stopped_by: int | None = None
 #: How often a local worker checks that its parent is alive, s.
 ORPHAN_CHECK_S = 1.0
 
@@ -240,9 +255,10 @@ def task_running() -> bool:
 
 
 def _worker_start(initializer: Callable[[], None] | None) -> None:
-    """A local worker's first code: a stop signal while it is idle ends nothing (its
-    parent stops the pool), one during a task ends the task; then ``initializer`` (its
-    own handlers, if any), then the signals held since its spawn are let through."""
+    """A local worker's first code: a stop signal during a task ends the task, one while
+    it is idle the tasks it is handed afterwards (the pool's queue holds a few more than
+    it runs: its parent is stopping); then ``initializer`` (its own handlers, if any),
+    then the signals held since its spawn are let through."""
     for sig in STOP_SIGNALS:
         signal.signal(sig, _stop_in_task)
     if initializer is not None:
@@ -261,12 +277,17 @@ def _exit_when_orphaned(parent: int) -> None:
 
 
 def _stop_in_task(signum, frame) -> None:
+    global _stopped_by
+    _stopped_by = signum
     if _task_running:  # the pool hands the exception back as the task's result
         raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
 
 
 def _run_task(fn: Callable, args: tuple) -> Any:
     global _task_running
+    if _stopped_by is not None:  # stopped while idle: the tasks it is still handed end
+        raise KeyboardInterrupt(f"stopped by {signal.Signals(_stopped_by).name} before "
+                                "this task began")
     _task_running = True
     try:
         return fn(*args)

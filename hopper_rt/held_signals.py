@@ -25,14 +25,30 @@ from collections.abc import Iterator
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 
 
+#: Sections of :func:`stop_signals_held` open now, and the stop signal that came in one.
+_held = 0
+_deferred: int | None = None
+
+
 @contextlib.contextmanager
 def stop_signals_held() -> Iterator[None]:
-    """Block :data:`STOP_SIGNALS` in this thread (and so in any child started here)."""
+    """Block :data:`STOP_SIGNALS` in this thread (and so in any child started here), and
+    hold this process's own stop (:func:`stop_like_ctrl_c`) until the block ends: a
+    signal another thread takes still runs the handler, and an exception raised halfway
+    through a spawn left the child reading half its start-up data ("EOFError: Ran out
+    of input")."""
+    global _held, _deferred
     previous = signal.pthread_sigmask(signal.SIG_BLOCK, STOP_SIGNALS)
+    _held += 1
     try:
         yield
     finally:
+        _held -= 1
         signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+        if not _held and _deferred is not None:
+            signum, _deferred = _deferred, None
+            if signal.getsignal(signum) is _on_stop:  # (not a run loop's handler now)
+                raise _stop_exception(signum)
 
 
 def release_stop_signals() -> None:
@@ -55,14 +71,23 @@ class Stopped(KeyboardInterrupt):
 
 
 def stop_like_ctrl_c() -> None:
-    """In this process, SIGTERM and SIGHUP raise :class:`Stopped` (the command line's
-    main: by default they ended the process at once, its workers left running)."""
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        signal.signal(sig, _raise_stopped)
+    """In this process, SIGTERM and SIGHUP raise :class:`Stopped` as SIGINT raises
+    ``KeyboardInterrupt`` (the command line's main: by default they ended the process at
+    once, its workers left running); inside :func:`stop_signals_held`, when it ends."""
+    for sig in STOP_SIGNALS:
+        signal.signal(sig, _on_stop)
 
 
-def _raise_stopped(signum, frame) -> None:
-    raise Stopped(signum)
+def _on_stop(signum, frame) -> None:
+    global _deferred
+    if _held:
+        _deferred = _deferred or signum
+        return
+    raise _stop_exception(signum)
+
+
+def _stop_exception(signum: int) -> KeyboardInterrupt:
+    return KeyboardInterrupt() if signum == signal.SIGINT else Stopped(signum)
 
 
 def interrupted_status(err: KeyboardInterrupt) -> tuple[int, str]:

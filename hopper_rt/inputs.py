@@ -72,7 +72,7 @@ def open_regular(path: str | os.PathLike):
     try:
         mode = os.fstat(fd).st_mode
         if not stat.S_ISREG(mode):
-            raise InputFileError("is a folder" if stat.S_ISDIR(mode) else
+            raise InputFileError("is a directory" if stat.S_ISDIR(mode) else
                                  "not a regular file (a device or a FIFO)")
         os.set_blocking(fd, True)
         return os.fdopen(fd, "rb")

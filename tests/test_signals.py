@@ -58,7 +58,7 @@ def test_sigterm_outside_a_run_is_one_line_and_143(tmp_path):
     os.killpg(proc.pid, signal.SIGTERM)
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 143, err
-    assert err.strip().splitlines() == ["hopper-rt sweep: stopped by SIGTERM"]
+    assert err.strip().splitlines() == ["hopper-rt sweep: stopped by SIGTERM"], err
 
 
 def _slow_start(pid_file: str) -> None:
@@ -68,10 +68,11 @@ def _slow_start(pid_file: str) -> None:
     time.sleep(1.5)
 
 
-def test_a_signal_to_a_worker_while_it_starts_is_held_and_ends_nothing(tmp_path, capfd):
+def test_a_signal_to_a_worker_while_it_starts_is_held_and_ends_its_tasks(tmp_path, capfd):
     """Before: a group SIGINT while a calibration's worker imported was "Process
     SpawnProcess-1: Traceback ... KeyboardInterrupt" (here: "Exception in initializer"
-    and a broken pool)."""
+    and a broken pool). Now the signal waits for the worker's handlers, and the tasks it
+    is handed end at once, each with the signal's name."""
     import functools
 
     pid_file = tmp_path / "worker.pid"
@@ -84,8 +85,9 @@ def test_a_signal_to_a_worker_while_it_starts_is_held_and_ends_nothing(tmp_path,
             time.sleep(0.01)
         worker = int(pid_file.read_text())
         os.kill(worker, signal.SIGINT)  # inside its initializer
-        assert future.result(timeout=60) == worker  # (its pool's only worker so far)
-        assert pool.submit(os.getpid).result(timeout=60) > 0  # the pool still works
+        with pytest.raises(KeyboardInterrupt, match="stopped by SIGINT before this task "
+                                                    "began"):
+            future.result(timeout=60)  # (its pool's only worker so far)
     finally:
         pool.close()
     assert "Traceback" not in capfd.readouterr().err
