@@ -113,7 +113,6 @@ class SerialBackend(Backend):
         self.sample_period_us = round(1e6 / config.loop.rate_hz)
         self.scaling = Scaling(config.rig.scaling)
         self.board: HelloAck | None = None
-        self.last_error: Error | None = None
         self.low_latency: str = "not asked"
         #: After close(): whether the board confirmed it is disarmed (None: never asked).
         self.disarm_confirmed: bool | None = None
@@ -257,7 +256,6 @@ class SerialBackend(Backend):
 
     def _note_error(self, frame: Frame) -> Error:
         err = Error.unpack(frame.payload)
-        self.last_error = err
         self._stats["errors"] += 1
         return err
 

@@ -233,7 +233,6 @@ class SimBackend(Backend):
         self._pot_noise_v = cfg.sim.noise.stringpot_v
         self._accel_noise_m_s2 = cfg.sim.noise.accel_m_s2
         self._seq = 0
-        self._u = (0.0, 0.0)
         mujoco.mj_forward(m, d)
         self._mount = AccelMount.from_config(cfg.sim.noise, 1.0 / cfg.loop.rate_hz)
         if self._mount is not None:
@@ -296,7 +295,6 @@ class SimBackend(Backend):
                  s.dac_volts(s.dac_code(command.knee_v)) * self._per_volt)
         else:
             u = (0.0, 0.0)
-        self._u = u
         self._advance(u)
 
     def _advance(self, u: tuple[float, float]) -> None:

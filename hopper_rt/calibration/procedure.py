@@ -58,8 +58,6 @@ right after a touchdown tick.
 
 from __future__ import annotations
 
-import contextlib
-import dataclasses
 import itertools
 import math
 import multiprocessing
@@ -68,12 +66,10 @@ import signal
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
-from drivers import open_backend
-from hopper_rt import __version__
+from hopper_rt.calibration.errors import CalibrationError, CalibrationInterrupted
 from hopper_rt.calibration.fit import (
     FitError,
     LineFit,
@@ -84,197 +80,26 @@ from hopper_rt.calibration.fit import (
     flat_segments,
     lookup_warnings,
 )
-from hopper_rt.calibration.settle import SettleDetector, SettleParams, Settling, window_stats
+from hopper_rt.calibration.session import (
+    HopSession,
+    PointFault,
+    offset_search_config,
+    open_loop_config,
+)
+from hopper_rt.calibration.settings import (
+    FOOT_SWEEP_CAVEAT,
+    PERIOD_RESIDUAL_LIMIT_S,
+    CalibrationSettings,
+    foot_sweep_s,
+)
+from hopper_rt.calibration.settle import SettleDetector, Settling, window_stats
 from hopper_rt.calibration.transient import TransientResult, measure_transient
-from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
 from hopper_rt.control.lookup import SteadyStateLookup
-from hopper_rt.controller import HopperController, make_lookup
-from hopper_rt.demand import DemandSchedule
-from hopper_rt.derived import replay_records
-from hopper_rt.errors import HopperError
+from hopper_rt.controller import make_lookup
 from hopper_rt.executor import open_executor, task_running, worker_died
-from hopper_rt.loop import STOP_SIGNALS, ControlLoop, Sink
+from hopper_rt.loop import STOP_SIGNALS
 from hopper_rt.records import HopRecord
-from hopper_rt.run import MAX_HOP_S
-
-#: Default stance commands of the steady-state map, V: on the sim's hard ground they
-#: hold about 0.36-0.60 s, beyond the 0.38-0.57 s of Fig. 14.
-DEFAULT_POINTS_V = (2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 6.5, 7.0)
-#: Default treadmill speeds, m/s (Sec. 5.2-5.3).
-DEFAULT_SPEEDS_M_S = (0.0, 0.37, 0.71)
-#: The demanded period range the lookup must cover, s (Fig. 14).
-DEFAULT_DEMANDED_S = (0.38, 0.57)
-#: The period the speed offset holds, s (Fig. 16).
-REFERENCE_PERIOD_S = 0.472
-#: The fitted lookup must predict every measured steady period within this, s.
-PERIOD_RESIDUAL_LIMIT_S = 0.005
-
-def foot_sweep_s(cfg: Config) -> float | None:
-    """The running controller's foot sweep (``controller.stance.sweep_s``, s) when this
-    build has one, else None: without it the foot is dragged at belt speed."""
-    sweep = getattr(cfg.controller.stance, "sweep_s", None)
-    return float(sweep) if sweep is not None else None
-
-
-FOOT_SWEEP_CAVEAT = (
-    "no treadmill foot sweep (Sec. 5.2) in this build: at belt speed the foot is "
-    "dragged through the stance, so these offsets are a dragged foot's, not running's"
-)
-
-
-class CalibrationError(HopperError):
-    """The calibration cannot run or produced nothing usable."""
-
-
-class CalibrationInterrupted(CalibrationError):
-    """SIGINT or SIGTERM stopped a point (the valves were nulled and disarmed)."""
-
-    def __init__(self, message: str, signal: int | None = None) -> None:
-        super().__init__(message)
-        self.signal = signal
-
-
-@dataclass(frozen=True)
-class CalibrationSettings:
-    """What to measure and how (the ``hopper-rt calibrate`` options).
-
-    Attributes
-    ----------
-    driver : str
-        Backend name (``sim``, or a rig's).
-    points_v : tuple of float
-        Stance commands of the steady-state map, V.
-    speeds_m_s : tuple of float
-        Treadmill speeds of the offset, m/s; 0 is added when missing; empty: no offset.
-    demanded_s : (float, float)
-        Period range the lookup must cover, s (a warning otherwise).
-    reference_period_s : float
-        Period the speed offset holds, s.
-    ground : str or None
-        ``hard`` or ``soft``: the sim's ground (None: ``sim.ground.initial``); on a rig
-        what the operator set up, for the file's metadata.
-    seed : int or None
-        Sim noise seed (None: ``run.seed``).
-    max_hops : int
-        Hops after which a steady point gives up settling.
-    fit_all : bool
-        Fit every settled point; by default only those inside ``demanded_s`` and the
-        nearest beyond each end (:func:`~hopper_rt.calibration.fit.fit_selection`).
-    measure_hops : int
-        Hops measured after settling (steady points and offset runs alike); the steady
-        values are their mean and standard deviation (``<= 1``: the settled window's).
-    settle : SettleParams
-        Settling of the steady points' periods, s.
-    offset_settle : SettleParams
-        Settling of the offset runs' commands, V.
-    offset_period_tolerance_s : float
-        An offset run is settled only when its window's mean period is this close to
-        the reference, s.
-    offset_ki_v_per_s, offset_kp_v_per_s : float
-        Gains of the offset search loop.
-    offset_max_hops : int
-        Hops after which an offset run gives up.
-    jobs : int
-        Worker processes (sim only; 1 runs in this process).
-    scheduler : str or None
-        A Dask scheduler's address: the points run on that cluster instead of local
-        processes (:mod:`hopper_rt.executor`; sim only).
-    realtime : bool or None
-        Clock; None: lockstep on the sim, real time on any other driver.
-    driver_options : dict
-        Extra backend keyword arguments.
-    log_dir : Path or None
-        Write one MCAP log per point there (None: no logs).
-    transient : bool
-        Run the transient stage (:mod:`hopper_rt.calibration.transient`): the model law's
-        prior, fitted to dithered hops.
-    transient_hops : int
-        Hops it measures (after ``transient_skip`` that start the leg hopping).
-    transient_dither_v : float
-        Half-width of its uniform dither about the lookup, V.
-    """
-
-    driver: str = "sim"
-    points_v: tuple[float, ...] = DEFAULT_POINTS_V
-    speeds_m_s: tuple[float, ...] = DEFAULT_SPEEDS_M_S
-    demanded_s: tuple[float, float] = DEFAULT_DEMANDED_S
-    reference_period_s: float = REFERENCE_PERIOD_S
-    ground: str | None = None
-    seed: int | None = None
-    max_hops: int = 60
-    fit_all: bool = False
-    measure_hops: int = 12
-    settle: SettleParams = field(default_factory=SettleParams)
-    offset_settle: SettleParams = field(default_factory=lambda: SettleParams(
-        window=10, tolerance=0.15, trend=0.06, skip=4, measure="range"))
-    offset_period_tolerance_s: float = 0.002
-    offset_ki_v_per_s: float = 10.0
-    offset_kp_v_per_s: float = 0.0
-    offset_max_hops: int = 80
-    jobs: int = 1
-    scheduler: str | None = None
-    realtime: bool | None = None
-    driver_options: dict = field(default_factory=dict)
-    log_dir: Path | None = None
-    transient: bool = True
-    transient_hops: int = 60
-    transient_dither_v: float = 4.0
-    transient_skip: int = 4
-
-    @property
-    def lockstep(self) -> bool:
-        return not self.realtime if self.realtime is not None else self.driver == "sim"
-
-    def speeds(self) -> tuple[float, ...]:
-        """The speeds measured: 0 first (the baseline), then the others, no repeats."""
-        if not self.speeds_m_s:
-            return ()
-        rest = sorted({abs(float(v)) for v in self.speeds_m_s} - {0.0})
-        return (0.0, *rest)
-
-    def problems(self) -> list[str]:
-        out = []
-        if len(set(self.points_v)) < 2:  # found now, not after the whole speed sweep
-            out.append(f"{len(set(self.points_v))} steady-state point(s) (--points): the "
-                       "lookup needs at least 2 (a line), 4 for its cubic")
-        for v in self.points_v:
-            if not (math.isfinite(v) and -10.0 <= v <= 10.0):
-                out.append(f"point {v!r} V: must be within the DAC's -10..10 V")
-        for v in self.speeds_m_s:
-            if not (math.isfinite(v) and abs(v) <= 5.0):
-                out.append(f"speed {v!r} m/s: must be within -5..5 m/s")
-        lo, hi = self.demanded_s
-        if not (0.05 <= lo < hi <= 5.0):
-            out.append(f"demanded range {lo!r}:{hi!r} s: need 0.05 <= min < max <= 5")
-        if not 0.05 <= self.reference_period_s <= 5.0:
-            out.append(f"reference period {self.reference_period_s!r} s: must be 0.05-5 s")
-        if self.jobs < 1:
-            out.append(f"jobs = {self.jobs}: must be >= 1")
-        if self.jobs > 1 and self.driver != "sim":
-            out.append(f"jobs = {self.jobs}: parallel points need --driver sim (one rig)")
-        if self.scheduler is not None and self.driver != "sim":
-            out.append("--scheduler: points on a cluster need --driver sim (one rig)")
-        if self.realtime is False and self.driver != "sim":
-            out.append("lockstep runs on sim time: only with --driver sim")
-        need = self.settle.skip + self.settle.window
-        if self.max_hops < need:
-            out.append(f"max_hops = {self.max_hops}: a settled window needs {need} hops")
-        if self.offset_max_hops < self.offset_settle.skip + self.offset_settle.window + 1:
-            out.append(f"offset_max_hops = {self.offset_max_hops}: too few for a window")
-        if not (self.offset_ki_v_per_s > 0 and self.offset_kp_v_per_s >= 0):
-            out.append("offset search gains: need K_I > 0 and K_P >= 0")
-        if self.ground not in (None, "hard", "soft"):
-            out.append(f"ground {self.ground!r}: must be hard or soft")
-        if self.transient and self.transient_hops < 12:
-            out.append(f"transient hops = {self.transient_hops}: the model needs at least 12")
-        if not (math.isfinite(self.transient_dither_v) and 0.0 <= self.transient_dither_v
-                <= 20.0):
-            out.append(f"transient dither {self.transient_dither_v!r} V: must be 0-20 V")
-        return out
-
-
-# --- results ---------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -423,166 +248,6 @@ class CalibrationResult:
         }
 
 
-# --- controller configurations -----------------------------------------------------------
-
-
-def _with(cfg: Config, *, hop: dict, lookup: dict) -> Config:
-    c = cfg.controller
-    return dataclasses.replace(cfg, controller=dataclasses.replace(
-        c, hop=dataclasses.replace(c.hop, **hop), lookup=dataclasses.replace(c.lookup, **lookup)))
-
-
-def open_loop_config(cfg: Config, v_c: float) -> Config:
-    """``cfg`` with the hop controller made an open-loop source of ``V_c = v_c``.
-
-    The paper law (whatever ``controller.hop.law`` says) with a constant lookup
-    ``[0, v_c]``, ``K_P = K_I = 0``, no adaptation, no speed offset,
-    ``V_c`` limits at the DAC range, so every hop's command is exactly ``v_c``.
-    """
-    return _with(cfg, hop={
-        "law": "paper", "kp_v_per_s": 0.0, "ki_v_per_s": 0.0, "i_limit_v": 0.0, "adapt_kp": False,
-        "kp_min_v_per_s": 0.0, "kp_step": 0.0, "v_c_min_v": -10.0, "v_c_max_v": 10.0,
-    }, lookup={"coefficients": (0.0, float(v_c)), "speed_offset_v": 0.0,
-               "speed_offset_v_per_m_s": 0.0})
-
-
-def offset_search_config(cfg: Config, feedforward_v: float, ki_v_per_s: float,
-                         kp_v_per_s: float = 0.0, i_limit_v: float = 4.0) -> Config:
-    """``cfg`` with the hop controller made the offset search loop.
-
-    The paper law (whatever ``controller.hop.law`` says) with a constant feed-forward
-    ``[0, feedforward_v]``, the given ``K_P`` (fixed) and ``K_I``,
-    the integral allowed ``±i_limit_v``, no speed offset; the configured ``V_c`` limits
-    stay (the loop is closed, the rig's limits apply).
-    """
-    return _with(cfg, hop={
-        "law": "paper", "kp_v_per_s": float(kp_v_per_s), "ki_v_per_s": float(ki_v_per_s),
-        "i_limit_v": float(i_limit_v), "adapt_kp": False,
-        "kp_min_v_per_s": min(float(kp_v_per_s), cfg.controller.hop.kp_min_v_per_s),
-        "kp_max_v_per_s": max(float(kp_v_per_s), cfg.controller.hop.kp_max_v_per_s),
-    }, lookup={"coefficients": (0.0, float(feedforward_v)), "speed_offset_v": 0.0,
-               "speed_offset_v_per_m_s": 0.0})
-
-
-# --- one session: backend + controller + loop, advanced hop by hop -----------------------
-
-
-class _Fault(Exception):
-    """A point ended in the safe state before it was done."""
-
-
-class _Truth:
-    """``after_tick``: the sim's ground truth to the log."""
-
-    def __init__(self, backend, writer) -> None:
-        self.truth, self.writer = backend.truth, writer
-
-    def __call__(self, out, t_ns: int) -> None:
-        self.writer.log("/sim/truth", t_ns, self.truth())
-
-
-class HopSession:
-    """One backend, :class:`HopperController` and :class:`ControlLoop` for one point.
-
-    A context manager: the log writer (if any) starts first, the backend is configured
-    and activated, and on exit closed (valves nulled and disarmed), the log last.
-    :meth:`hops` advances the same loop by whole hops.
-
-    Parameters
-    ----------
-    cfg : Config
-        The configuration of this point (see :func:`open_loop_config`).
-    settings : CalibrationSettings
-        Driver, clock, seed, ground, logs.
-    demand_s : float
-        The constant demanded period.
-    belt_speed_m_s : float
-        Treadmill speed (set on the sim; the controller is told it on any driver).
-    log_name : str
-        File name of the point's MCAP log, when ``settings.log_dir`` is set.
-    warn : callable, optional
-        Told each real-time privilege the loop did not get.
-    """
-
-    def __init__(self, cfg: Config, settings: CalibrationSettings, demand_s: float,
-                 belt_speed_m_s: float = 0.0, log_name: str = "calibrate.mcap",
-                 warn: Callable[[str], None] | None = None) -> None:
-        self.cfg, self.settings = cfg, settings
-        self.demand_s, self.belt = float(demand_s), float(belt_speed_m_s)
-        self.log_name, self.warn = log_name, warn
-        self.records: list[HopRecord] = []
-        self._stack = contextlib.ExitStack()
-        self._calls = 0
-
-    def __enter__(self) -> HopSession:
-        s, cfg = self.settings, self.cfg
-        seed = cfg.run.seed if s.seed is None else s.seed
-        sim = s.driver == "sim"
-        try:
-            sink = Sink()
-            writer = None
-            demand = DemandSchedule((self.demand_s,), 1, 0, f"{self.demand_s}")
-            self.controller = HopperController(cfg, demand, belt_speed_m_s=self.belt)
-            if s.log_dir is not None:
-                from hopper_rt.mcaplog import LogWriter, run_topics
-
-                Path(s.log_dir).mkdir(parents=True, exist_ok=True)
-                writer = LogWriter(
-                    Path(s.log_dir) / self.log_name,
-                    {"hopper-rt": {"version": __version__, "driver": s.driver,
-                                   "seed": str(seed), "command": "calibrate",
-                                   "clock": "lockstep" if s.lockstep else "realtime",
-                                   "demand": f"{self.demand_s}", "events": ""},
-                     "config": {"toml": dump_config(cfg)},
-                     **replay_records(self.controller)},
-                    run_topics(sim=sim), chunk_size=cfg.log.chunk_size_bytes,
-                    flush_interval_s=cfg.log.flush_interval_s)
-                writer.start()
-                self._stack.callback(writer.close)
-                sink = writer
-            options = dict(s.driver_options)
-            if sim:
-                options.update(seed=seed, ground=s.ground, belt_speed_m_s=self.belt)
-            backend = self._stack.enter_context(open_backend(s.driver, cfg, **options))
-            after = None
-            if writer is not None and sim and cfg.log.truth and hasattr(backend, "truth"):
-                after = _Truth(backend, writer)
-            self.backend = backend
-            self.loop = ControlLoop(backend, self.controller, cfg.loop, sink,
-                                    realtime=not s.lockstep, after_tick=after)
-        except BaseException:
-            self._stack.close()
-            raise
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self._stack.close()
-
-    def hops(self, n: int = 1) -> list[HopRecord]:
-        """Run the loop until ``n`` more touchdowns; their records.
-
-        Raises
-        ------
-        CalibrationInterrupted
-            A stop signal ended the loop.
-        _Fault
-            The loop faulted, or no touchdown came within ``MAX_HOP_S`` per hop.
-        """
-        rate = self.cfg.loop.rate_hz
-        result = self.loop.run(max_ticks=round(n * MAX_HOP_S * rate) + 1, max_hops=n - 1,
-                               warn=self.warn if self._calls == 0 else None,
-                               safe_stop=False)  # resumed: the session's close() nulls
-        self._calls += 1
-        self.records.extend(result.hop_records)
-        if result.signal is not None:
-            raise CalibrationInterrupted(f"calibration stopped: {result.fault}", result.signal)
-        if result.fault is not None:
-            raise _Fault(result.fault)
-        if len(result.hop_records) < n:
-            raise _Fault(f"no touchdown within {MAX_HOP_S:g} s: the leg stopped hopping")
-        return result.hop_records
-
-
 # --- the points ---------------------------------------------------------------------------
 
 
@@ -611,7 +276,7 @@ def measure_steady_point(cfg: Config, settings: CalibrationSettings, v_c: float,
                 detector.push(session.records[-1].period_s)
             if detector.settled and settings.measure_hops > 1:
                 session.hops(settings.measure_hops)
-    except _Fault as err:
+    except PointFault as err:
         fault = str(err)
     s: Settling = detector.result()
     periods = _periods(session.records)
@@ -665,7 +330,7 @@ def measure_speed_point(cfg: Config, settings: CalibrationSettings, speed_m_s: f
                 settled_at = len(session.records) - 2
                 if settings.measure_hops > 1:
                     session.hops(settings.measure_hops)
-    except _Fault as err:
+    except PointFault as err:
         fault = str(err)
     periods, commands = pairs()
     n = len(periods) - settled_at - 1 if settled_at is not None else 0

@@ -188,12 +188,12 @@ def measure_transient(cfg: Config, settings, lookup: SteadyStateLookup,
                       warn: Callable[[str], None] | None = None) -> TransientResult:
     """Run the dithered hops (module docstring) and fit the model law's prior.
 
-    ``settings`` is the :class:`~hopper_rt.calibration.procedure.CalibrationSettings`
+    ``settings`` is the :class:`~hopper_rt.calibration.settings.CalibrationSettings`
     (driver, clock, seed, ground, ``transient_hops``, ``transient_dither_v``,
     ``demanded_s``); ``lookup`` the feed-forward the dither centres on (the steady
     stage's fit, or the config's).
     """
-    from hopper_rt.calibration.procedure import HopSession, _Fault, open_loop_config
+    from hopper_rt.calibration.session import HopSession, PointFault, open_loop_config
 
     t0 = time.perf_counter()
     h = cfg.controller.hop
@@ -208,7 +208,7 @@ def measure_transient(cfg: Config, settings, lookup: SteadyStateLookup,
                 lookup, settings.demanded_s, settings.transient_dither_v,
                 (h.v_c_min_v, h.v_c_max_v), seed)
             session.hops(skip + settings.transient_hops + 1)
-    except _Fault as err:
+    except PointFault as err:
         fault = str(err)
     samples = samples_of(session.records, skip)
     fit, problem = None, None

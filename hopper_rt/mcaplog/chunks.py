@@ -14,6 +14,7 @@ import io
 import os
 import zlib
 from collections.abc import Iterable, Iterator
+from dataclasses import dataclass
 from typing import BinaryIO
 
 from mcap.data_stream import ReadDataStream
@@ -204,12 +205,39 @@ def _read_chunk(f: BinaryIO, offset: int, where: str) -> Chunk:
         raise LogError(f"{where} is damaged ({type(err).__name__}: {err})") from None
 
 
+@dataclass(frozen=True)
+class DamagedChunk:
+    """A chunk whose record is whole but whose content is not (CRC, compression, a bad
+    record inside): its messages are lost, the chunks around it are not.
+
+    Attributes
+    ----------
+    number : int
+        The chunk's place in the file, from 1.
+    offset : int
+        Its byte offset.
+    start_ns, end_ns : int
+        The log-time range its record (or index) declares for its messages.
+    why : str
+        What is wrong, one line.
+    """
+
+    number: int
+    offset: int
+    start_ns: int
+    end_ns: int
+    why: str
+
+    def describe(self) -> str:
+        """``chunk 12 (log time 3.201-3.399 s): ...``"""
+        return (f"chunk {self.number} (log time {self.start_ns * 1e-9:.3f}-"
+                f"{self.end_ns * 1e-9:.3f} s, byte {self.offset}): {self.why}")
+
+
 def verify_chunks(f: BinaryIO, summary: Summary, *, name: str = "the log") -> list:
     """Every chunk of an indexed file decompressed, CRC-checked and its records' framing
     walked (:func:`chunk_data`, one at a time); the damaged ones as
-    :class:`~hopper_rt.mcaplog.scan.DamagedChunk`, numbered in file order from 1."""
-    from hopper_rt.mcaplog.scan import DamagedChunk
-
+    :class:`DamagedChunk`, numbered in file order from 1."""
     damaged = []
     indexes = sorted(summary.chunk_indexes, key=lambda i: i.chunk_start_offset)
     for number, index in enumerate(indexes, 1):

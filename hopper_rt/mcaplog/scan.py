@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterator
-from dataclasses import dataclass
 from typing import BinaryIO
 
 from mcap.exceptions import EndOfFile
@@ -33,7 +32,7 @@ from mcap.stream_reader import StreamReader
 from mcap.summary import Summary
 
 from hopper_rt.inputs import InputFileError, open_regular
-from hopper_rt.mcaplog.chunks import chunk_records
+from hopper_rt.mcaplog.chunks import DamagedChunk, chunk_records
 from hopper_rt.mcaplog.errors import LogError, one_line
 from hopper_rt.mcaplog.summary import fast_summary
 
@@ -99,35 +98,6 @@ def read_summary(f: BinaryIO) -> tuple[McapReader, Summary] | None:
     if summary.statistics.message_count and not summary.chunk_indexes:
         return None  # messages outside chunks: only a scan reads them
     return reader, summary
-
-
-@dataclass(frozen=True)
-class DamagedChunk:
-    """A chunk whose record is whole but whose content is not (CRC, compression, a bad
-    record inside): its messages are lost, the chunks around it are not.
-
-    Attributes
-    ----------
-    number : int
-        The chunk's place in the file, from 1.
-    offset : int
-        Its byte offset.
-    start_ns, end_ns : int
-        The log-time range its record (or index) declares for its messages.
-    why : str
-        What is wrong, one line.
-    """
-
-    number: int
-    offset: int
-    start_ns: int
-    end_ns: int
-    why: str
-
-    def describe(self) -> str:
-        """``chunk 12 (log time 3.201-3.399 s): ...``"""
-        return (f"chunk {self.number} (log time {self.start_ns * 1e-9:.3f}-"
-                f"{self.end_ns * 1e-9:.3f} s, byte {self.offset}): {self.why}")
 
 
 class Scan:
