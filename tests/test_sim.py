@@ -512,12 +512,12 @@ def f_ss(period_s: float) -> float:
 
 
 @pytest.fixture(scope="module")
-def steady_hard() -> dict[float, fidelity.SteadyPoint]:
+def steady_hard() -> dict[float, fidelity.SimSteadyPoint]:
     return {v: fidelity.hop_at(CONFIG, v) for v in STEADY_V}
 
 
 @pytest.fixture(scope="module")
-def steady_soft_4v() -> fidelity.SteadyPoint:
+def steady_soft_4v() -> fidelity.SimSteadyPoint:
     return fidelity.hop_at(CONFIG, 4.0, "soft")
 
 

@@ -23,11 +23,11 @@ V_C = 3.5
 
 
 @pytest.fixture(scope="module")
-def nominal() -> fidelity.SteadyPoint:
+def nominal() -> fidelity.SimSteadyPoint:
     return fidelity.hop_at(BASE, V_C)
 
 
-def _variant(**overrides) -> fidelity.SteadyPoint:
+def _variant(**overrides) -> fidelity.SimSteadyPoint:
     return fidelity.hop_at(with_overrides(BASE, {k.replace("__", "."): v
                                                  for k, v in overrides.items()}), V_C)
 

@@ -55,8 +55,8 @@ from drivers.serial.protocol import (
     BoardKind,
     Command,
     Configure,
-    Error,
     ErrorCode,
+    ErrorMessage,
     FaultReset,
     Frame,
     FrameDecoder,
@@ -254,8 +254,8 @@ class SerialBackend(Backend):
         except (OSError, ValueError):  # closed under us: the next read says so
             time.sleep(_POLL_S)
 
-    def _note_error(self, frame: Frame) -> Error:
-        err = Error.unpack(frame.payload)
+    def _note_error(self, frame: Frame) -> ErrorMessage:
+        err = ErrorMessage.unpack(frame.payload)
         self._stats["errors"] += 1
         return err
 

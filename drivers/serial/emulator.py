@@ -54,8 +54,8 @@ from drivers.serial.protocol import (
     BoardKind,
     Command,
     Configure,
-    Error,
     ErrorCode,
+    ErrorMessage,
     FrameDecoder,
     Hello,
     HelloAck,
@@ -274,7 +274,7 @@ class BoardEmulator:
 
     def _error(self, code: ErrorCode, text: str = "") -> None:
         self.errors_sent.append(int(code))
-        self._send(Error(int(code), text[:48]))
+        self._send(ErrorMessage(int(code), text[:48]))
 
     def _hello_ack(self) -> None:
         self._send(HelloAck(self.protocol_version, self.board_id, self.firmware_version,

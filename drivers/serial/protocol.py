@@ -10,7 +10,7 @@ Wire format of one frame::
 :func:`encode_frame` builds one frame; :class:`FrameDecoder` turns a byte stream, in
 whatever chunks it arrives, into :class:`Frame` objects, dropping and counting every
 damaged one. The message dataclasses (:class:`Hello`, :class:`HelloAck`, :class:`Sample`,
-:class:`Command`, :class:`Configure`, :class:`FaultReset`, :class:`Error`) pack and unpack
+:class:`Command`, :class:`Configure`, :class:`FaultReset`, :class:`ErrorMessage`) pack and unpack
 the payloads; :class:`Sample` and :class:`Command` convert to and from
 :class:`~drivers.base.RawSample` and :class:`~drivers.base.ValveCommand`.
 
@@ -51,8 +51,8 @@ __all__ = [
     "Command",
     "Configure",
     "Counters",
-    "Error",
     "ErrorCode",
+    "ErrorMessage",
     "FaultReset",
     "Frame",
     "FrameDecoder",
@@ -581,7 +581,7 @@ class FaultReset(_Message):
 
 
 @dataclass(frozen=True, slots=True)
-class Error(_Message):
+class ErrorMessage(_Message):
     """ERROR, board→host: a code and a short ASCII text (at most MAX_ERROR_TEXT bytes)."""
 
     TYPE: ClassVar[MsgType] = MsgType.ERROR
@@ -598,20 +598,20 @@ class Error(_Message):
         return bytes((self.code,)) + text
 
     @classmethod
-    def unpack(cls, payload: bytes) -> Error:
+    def unpack(cls, payload: bytes) -> ErrorMessage:
         if not 1 <= len(payload) <= MAX_PAYLOAD:
-            raise ProtocolError(f"Error: payload of {len(payload)} bytes")
+            raise ProtocolError(f"ERROR: payload of {len(payload)} bytes")
         return cls(payload[0], bytes(payload[1:]).decode("ascii", "replace"))
 
 
-Message = Hello | HelloAck | Sample | Command | Configure | FaultReset | Error
+Message = Hello | HelloAck | Sample | Command | Configure | FaultReset | ErrorMessage
 
 _MESSAGES: dict[int, type] = {
-    cls.TYPE: cls for cls in (Hello, HelloAck, Sample, Command, Configure, FaultReset, Error)
+    cls.TYPE: cls for cls in (Hello, HelloAck, Sample, Command, Configure, FaultReset, ErrorMessage)
 }
 #: Payload length per type; -1 = variable (ERROR: 1..MAX_PAYLOAD).
 _PAYLOAD_LEN: dict[int, int] = {
-    t: (-1 if cls is Error else cls.STRUCT.size) for t, cls in _MESSAGES.items()
+    t: (-1 if cls is ErrorMessage else cls.STRUCT.size) for t, cls in _MESSAGES.items()
 }
 
 

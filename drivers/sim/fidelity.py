@@ -188,7 +188,7 @@ class FixedCommandHopper:
 
 
 @dataclass
-class SteadyPoint:
+class SimSteadyPoint:
     """The steady hop at one stance command (means over the hops after settling).
 
     Attributes
@@ -235,7 +235,7 @@ class SteadyPoint:
 
 def hop_at(cfg: Config, v_c: float, ground: str = "hard", hops: int = 30,
            settle_hops: int = 15, seed: int | None = None,
-           hip_feedforward: float | None = None) -> SteadyPoint:
+           hip_feedforward: float | None = None) -> SimSteadyPoint:
     """Hop at a fixed stance command for ``hops`` touchdowns; average the hops after
     ``settle_hops``. A command too weak to keep hopping gives NaN figures.
     ``hip_feedforward`` is the stance hip command per volt of ``v_c`` (default: the
@@ -256,7 +256,7 @@ def hop_at(cfg: Config, v_c: float, ground: str = "hard", hops: int = 30,
     td = np.array(ctrl.touchdowns)
     periods = np.diff(td)[settle_hops:]
     if periods.size < 3:
-        return SteadyPoint(v_c, math.nan, math.nan, math.nan, math.nan, int(td.size))
+        return SimSteadyPoint(v_c, math.nan, math.nan, math.nan, math.nan, int(td.size))
     t, hip, force = np.array(t), np.array(hip), np.array(force)
     tick = 1.0 / cfg.loop.rate_hz
     eps = [e for e in _contact_episodes(t, force) if t[e[0]] > td[settle_hops] - 0.01]
@@ -265,7 +265,7 @@ def hop_at(cfg: Config, v_c: float, ground: str = "hard", hops: int = 30,
     contact = [t[e] - t[s] + tick for s, e in eps]
     heights = [hip[a[1]:b[0]].max() - hip[b[0]] for a, b in itertools.pairwise(eps)]
     rises = [hip[a[1]] - hip[b[0]] for a, b in itertools.pairwise(eps)]
-    return SteadyPoint(v_c, float(periods.mean()), float(periods.std()),
+    return SimSteadyPoint(v_c, float(periods.mean()), float(periods.std()),
                        float(np.mean(heights)), float(np.mean(contact)), int(td.size),
                        contact_std_s=float(np.std(contact)),
                        liftoff_rise_m=float(np.mean(rises)),
@@ -340,6 +340,6 @@ def stance_rod_ratio(cfg: Config, v_c: float, hops: int = 20) -> RodRatio:
 
 
 def steady_map(cfg: Config, commands: list[float], ground: str = "hard",
-               hops: int = 30) -> list[SteadyPoint]:
+               hops: int = 30) -> list[SimSteadyPoint]:
     """:func:`hop_at` for each stance command."""
     return [hop_at(cfg, v, ground, hops) for v in commands]

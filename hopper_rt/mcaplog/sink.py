@@ -98,7 +98,7 @@ def compression_type(name: str) -> CompressionType:
     return available[name]
 
 
-class Sink:
+class FileSink:
     """The MCAP side of the writer process: channels, messages, ``/loop`` rows, the end.
 
     Raises
@@ -323,7 +323,7 @@ def writer_main(job: WriterJob, conn) -> None:
         _tell(conn, ("error", str(err)))
         return
     try:
-        sink = Sink(job, ring)
+        sink = FileSink(job, ring)
     except Exception as err:  # report at start(), in one line
         text = str(err) if isinstance(err, LogError) else f"{job.path}: {type(err).__name__}: {err}"
         _tell(conn, ("error", one_line(text)))
@@ -363,7 +363,7 @@ def _tell(conn, message: tuple) -> None:
         conn.send(message)
 
 
-def _run(job: WriterJob, ring: Ring, sink: Sink, conn, flags: _Flags) -> str:
+def _run(job: WriterJob, ring: Ring, sink: FileSink, conn, flags: _Flags) -> str:
     """Poll the ring until told to stop; returns why it stopped."""
     interval = job.flush_interval_s
     next_flush = time.monotonic() + interval
@@ -398,7 +398,7 @@ def _stop_reason(job: WriterJob, conn, flags: _Flags) -> str | None:
     return None
 
 
-def _drain(ring: Ring, sink: Sink) -> None:
+def _drain(ring: Ring, sink: FileSink) -> None:
     deadline = time.monotonic() + _DRAIN_S
     while ring.pending() > 0 and time.monotonic() < deadline:
         if ring.consume(sink.handle, _BATCH) == 0:
