@@ -27,6 +27,8 @@ if TYPE_CHECKING:
 
 __all__ = [
     "BACKENDS",
+    "BUILTIN_BACKENDS",
+    "ENTRY_POINT_GROUP",
     "RIG_BACKENDS",
     "Backend",
     "DriverError",
@@ -39,16 +41,40 @@ __all__ = [
     "open_backend",
 ]
 
-BACKENDS: dict[str, str] = {
+#: The entry-point group a backend of another package registers in (as python-can's
+#: ``can.interface``): ``NAME = "module:Class"`` under
+#: ``[project.entry-points."hopper_rt.backends"]`` in its pyproject.toml. This package
+#: registers its own there too.
+ENTRY_POINT_GROUP = "hopper_rt.backends"
+
+#: The backends shipped here: their names are theirs, whatever another package registers.
+BUILTIN_BACKENDS: dict[str, str] = {
     "mock": "drivers.mock:MockBackend",
     "serial": "drivers.serial.backend:SerialBackend",
     "sim": "drivers.sim.backend:SimBackend",
 }
+
+
+def _registered() -> dict[str, str]:
+    """The built-in backends, then every other one registered under
+    :data:`ENTRY_POINT_GROUP` by an installed distribution (read from its metadata, not
+    imported)."""
+    from importlib.metadata import entry_points
+
+    found = dict(BUILTIN_BACKENDS)
+    for entry in sorted(entry_points(group=ENTRY_POINT_GROUP), key=lambda e: e.name):
+        found.setdefault(entry.name, entry.value)
+    return found
+
+
+BACKENDS: dict[str, str] = _registered()
 """Backend name -> ``"module:Class"``; the module is imported on first use."""
 
-#: The backends a user drives from the command line; ``mock`` (scripted samples, recorded
-#: commands) is the tests' virtual backend, registered for them but not offered as a rig.
-RIG_BACKENDS: tuple[str, ...] = ("sim", "serial")
+#: The backends a user drives from the command line: the rig's two, then any another
+#: package registered; ``mock`` (scripted samples, recorded commands) is the tests'
+#: virtual backend, registered for them but not offered as a rig.
+RIG_BACKENDS: tuple[str, ...] = ("sim", "serial", *sorted(
+    name for name in BACKENDS if name not in BUILTIN_BACKENDS))
 
 
 def backend_names() -> list[str]:

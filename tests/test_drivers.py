@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import subprocess
 import sys
 import textwrap
@@ -462,3 +463,58 @@ def test_error_in_block_survives_a_failing_close():
         raise RuntimeError("boom")
     assert any("closing the mock backend failed" in note for note in info.value.__notes__)
     assert backend.commands[-1] == SAFE
+
+
+# --- backends of other packages, by entry point (issue 26, item 1) ---------------------
+
+THIRD_PARTY = '''
+"""A backend of another package: the mock at rest, under its own name."""
+from drivers.mock import MockBackend
+
+
+class RestingRig(MockBackend):
+    name = "resting"
+'''
+
+
+def _third_party(tmp_path):
+    """A distribution on ``tmp_path`` (what pip would install) that registers the backend
+    ``resting`` in the entry-point group; only its metadata says so."""
+    (tmp_path / "resting_rig.py").write_text(THIRD_PARTY)
+    info = tmp_path / "resting_rig-1.0.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: resting-rig\nVersion: 1.0\n")
+    (info / "entry_points.txt").write_text(
+        "[hopper_rt.backends]\nresting = resting_rig:RestingRig\n"
+        "sim = resting_rig:RestingRig\n")  # a built-in's name: not taken
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join(
+        [str(tmp_path), os.environ.get("PYTHONPATH", "")]))
+    return env
+
+
+def test_a_backend_of_another_package_is_registered_by_its_entry_point(tmp_path):
+    """Before: a new backend had to be added to BACKENDS and RIG_BACKENDS here."""
+    env = _third_party(tmp_path)
+    out = subprocess.run(
+        [sys.executable, "-c", "import drivers; print(drivers.BACKENDS['resting'], "
+         "drivers.BACKENDS['sim'], drivers.RIG_BACKENDS)"],
+        env=env, capture_output=True, text=True, timeout=120, check=True).stdout
+    assert out.split(maxsplit=2) == ["resting_rig:RestingRig", "drivers.sim.backend:SimBackend",
+                                     "('sim', 'serial', 'resting')\n"]
+
+
+def test_hopper_rt_run_drives_a_backend_of_another_package(tmp_path):
+    env = _third_party(tmp_path)
+    cfg = tmp_path / "rest.toml"  # the mock repeats exact codes: no frozen-sensor checks
+    cfg.write_text("[safety]\nanalog_freeze_s = 0.0\nencoder_freeze_s = 0.0\n")
+    log = tmp_path / "rest.mcap"
+    done = subprocess.run(
+        [sys.executable, "-m", "hopper_rt", "run", "--driver", "resting", "--duration", "0.3",
+         "--config", str(cfg), "--log", str(log)],
+        env=env, capture_output=True, text=True, timeout=120, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "driver resting" in done.stdout
+    from hopper_rt.mcaplog import log_info
+
+    info = log_info(log)
+    assert info.complete and info.driver == "resting" and info.topics["/command"] >= 290
