@@ -17,6 +17,7 @@ needed only by those who use it::
 from __future__ import annotations
 
 import importlib
+import inspect
 from typing import TYPE_CHECKING, Any
 
 from drivers.base import Backend, RawSample, ValveCommand
@@ -130,4 +131,15 @@ def open_backend(name: str, config: Config, **options: Any) -> Backend:
         In the ``created`` state; use it as a context manager to configure, activate and
         finally close it.
     """
-    return backend_class(name)(config, **options)
+    cls = backend_class(name)
+    try:  # a mistyped option is one line naming what the backend takes, not a TypeError
+        inspect.signature(cls).bind(config, **options)
+    except TypeError:
+        params = inspect.signature(cls).parameters.values()
+        takes = [p.name for p in params if p.kind is p.KEYWORD_ONLY
+                 or (p.kind is p.POSITIONAL_OR_KEYWORD and p.name != "config")]
+        unknown = sorted(set(options) - set(takes))
+        raise DriverError(f"driver {name!r} takes no option "
+                          f"{', '.join(map(repr, unknown)) or '(as given)'}; its options: "
+                          f"{', '.join(takes) or 'none'}") from None
+    return cls(config, **options)

@@ -582,3 +582,40 @@ def test_paper_says_each_figure_when_its_output_is_not_a_terminal(tmp_path):
     assert res.exit_code == 0, res.output
     said = [line for line in res.stderr.splitlines() if line.startswith("paper: Fig.")]
     assert [line.split(" written")[0] for line in said] == ["paper: Fig. 3", "paper: Fig. 6"]
+
+
+# --- --driver-option (issue 26, item 1) -------------------------------------------------
+
+
+def test_driver_options_reach_the_backend_typed_as_toml(monkeypatch, tmp_path):
+    """Before: the only backend option on the command line was serial's --port."""
+    import hopper_rt.run as run_module
+    from hopper_rt.errors import HopperError
+
+    seen = {}
+
+    def open_backend(name, cfg, **options):
+        seen.update(options, name=name)
+        raise HopperError("stop here")
+
+    monkeypatch.setattr(run_module, "open_backend", open_backend)
+    res = CliRunner().invoke(cli, [
+        "run", "--driver", "serial", "--port", "/dev/ttyX", "--driver-option",
+        "link_timeout_s=0.05", "--driver-option", "low_latency=false", "--driver-option",
+        "note=plain text", "--log", str(tmp_path / "x.mcap")])
+    assert res.exit_code == 2 and "stop here" in res.output
+    assert seen == {"name": "serial", "port": "/dev/ttyX", "link_timeout_s": 0.05,
+                    "low_latency": False, "note": "plain text"}
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--driver-option", "bogus=1"], "driver 'sim' takes no option 'bogus'; its options: "
+                                     "seed, ground, belt_speed_m_s, drop_height_m"),
+    (["--driver-option", "=3"], "'=3': write KEY=VALUE, KEY a name"),
+    (["--driver-option", "a=1", "--driver-option", "a=2"], "'a' given twice"),
+])
+def test_a_bad_driver_option_is_one_line(tmp_path, args, message):
+    res = CliRunner().invoke(cli, ["run", "--fast", "--duration", "0.2", *args, "--log",
+                                   str(tmp_path / "x.mcap")])
+    assert res.exit_code == 2 and message in _error_line(res), res.output
+    assert not (tmp_path / "x.mcap").exists()

@@ -12,6 +12,7 @@ import click
 
 from drivers import RIG_BACKENDS
 from hopper_rt.cli.config_cmd import config_option
+from hopper_rt.cli.driver_options import driver_option
 from hopper_rt.cli.executor_options import scheduler_option
 from hopper_rt.cli.paths import check_writable, png_path
 from hopper_rt.errors import HopperError
@@ -201,10 +202,11 @@ def _summary(result, out: Path, plot: Path | None) -> str:
                    "prior, [controller.model]).")
 @click.option("--transient-hops", type=click.IntRange(12, 10000), default=None,
               help="Hops of the transient stage. Default: 60.")
+@driver_option
 @config_option
 def calibrate(driver, points, demanded, speeds, reference_s, ground, output, plot_path,
               jobs, scheduler, max_hops, fit_all, seed, log_dir, no_transient, transient_hops,
-              config_path) -> None:
+              driver_options, config_path) -> None:
     """Calibrate the feed-forward of the hop controller (Figs. 12 and 16).
 
     Steady-state lookup: holds each stance command V_c open loop until the hop period
@@ -225,7 +227,7 @@ def calibrate(driver, points, demanded, speeds, reference_s, ground, output, plo
         _calibrate(driver, points, demanded, speeds, reference_s, ground, output, plot_path,
                    jobs, max_hops, fit_all, seed, log_dir, config_path,
                    transient=not no_transient, transient_hops=transient_hops,
-                   scheduler=scheduler)
+                   scheduler=scheduler, driver_options=driver_options)
     except KeyboardInterrupt as err:  # Ctrl-C, or SIGTERM/SIGHUP (Stopped)
         from hopper_rt.held_signals import interrupted_status
 
@@ -243,7 +245,7 @@ def calibrate(driver, points, demanded, speeds, reference_s, ground, output, plo
 
 def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, plot_path,
                jobs, max_hops, fit_all, seed, log_dir, config_path, *, transient=True,
-               transient_hops=None, scheduler=None) -> None:
+               transient_hops=None, scheduler=None, driver_options=None) -> None:
     from hopper_rt.calibration import procedure as proc
     from hopper_rt.calibration.file import (
         calibration_document,
@@ -270,7 +272,7 @@ def _calibrate(driver, points, demanded, speeds, reference_s, ground, output, pl
         jobs=jobs or proc.default_jobs(driver, len(points)),
         log_dir=None if log_dir is None else log_dir.absolute(),  # as a worker sees it
         transient=transient, transient_hops=transient_hops or defaults.transient_hops,
-        scheduler=scheduler,
+        scheduler=scheduler, driver_options=dict(driver_options or {}),
     )
     problems = settings.problems()
     if problems:

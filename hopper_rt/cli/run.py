@@ -12,6 +12,7 @@ import click
 
 from drivers import RIG_BACKENDS
 from hopper_rt.cli.config_cmd import config_option
+from hopper_rt.cli.driver_options import driver_option
 from hopper_rt.config import load_config
 from hopper_rt.demand import parse_event
 from hopper_rt.errors import HopperError
@@ -81,7 +82,9 @@ def _link_line(link: dict) -> str:
               help="Backend by name: sim, the simulated rig; serial, the I/O board (--port).")
 @click.option("--port", default=None, metavar="DEVICE_OR_URL",
               help="Serial driver: the board's device (/dev/ttyUSB0, an emulator's pty) or a "
-                   "pyserial URL (socket://host:port, spy://DEVICE). Default: serial.port.")
+                   "pyserial URL (socket://host:port, spy://DEVICE). Default: serial.port. "
+                   "(Shorthand for --driver-option port=...)")
+@driver_option
 @click.option("--fast", is_flag=True,
               help="Lockstep on sim time, as fast as the sim runs (sim only); default: "
                    "real time, as on hardware.")
@@ -121,8 +124,8 @@ def _link_line(link: dict) -> str:
                    "channels; HOST defaults to 127.0.0.1, PORT 0 picks a free one). Open it "
                    "in Foxglove: Open connection, Foxglove WebSocket, ws://HOST:PORT.")
 @config_option
-def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events, seed, log_path,
-        as_json, calibration_path, law, live, config_path) -> None:
+def run(driver, port, driver_options, fast, hops, duration_s, demand, ground, treadmill, events,
+        seed, log_path, as_json, calibration_path, law, live, config_path) -> None:
     """Run the two-state hopping controller at 1 kHz against a backend.
 
     With no option: about 20 s of random demands (0.38-0.57 s) on the simulated rig in
@@ -165,6 +168,8 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
                                f"{late[0].hop} is past the run's last (--hops {hops})")
     if fast and driver != "sim":
         raise click.UsageError("--fast runs on sim time: only with --driver sim")
+    if port is not None and "port" in driver_options:
+        raise click.UsageError("--port and --driver-option port=...: give the port once")
     if port is not None and driver != "serial":
         raise click.UsageError("--port is for --driver serial")
     if log_path is not None and not log_path.parent.is_dir():
@@ -183,7 +188,7 @@ def run(driver, port, fast, hops, duration_s, demand, ground, treadmill, events,
         driver=driver, fast=fast, hops=hops, duration_s=duration_s, demand=demand,
         ground=ground, treadmill_speed_m_s=treadmill, seed=seed, log_path=log_path,
         events=events, print_hops=not as_json, warn=warn, calibration=calibration_meta,
-        driver_options={"port": port} if port else {}, live=live,
+        driver_options=driver_options | ({"port": port} if port else {}), live=live,
         say=lambda text: click.echo(text, err=as_json),
     )
     if not as_json:

@@ -1,0 +1,42 @@
+"""``--driver-option KEY=VALUE``: a backend's own options from the command line (run,
+calibrate), as ``open_backend(name, config, KEY=VALUE, ...)`` takes them.
+
+A VALUE is read as a TOML value when it is one (``20``, ``0.25``, ``true``, ``"x"``), else
+as the text itself (``/dev/ttyUSB0``): ``--driver-option link_timeout_s=0.05`` is a number.
+"""
+
+from __future__ import annotations
+
+import tomllib
+
+import click
+
+_KEY_HELP = "KEY=VALUE"
+
+
+def _parse(ctx, param, values: tuple[str, ...]) -> dict:
+    options: dict = {}
+    for text in values:
+        key, sep, value = text.partition("=")
+        key = key.strip()
+        if not sep or not key.isidentifier():
+            raise click.BadParameter(f"{text!r}: write KEY=VALUE, KEY a name (e.g. "
+                                     "link_timeout_s=0.05)")
+        if key in options:
+            raise click.BadParameter(f"{key!r} given twice")
+        try:
+            options[key] = tomllib.loads(f"v = {value}")["v"]
+        except tomllib.TOMLDecodeError:
+            options[key] = value
+    return options
+
+
+def driver_option(command):
+    """The ``--driver-option`` option (repeatable) as ``driver_options``, a dict."""
+    return click.option(
+        "--driver-option", "driver_options", multiple=True, callback=_parse,
+        metavar=_KEY_HELP,
+        help="An option of the backend itself, repeatable (serial: any [serial] key, "
+             "e.g. link_timeout_s=0.05; sim: drop_height_m; another package's backend: "
+             "its own). VALUE as TOML when it is a number, true/false or a quoted string.")(
+        command)
