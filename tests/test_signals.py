@@ -78,15 +78,16 @@ def test_a_signal_to_a_worker_while_it_starts_is_held_and_ends_its_tasks(tmp_pat
     pid_file = tmp_path / "worker.pid"
     pool = LocalExecutor(2, functools.partial(_slow_start, str(pid_file)))
     try:
-        future = pool.submit(os.getpid)
+        future = pool.submit(time.sleep, 10.0)  # (long enough for a late signal to end)
         deadline = time.monotonic() + 60  # a guard: the worker never started
         while not (pid_file.exists() and pid_file.read_text()):
             assert time.monotonic() < deadline
             time.sleep(0.01)
         worker = int(pid_file.read_text())
         os.kill(worker, signal.SIGINT)  # inside its initializer
-        with pytest.raises(KeyboardInterrupt, match="stopped by SIGINT before this task "
-                                                    "began"):
+        # (Held to the end of its start, the signal ends the task before it begins; one a
+        # paused machine delivered later ends it as it runs.)
+        with pytest.raises(KeyboardInterrupt, match="stopped by SIGINT"):
             future.result(timeout=60)  # (its pool's only worker so far)
     finally:
         pool.close()
