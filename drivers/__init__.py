@@ -39,6 +39,8 @@ __all__ = [
     "ValveCommand",
     "backend_class",
     "backend_names",
+    "check_options",
+    "is_simulated",
     "open_backend",
 ]
 
@@ -78,6 +80,19 @@ RIG_BACKENDS: tuple[str, ...] = ("sim", "serial", *sorted(
     name for name in BACKENDS if name not in BUILTIN_BACKENDS))
 
 
+def is_simulated(name: str) -> bool:
+    """Whether the backend registered as ``name`` declares itself a simulated plant
+    (:class:`~drivers.capabilities.SimulatedPlant`): nothing physical moves, so it may run
+    lockstep, unlogged or in parallel workers. False for a name not registered or not
+    importable (opening it says why)."""
+    from drivers.capabilities import SimulatedPlant, provides
+
+    try:
+        return provides(backend_class(name), SimulatedPlant)
+    except DriverError:
+        return False
+
+
 def backend_names() -> list[str]:
     """The registered backend names, sorted."""
     return sorted(BACKENDS)
@@ -113,6 +128,29 @@ def backend_class(name: str) -> type[Backend]:
     return cls
 
 
+def check_options(name: str, options: dict[str, Any]) -> type[Backend]:
+    """The class of backend ``name``, once its constructor takes ``options``.
+
+    Raises
+    ------
+    DriverError
+        One line naming the options it does not take, and those it does.
+    """
+    cls = backend_class(name)
+    signature = inspect.signature(cls)
+    try:
+        signature.bind(None, **options)
+    except TypeError:
+        params = signature.parameters.values()
+        takes = [p.name for p in params if p.kind is p.KEYWORD_ONLY
+                 or (p.kind is p.POSITIONAL_OR_KEYWORD and p.name != "config")]
+        unknown = sorted(set(options) - set(takes))
+        raise DriverError(f"driver {name!r} takes no option "
+                          f"{', '.join(map(repr, unknown)) or '(as given)'}; its options: "
+                          f"{', '.join(takes) or 'none'}") from None
+    return cls
+
+
 def open_backend(name: str, config: Config, **options: Any) -> Backend:
     """Construct the backend ``name`` for ``config`` (not yet configured or activated).
 
@@ -131,15 +169,4 @@ def open_backend(name: str, config: Config, **options: Any) -> Backend:
         In the ``created`` state; use it as a context manager to configure, activate and
         finally close it.
     """
-    cls = backend_class(name)
-    try:  # a mistyped option is one line naming what the backend takes, not a TypeError
-        inspect.signature(cls).bind(config, **options)
-    except TypeError:
-        params = inspect.signature(cls).parameters.values()
-        takes = [p.name for p in params if p.kind is p.KEYWORD_ONLY
-                 or (p.kind is p.POSITIONAL_OR_KEYWORD and p.name != "config")]
-        unknown = sorted(set(options) - set(takes))
-        raise DriverError(f"driver {name!r} takes no option "
-                          f"{', '.join(map(repr, unknown)) or '(as given)'}; its options: "
-                          f"{', '.join(takes) or 'none'}") from None
-    return cls(config, **options)
+    return check_options(name, options)(config, **options)

@@ -24,7 +24,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from dataclasses import dataclass
 from enum import Enum
-from typing import Self
+from typing import Any, ClassVar, Self
 
 from drivers.errors import DriverError, LifecycleError
 
@@ -153,9 +153,19 @@ class Backend(ABC):
 
     name: str = "base"
     #: The plant moves on wall-clock time (a rig, a board): a stalled loop leaves its last
-    #: command acting, so ``loop.max_lateness_s`` applies. False for a plant stepped once a
-    #: tick (the sim), which a stall only pauses.
-    plant_on_wall_clock: bool = True
+    #: command acting, so ``loop.max_lateness_s`` applies, and a lockstep (``--fast``) run
+    #: is refused. False for a plant stepped once a tick (the sim, a played-back log),
+    #: which a stall only pauses.
+    plant_on_wall_clock: ClassVar[bool] = True
+    #: The capabilities this backend implements (protocols of :mod:`drivers.capabilities`):
+    #: the session asks :func:`drivers.capabilities.provides`, never the attributes.
+    provides: ClassVar[tuple[type, ...]] = ()
+    #: The log topics this backend adds to a run's (names of
+    #: :data:`hopper_rt.mcaplog.topics.BACKEND_TOPICS`: ``/sim/truth``, ``/loop/link``).
+    topics: ClassVar[tuple[str, ...]] = ()
+    #: After ``close()``: whether the hardware confirmed the valves null and disarmed
+    #: (None: this backend cannot tell; the serial board answers a last HELLO).
+    disarm_confirmed: bool | None = None
 
     def __init__(self) -> None:
         self.state = State.CREATED
@@ -165,6 +175,24 @@ class Backend(ABC):
         self.string_pot = StringPot(self)
         self.accelerometer = Accelerometer(self)
         self.valves = ValveDac(self)
+
+    # what the session asks of every backend -------------------------------------------
+    @classmethod
+    def lockstep_options(cls) -> dict[str, Any] | None:
+        """The constructor options of a lockstep run (no deadline: the plant waits for the
+        loop), or None when this backend cannot run one."""
+        return None
+
+    def startup_notes(self) -> list[tuple[str, bool]]:
+        """Lines for the log's ``/events`` once the backend is active (what it connected
+        to), each with whether the operator should see it on the terminal too."""
+        return []
+
+    def safe_state_text(self, close_error: Exception | None) -> str:
+        """What is known of the valves after ``close()``: said as it is, not as hoped."""
+        if close_error is not None:
+            return "the safe command could not be written: check the valves"
+        return "valves nulled and disarmed"
 
     # lifecycle ---------------------------------------------------------------------
     def configure(self) -> None:

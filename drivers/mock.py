@@ -48,6 +48,10 @@ class MockBackend(Backend):
 
     name = "mock"
 
+    @classmethod
+    def lockstep_options(cls) -> dict:
+        return {}  # scripted samples wait for whoever reads them
+
     def __init__(
         self,
         config: Config,

@@ -29,11 +29,8 @@ the run; :class:`LoopResult` says why and in which tick. A backend with link sta
 from __future__ import annotations
 
 import contextlib
-import ctypes
-import ctypes.util
 import gc
 import math
-import os
 import signal
 import threading
 import time
@@ -43,10 +40,12 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 from drivers.base import Backend, ValveCommand
+from drivers.capabilities import LinkHealth, provides
 from drivers.errors import DriverError
 from hopper_rt.config.schema import LoopConfig
 from hopper_rt.controller import HopperController, TickOutput
 from hopper_rt.mcaplog.errors import WriterLost
+from hopper_rt.realtime import privileges_warning, request_realtime, saved_scheduling
 from hopper_rt.records import CommandRecord, EventRecord, HopRecord, TimingRecord
 
 
@@ -140,69 +139,6 @@ class Sink:
         return None
 
 
-def saved_scheduling() -> Callable[[], None]:
-    """The process's scheduling policy, CPU affinity and memory locking as they are now,
-    as a function that puts them back. A run must not leave its process SCHED_FIFO:
-    everything it forks or spawns afterwards (a board emulator, replay workers) would
-    inherit the policy, and real-time tasks that spin starve each other and get
-    throttled by the kernel for tens of ms at a time."""
-    try:
-        policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
-        affinity = os.sched_getaffinity(0)
-    except (OSError, AttributeError):
-        return lambda: None
-
-    def restore() -> None:
-        with contextlib.suppress(OSError, AttributeError):
-            os.sched_setscheduler(0, policy, param)
-        with contextlib.suppress(OSError, AttributeError):
-            os.sched_setaffinity(0, affinity)
-        libc_name = ctypes.util.find_library("c")
-        if libc_name:
-            ctypes.CDLL(libc_name).munlockall()
-
-    return restore
-
-
-def request_realtime(cfg: LoopConfig) -> list[str]:
-    """Ask for SCHED_FIFO, locked memory and a pinned CPU; a warning line for each refused.
-    (:func:`saved_scheduling` first, to put things back afterwards.)"""
-    warnings = []
-    if cfg.realtime_priority > 0:
-        try:
-            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(cfg.realtime_priority))
-        except (OSError, AttributeError) as err:
-            warnings.append(f"no SCHED_FIFO priority {cfg.realtime_priority}: {_why(err)}")
-    if cfg.lock_memory:
-        libc_name = ctypes.util.find_library("c")
-        libc = ctypes.CDLL(libc_name, use_errno=True) if libc_name else None
-        if libc is None or libc.mlockall(3) != 0:  # MCL_CURRENT | MCL_FUTURE
-            err = os.strerror(ctypes.get_errno()) if libc else "no libc"
-            warnings.append(f"memory not locked (mlockall): {err}")
-    if cfg.cpu >= 0:
-        try:
-            os.sched_setaffinity(0, {cfg.cpu})
-        except (OSError, AttributeError) as err:
-            warnings.append(f"not pinned to CPU {cfg.cpu}: {_why(err)}")
-    return warnings
-
-
-def privileges_warning(lacking: list[str], cfg: LoopConfig, plant_on_wall_clock: bool) -> str:
-    """The one line a real-time run says at its start when it lacks privileges: what,
-    what that means here, and how to grant them."""
-    means = ("a late tick leaves the last command acting: runs may fault on overruns"
-             if plant_on_wall_clock else "the sim only pauses through a late tick")
-    return (f"running without real-time privileges ({'; '.join(lacking)}): {means}; to "
-            f"grant them, /etc/security/limits.d/hopper-rt.conf with '@GROUP - rtprio "
-            f"{max(cfg.realtime_priority, 1)}' and '@GROUP - memlock unlimited' for your "
-            "group (then log in again), or a root shell's 'ulimit -r 99 -l unlimited' "
-            "before the run")
-
-
-def _why(err: BaseException) -> str:
-    return err.strerror if isinstance(err, OSError) and err.strerror else str(err)
-
-
 class ControlLoop:
     """Runs a controller against a backend (see the module docstring).
 
@@ -238,8 +174,8 @@ class ControlLoop:
         self._stop_signal: int | None = None
         self._in_backend = False  # inside backend.read() or write(): signals end the call
         self._last_t_ns = 0  # log time of the last tick, to stamp a fault found between ticks
-        # The backend's link statistics (serial), logged on /loop/link once a second.
-        self._link_record = getattr(backend, "link_record", None)
+        # A linked backend's health (serial), logged on /loop/link once a second.
+        self._link_record = backend.link_record if provides(backend, LinkHealth) else None
         self._link_every = max(1, round(cfg.rate_hz))
         self._health_every = max(1, round(cfg.rate_hz * HEALTH_PERIOD_S))
 

@@ -16,8 +16,9 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from drivers import open_backend
+from drivers import backend_class, open_backend
 from drivers.base import Backend
+from drivers.capabilities import LinkHealth, SimulatedPlant, provides
 from drivers.errors import DriverError
 from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
@@ -144,11 +145,16 @@ def _limits(cfg: Config, opts: RunOptions) -> tuple[int | None, int]:
 
 
 def _backend(cfg: Config, opts: RunOptions, seed: int) -> Backend:
+    cls = backend_class(opts.driver)
     options = dict(opts.driver_options)
-    if opts.driver == "sim":
+    if provides(cls, SimulatedPlant):
         options.update(seed=seed, ground=opts.ground, belt_speed_m_s=opts.treadmill_speed_m_s)
-    elif opts.driver == "serial" and opts.fast:  # a lockstep board: no wall clock in it
-        options.setdefault("lockstep", True)
+    if opts.fast:  # what the backend needs to wait for the loop (a lockstep board: no clock)
+        lockstep = cls.lockstep_options()
+        if lockstep is None:
+            raise DriverError(f"--fast: the {opts.driver} backend cannot run lockstep (its "
+                              "plant moves on wall-clock time)")
+        options = lockstep | options
     return open_backend(opts.driver, cfg, **options)
 
 
@@ -186,7 +192,7 @@ class _Scenario:
                  events: tuple[ScenarioEvent, ...], log_truth: bool) -> None:
         self.backend, self.controller, self.writer = backend, controller, writer
         self.pending = sorted(events, key=lambda e: e.hop)
-        self.truth = backend.truth if log_truth and hasattr(backend, "truth") else None
+        self.truth = backend.truth if log_truth and provides(backend, SimulatedPlant) else None
         self.first_t_ns: int | None = None  # the run's first sample, board time
 
     def __call__(self, out: TickOutput, t_ns: int) -> None:
@@ -229,7 +235,8 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     demand = opts.schedule or parse_demand(
         spec, seed=seed, hops=expected_hops + 10, step_hops=cfg.run.step_hops,
         random_hold=cfg.run.random_hold_hops, start_hops=cfg.run.start_hops)
-    if opts.events and opts.driver != "sim":
+    simulated = provides(backend_class(opts.driver), SimulatedPlant)
+    if opts.events and not simulated:
         raise DemandError("--at: scenario events (ground, belt) need --driver sim")
     backend = _backend(cfg, opts, seed)
     belt = opts.treadmill_speed_m_s or 0.0
@@ -240,7 +247,7 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         writer = _log_writer(cfg, opts, path, _metadata(cfg, opts, seed, spec, demand,
                                                             controller))
     else:
-        if opts.driver != "sim" or opts.live is not None:
+        if not simulated or opts.live is not None:
             raise LogError("a run without a log is for the sim only (a rig run is always "
                            "logged, and the live view serves the log's channels)")
         path, writer = Path(""), _Unlogged()
@@ -258,19 +265,12 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
                                                  f"did not start: {err}"))
             raise
         try:
-            board = getattr(backend, "board", None)
-            if board is not None:
-                writer.log("/events", 0, EventRecord(0.0, "info", (
-                    f"I/O board 0x{board.board_id:08x} firmware {board.firmware_version >> 8}."
-                    f"{board.firmware_version & 0xFF}, protocol v{board.protocol_version}, "
-                    f"sample period {board.sample_period_us} us on {backend.url}; "
-                    f"low latency: {backend.low_latency}")))
-                if backend.timing_note:  # said once, on the terminal and in the log
-                    writer.log("/events", 0, EventRecord(0.0, "info", backend.timing_note))
-                    if opts.say is not None:
-                        opts.say(backend.timing_note)
+            for text, tell_operator in backend.startup_notes():  # what it connected to
+                writer.log("/events", 0, EventRecord(0.0, "info", text))
+                if tell_operator and opts.say is not None:
+                    opts.say(text)
             scenario = _Scenario(backend, controller, writer, opts.events,
-                                 cfg.log.truth and opts.driver == "sim" and opts.log)
+                                 cfg.log.truth and opts.log)
             loop = ControlLoop(backend, controller, cfg.loop, writer, realtime=not opts.fast,
                                after_tick=scenario, keep_timings=opts.keep_timings)
             result = loop.run(max_ticks=max_ticks, max_hops=max_hops, warn=opts.warn)
@@ -306,8 +306,8 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
             result.fault = result.fault or reason
             writer.log("/events", round(sim_time * 1e9), EventRecord(sim_time, "fault", reason))
         link = link_summary(backend)
-        safe_state = _safe_state_text(backend, close_error, cfg)
-        confirmed = getattr(backend, "disarm_confirmed", None)
+        safe_state = backend.safe_state_text(close_error)
+        confirmed = backend.disarm_confirmed
         if confirmed is not None:  # the board's word on the safe state, after close()
             writer.log("/events", round(sim_time * 1e9), EventRecord(sim_time, "info", (
                 "the board confirmed valves null and disarmed" if confirmed else
@@ -376,8 +376,7 @@ def _log_writer(cfg: Config, opts: RunOptions, path: Path, metadata: dict) -> Lo
     except OSError as err:
         raise LogError(f"{path.parent}: cannot make the log folder: "
                        f"{err.strerror or err}") from err
-    return LogWriter(path, metadata,
-                     run_topics(sim=opts.driver == "sim", link=opts.driver == "serial"),
+    return LogWriter(path, metadata, run_topics(backend_class(opts.driver).topics),
                      chunk_size=cfg.log.chunk_size_bytes,
                      flush_interval_s=cfg.log.flush_interval_s, print_hops=opts.print_hops,
                      wait_when_full=opts.fast, stall_s=cfg.log.writer_stall_s,
@@ -396,21 +395,6 @@ class _Unlogged(Sink):
 
     def close(self, timeout_s: float = 0.0) -> LogStats:
         return LogStats("", ended="closed")
-
-
-def _safe_state_text(backend: Backend, close_error: Exception | None, cfg: Config) -> str:
-    """What is known of the valves after close(): said as it is, not as hoped."""
-    link = getattr(backend, "link", cfg.serial)  # the serial backend's limits in force
-    watchdog_ms = getattr(link, "watchdog_timeout_s", cfg.serial.watchdog_timeout_s) * 1e3
-    if getattr(backend, "disarm_confirmed", None) is False:
-        return (f"safe command not confirmed by the board; its watchdog nulls and disarms "
-                f"the valves within {watchdog_ms:g} ms of the last COMMAND")
-    if close_error is not None:
-        if getattr(backend, "name", "") == "serial":
-            return (f"the safe command could not be sent; the board's watchdog nulls and "
-                    f"disarms the valves within {watchdog_ms:g} ms of the last COMMAND")
-        return "the safe command could not be written: check the valves"
-    return "valves nulled and disarmed"
 
 
 def _close_log(writer: LogWriter) -> tuple[LogStats, str | None]:
@@ -434,13 +418,6 @@ def _close(backend: Backend) -> Exception | None:
 
 
 def link_summary(backend: Backend) -> dict:
-    """A serial backend's link counters and round-trip percentiles over the run ({} for
-    backends without a link)."""
-    stats = getattr(backend, "link_stats", None)
-    if stats is None:
-        return {}
-    rtt = backend.rtt
-    p50, p99, worst = rtt.percentile(0.5), rtt.percentile(0.99), rtt.max_us
-    return {**stats, "rtt_p50_us": _finite(p50), "rtt_p99_us": _finite(p99),
-            "rtt_max_us": _finite(worst), "low_latency": backend.low_latency,
-            "disarm_confirmed": backend.disarm_confirmed}
+    """A linked backend's counters and round-trip percentiles over the run ({} for a
+    backend without a link)."""
+    return backend.link_summary() if provides(backend, LinkHealth) else {}

@@ -395,7 +395,7 @@ def test_low_latency_on_a_pseudo_terminal_is_not_supported_not_an_error(pty):
     25] Inappropriate ioctl for device"."""
     import serial
 
-    from drivers.serial.backend import _ask_low_latency
+    from drivers.serial.board_checks import ask_low_latency as _ask_low_latency
 
     _, name = pty
     port = serial.Serial(name, timeout=0)

@@ -474,17 +474,18 @@ def test_tolerated_garbage_long_ago_does_not_hide_later_losses(board):
 
 def test_the_last_line_says_what_is_known_of_the_valves(board):
     """A board that never confirmed the safe state is not reported "nulled and disarmed"."""
-    from hopper_rt.run import _safe_state_text
+    from drivers.mock import MockBackend
 
     backend = _active(watchdog_timeout_s=0.02)
     backend.read()
     board.auto = False  # the board is gone
     backend.close()
-    text = _safe_state_text(backend, None, CONFIG)
+    text = backend.safe_state_text(None)
     assert text == ("safe command not confirmed by the board; its watchdog nulls and "
                     "disarms the valves within 20 ms of the last COMMAND")
-    assert _safe_state_text(object(), None, CONFIG) == "valves nulled and disarmed"
-    assert "could not be written" in _safe_state_text(object(), OSError("x"), CONFIG)
+    other = MockBackend(CONFIG)
+    assert other.safe_state_text(None) == "valves nulled and disarmed"
+    assert "could not be written" in other.safe_state_text(OSError("x"))
 
 
 def test_the_hello_ack_answering_configure_is_version_checked(board, monkeypatch):

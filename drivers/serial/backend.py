@@ -38,7 +38,6 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
-import errno
 import os
 import select
 import time
@@ -46,8 +45,19 @@ import time
 import serial
 
 from drivers.base import Backend, RawSample, ValveCommand
+from drivers.capabilities import LinkHealth
 from drivers.errors import DriverError
 from drivers.scaling import Scaling
+from drivers.serial.board_checks import (
+    armed_mismatch,
+    ask_low_latency,
+    check_dac,
+    code_name,
+    disarmed_echo,
+    emulator_timing,
+    fileno,
+    finite,
+)
 from drivers.serial.health import BoardClock, DamageCounter, LinkMonitor, LinkRecord
 from drivers.serial.protocol import (
     BOARD_TO_HOST,
@@ -55,7 +65,6 @@ from drivers.serial.protocol import (
     BoardKind,
     Command,
     Configure,
-    ErrorCode,
     ErrorMessage,
     FaultReset,
     Frame,
@@ -95,6 +104,12 @@ class SerialBackend(Backend):
     """
 
     name = "serial"
+    provides = (LinkHealth,)
+    topics = ("/loop/link",)
+
+    @classmethod
+    def lockstep_options(cls) -> dict:
+        return {"lockstep": True}  # only against a board that ticks per COMMAND
 
     def __init__(self, config: Config, *, lockstep: bool = False, **overrides) -> None:
         super().__init__()
@@ -158,6 +173,36 @@ class SerialBackend(Backend):
         if self._latest is None:
             return None
         return self._monitor.record(self._latest.board_time_us * 1e-6, self.link_stats)
+
+    def link_summary(self) -> dict:
+        """The link's counters and round-trip percentiles over the session, µs."""
+        rtt = self.rtt
+        return {**self.link_stats, "rtt_p50_us": finite(rtt.percentile(0.5)),
+                "rtt_p99_us": finite(rtt.percentile(0.99)), "rtt_max_us": finite(rtt.max_us),
+                "low_latency": self.low_latency, "disarm_confirmed": self.disarm_confirmed}
+
+    # what the session says of the board ------------------------------------------------
+    def startup_notes(self) -> list[tuple[str, bool]]:
+        board = self.board
+        if board is None:
+            return []
+        notes = [(f"I/O board 0x{board.board_id:08x} firmware {board.firmware_version >> 8}."
+                  f"{board.firmware_version & 0xFF}, protocol v{board.protocol_version}, "
+                  f"sample period {board.sample_period_us} us on {self.url}; "
+                  f"low latency: {self.low_latency}", False)]
+        if self.timing_note:  # said once, on the terminal and in the log
+            notes.append((self.timing_note, True))
+        return notes
+
+    def safe_state_text(self, close_error: Exception | None) -> str:
+        watchdog_ms = self.link.watchdog_timeout_s * 1e3
+        if self.disarm_confirmed is False:
+            return (f"safe command not confirmed by the board; its watchdog nulls and "
+                    f"disarms the valves within {watchdog_ms:g} ms of the last COMMAND")
+        if close_error is not None:
+            return (f"the safe command could not be sent; the board's watchdog nulls and "
+                    f"disarms the valves within {watchdog_ms:g} ms of the last COMMAND")
+        return super().safe_state_text(close_error)
 
     # transport --------------------------------------------------------------------------
     def _send(self, msg) -> int:
@@ -266,8 +311,8 @@ class SerialBackend(Backend):
         # fails after the link timeout, as a link fault.
         self._port = serial.serial_for_url(link.port, baudrate=link.baudrate, timeout=0,
                                            write_timeout=link.link_timeout_s)
-        self.low_latency = _ask_low_latency(self._port, link.low_latency)
-        self._fd = _fileno(self._port)
+        self.low_latency = ask_low_latency(self._port, link.low_latency)
+        self._fd = fileno(self._port)
         # Only a plain device: a wrapper (spy://) must see every byte written.
         self._write_fd = self._fd if type(self._port) is serial.Serial else None
         self._port.reset_input_buffer()
@@ -279,7 +324,7 @@ class SerialBackend(Backend):
         if frame.type == MsgType.ERROR:
             err = self._note_error(frame)
             raise DriverError(f"serial: the board refused CONFIGURE "
-                              f"({_code_name(err.code)}: {err.text})")
+                              f"({code_name(err.code)}: {err.text})")
         ack = self._check_board(frame)  # every HELLO_ACK, not only the first
         if ack.sample_period_us != self.sample_period_us:
             raise DriverError(f"serial: the board runs at {ack.sample_period_us} us, "
@@ -319,16 +364,8 @@ class SerialBackend(Backend):
         the caller set them; the health rules follow."""
         if board.board_kind != BoardKind.EMULATOR or not self.link.emulator_timing:
             return self.link
-        from hopper_rt.config.loader import default_config_dir, read_toml
-
-        profile = read_toml(default_config_dir() / "profiles" / "emulator.toml")["serial"]
-        link = dataclasses.replace(self.link, **{**profile, **self._overrides})
+        link, self.timing_note = emulator_timing(self.link, self._overrides, self.url)
         self.link, self._monitor = link, LinkMonitor(link)
-        self.timing_note = (
-            f"the board on {self.url} is the emulator: link timing of the emulator profile "
-            f"(link timeout {link.link_timeout_s * 1e3:g} ms, stale age "
-            f"{link.stale_age_s * 1e3:g} ms, board watchdog {link.watchdog_timeout_s * 1e3:g} "
-            "ms; serial.emulator_timing = false keeps the config's)")
         return link
 
     def _check_board(self, frame: Frame) -> HelloAck:
@@ -340,7 +377,7 @@ class SerialBackend(Backend):
             raise DriverError(f"serial: protocol version mismatch: the board on {self.url} "
                               f"speaks v{version}, this host v{PROTOCOL_VERSION}")
         ack = HelloAck.unpack(frame.payload)
-        _check_dac(ack, self.config.rig.scaling.dac, self.url)
+        check_dac(ack, self.config.rig.scaling.dac, self.url)
         return ack
 
     def _activate(self) -> None:
@@ -402,22 +439,11 @@ class SerialBackend(Backend):
                                      arrival, time.monotonic())
         raw = sample.to_raw(seq, board_us)
         if fault is None:
-            fault = self._armed_mismatch(sample)
+            fault = armed_mismatch(sample, self._armed_sent)
         if fault is not None:
             self._latest = raw  # the log's last word is this sample's time
             raise LinkFault(fault)
         return raw
-
-    def _armed_mismatch(self, sample: Sample) -> str | None:
-        """The board's ARMED bit against the COMMAND it says it applied: a board armed when
-        we disarmed it (or disarmed on its own without saying why) is not under control."""
-        want = self._armed_sent.get(sample.cmd_seq_echo)
-        armed = bool(sample.status & Status.ARMED)
-        if want is None or armed == want:
-            return None
-        return (f"serial link: the board reports {'ARMED' if armed else 'disarmed'} though "
-                f"the COMMAND it applied (seq {sample.cmd_seq_echo}) was "
-                f"{'armed' if want else 'disarmed'}")
 
     def _confirm_disarmed(self) -> bool:
         """Repeat the null, disarmed COMMAND once a period until a SAMPLE echoing one of
@@ -434,7 +460,7 @@ class SerialBackend(Backend):
                 self._pending.clear()
                 with contextlib.suppress(LinkFault):  # bad frames while closing: go on
                     self._poll()
-                if any(_disarmed_echo(f, sent) for f, _ in self._pending):
+                if any(disarmed_echo(f, sent) for f, _ in self._pending):
                     return True
                 self._idle(until - now)
         return False
@@ -469,59 +495,3 @@ class SerialBackend(Backend):
                 port.flush()
             finally:
                 port.close()
-
-
-def _check_dac(ack: HelloAck, dac, url: str) -> None:
-    """Refuse a board whose DAC scale is not ``rig.scaling.dac``: the safety clamp, the log
-    and replay would all be in the host's volts while the valves get the board's."""
-    same_range = abs(ack.dac_range_v - dac.range_v) <= 0.5e-3  # the board states mV
-    if same_range and ack.dac_bits == dac.bits:
-        return
-    ratio = ack.dac_range_v / dac.range_v * 2.0 ** (dac.bits - ack.dac_bits)
-    raise DriverError(
-        f"serial: the board on {url} drives its valves at ±{ack.dac_range_v:g} V in "
-        f"{ack.dac_bits} bits, but rig.scaling.dac says ±{dac.range_v:g} V in {dac.bits} "
-        f"bits: every command would reach the valves {ratio:.3g}x as large; set "
-        f"rig.scaling.dac to the board's (range_v = {ack.dac_range_v:g}, bits = "
-        f"{ack.dac_bits}) or check the board")
-
-
-def _disarmed_echo(frame: Frame, sent: set[int]) -> bool:
-    """A SAMPLE that echoes one of our safe COMMANDs and shows the valves disarmed."""
-    if frame.type != MsgType.SAMPLE:
-        return False
-    sample = Sample.unpack(frame.payload)
-    return sample.cmd_seq_echo in sent and not sample.status & Status.ARMED
-
-
-def _fileno(port) -> int | None:
-    """The port's file descriptor, if it has one (device paths; not loop://, socket://)."""
-    try:
-        return port.fileno()
-    except (AttributeError, OSError, ValueError, NotImplementedError, serial.SerialException):
-        return None
-
-
-def _ask_low_latency(port, wanted: bool) -> str:
-    """Ask the OS for low latency on a USB serial adapter (Linux ASYNC_LOW_LATENCY via
-    pyserial); returns what happened, for the run's events."""
-    if not wanted:
-        return "not asked"
-    setter = getattr(port, "set_low_latency_mode", None)
-    if setter is None:
-        return "not available on this port type"
-    try:
-        setter(True)
-    except (OSError, ValueError, NotImplementedError) as err:
-        cause = err if isinstance(err, OSError) else err.__context__  # pyserial's ValueError
-        if isinstance(cause, OSError) and cause.errno in (errno.ENOTTY, errno.EINVAL):
-            return "not supported by this port"  # a pseudo-terminal, a non-USB port
-        return f"refused: {err}"
-    return "on"
-
-
-def _code_name(code: int) -> str:
-    try:
-        return ErrorCode(code).name
-    except ValueError:
-        return f"code 0x{code:02x}"

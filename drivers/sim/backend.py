@@ -21,6 +21,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from drivers.base import Backend, RawSample, ValveCommand
+from drivers.capabilities import SimulatedPlant
 from drivers.errors import DriverError
 from drivers.scaling import Scaling
 from drivers.sim import model as rig_model
@@ -189,6 +190,12 @@ class SimBackend(Backend):
 
     name = "sim"
     plant_on_wall_clock = False  # stepped once a tick: a stall of the loop only pauses it
+    provides = (SimulatedPlant,)
+    topics = ("/sim/truth",)
+
+    @classmethod
+    def lockstep_options(cls) -> dict:
+        return {}  # always stepped by the loop: lockstep needs nothing more
 
     def __init__(self, config: Config, *, seed: int | None = None, ground: str | None = None,
                  belt_speed_m_s: float | None = None, drop_height_m: float | None = None):

@@ -19,7 +19,8 @@ import time
 from pathlib import Path
 
 from hopper_rt.bench import BenchResult
-from hopper_rt.loop import _wait_until, request_realtime
+from hopper_rt.loop import _wait_until
+from hopper_rt.realtime import request_realtime
 
 BENCH_LOOP_S = float(os.environ.get("HOPPER_BENCH_LOOP_S", "60"))
 

@@ -88,6 +88,7 @@ from typing import Any
 
 import tomli_w
 
+from drivers import is_simulated
 from hopper_rt import __version__
 from hopper_rt.config.loader import config_to_dict, default_config_dir, read_toml
 from hopper_rt.config.schema import Config
@@ -134,7 +135,7 @@ def calibration_document(result, cfg: Config, *, date: _dt.datetime | None = Non
     seed = cfg.run.seed if s.seed is None else s.seed
     meta: dict[str, Any] = {
         "format": FORMAT, "date": stamp, "driver": s.driver,
-        "ground": ground or s.ground or (cfg.sim.ground.initial if s.driver == "sim"
+        "ground": ground or s.ground or (cfg.sim.ground.initial if is_simulated(s.driver)
                                          else "unspecified"),
         "rig_config_hash": rig_config_hash(cfg), "software_version": __version__,
         "seed": seed, "reference_period_s": s.reference_period_s,

@@ -8,7 +8,8 @@ import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
-from drivers import open_backend
+from drivers import backend_class, open_backend
+from drivers.capabilities import SimulatedPlant, provides
 from hopper_rt import __version__
 from hopper_rt.calibration.errors import CalibrationInterrupted
 from hopper_rt.calibration.settings import CalibrationSettings
@@ -115,7 +116,8 @@ class HopSession:
     def __enter__(self) -> HopSession:
         s, cfg = self.settings, self.cfg
         seed = cfg.run.seed if s.seed is None else s.seed
-        sim = s.driver == "sim"
+        cls = backend_class(s.driver)
+        simulated = provides(cls, SimulatedPlant)
         try:
             sink = Sink()
             writer = None
@@ -133,17 +135,17 @@ class HopSession:
                                    "demand": f"{self.demand_s}", "events": ""},
                      "config": {"toml": dump_config(cfg)},
                      **replay_records(self.controller)},
-                    run_topics(sim=sim), chunk_size=cfg.log.chunk_size_bytes,
+                    run_topics(cls.topics), chunk_size=cfg.log.chunk_size_bytes,
                     flush_interval_s=cfg.log.flush_interval_s)
                 writer.start()
                 self._stack.callback(writer.close)
                 sink = writer
             options = dict(s.driver_options)
-            if sim:
+            if simulated:
                 options.update(seed=seed, ground=s.ground, belt_speed_m_s=self.belt)
             backend = self._stack.enter_context(open_backend(s.driver, cfg, **options))
             after = None
-            if writer is not None and sim and cfg.log.truth and hasattr(backend, "truth"):
+            if writer is not None and simulated and cfg.log.truth:
                 after = _Truth(backend, writer)
             self.backend = backend
             self.loop = ControlLoop(backend, self.controller, cfg.loop, sink,

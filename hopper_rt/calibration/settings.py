@@ -6,6 +6,7 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from drivers import is_simulated
 from hopper_rt.calibration.settle import SettleParams
 from hopper_rt.config.schema import Config
 
@@ -123,7 +124,7 @@ class CalibrationSettings:
 
     @property
     def lockstep(self) -> bool:
-        return not self.realtime if self.realtime is not None else self.driver == "sim"
+        return not self.realtime if self.realtime is not None else is_simulated(self.driver)
 
     def speeds(self) -> tuple[float, ...]:
         """The speeds measured: 0 first (the baseline), then the others, no repeats."""
@@ -150,11 +151,12 @@ class CalibrationSettings:
             out.append(f"reference period {self.reference_period_s!r} s: must be 0.05-5 s")
         if self.jobs < 1:
             out.append(f"jobs = {self.jobs}: must be >= 1")
-        if self.jobs > 1 and self.driver != "sim":
+        simulated = is_simulated(self.driver)
+        if self.jobs > 1 and not simulated:
             out.append(f"jobs = {self.jobs}: parallel points need --driver sim (one rig)")
-        if self.scheduler is not None and self.driver != "sim":
+        if self.scheduler is not None and not simulated:
             out.append("--scheduler: points on a cluster need --driver sim (one rig)")
-        if self.realtime is False and self.driver != "sim":
+        if self.realtime is False and not simulated:
             out.append("lockstep runs on sim time: only with --driver sim")
         need = self.settle.skip + self.settle.window
         if self.max_hops < need:

@@ -11,6 +11,9 @@ import tomllib
 
 import click
 
+from drivers import check_options
+from drivers.errors import DriverError
+
 _KEY_HELP = "KEY=VALUE"
 
 
@@ -40,3 +43,16 @@ def driver_option(command):
              "e.g. link_timeout_s=0.05; sim: drop_height_m; another package's backend: "
              "its own). VALUE as TOML when it is a number, true/false or a quoted string.")(
         command)
+
+
+def check_backend(driver: str, options: dict, *, fast: bool = False) -> None:
+    """Refuse, as a usage error, options the backend does not take and a lockstep
+    (``--fast``) run of a plant that moves on wall-clock time: before anything starts."""
+    try:
+        cls = check_options(driver, options)
+    except DriverError as err:
+        raise click.UsageError(f"--driver-option: {err}") from None
+    if fast and cls.plant_on_wall_clock:
+        raise click.UsageError(f"--fast runs on the plant's own time, and the {driver} "
+                               "backend's moves on wall-clock time: only with a simulated "
+                               "or played-back plant (--driver sim)")

@@ -12,7 +12,7 @@ import click
 
 from drivers import RIG_BACKENDS
 from hopper_rt.cli.config_cmd import config_option
-from hopper_rt.cli.driver_options import driver_option
+from hopper_rt.cli.driver_options import check_backend, driver_option
 from hopper_rt.config import load_config
 from hopper_rt.demand import parse_event
 from hopper_rt.errors import HopperError
@@ -166,12 +166,9 @@ def run(driver, port, driver_options, fast, hops, duration_s, demand, ground, tr
     if late:
         raise click.UsageError(f"--at {late[0].hop}:{late[0].key}={late[0].value}: hop "
                                f"{late[0].hop} is past the run's last (--hops {hops})")
-    if fast and driver != "sim":
-        raise click.UsageError("--fast runs on sim time: only with --driver sim")
     if port is not None and "port" in driver_options:
         raise click.UsageError("--port and --driver-option port=...: give the port once")
-    if port is not None and driver != "serial":
-        raise click.UsageError("--port is for --driver serial")
+    check_backend(driver, driver_options | ({"port": port} if port else {}), fast=fast)
     if log_path is not None and not log_path.parent.is_dir():
         # A mistyped folder is the user's to fix, not ours to make (run.log_dir is made).
         raise click.BadParameter(f"{log_path}: its folder {log_path.parent} does not exist",

@@ -38,6 +38,7 @@ import math
 import re
 import struct
 import typing
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import orjson
@@ -435,15 +436,34 @@ LINK = Topic("/loop/link", "drivers.serial.health:LinkRecord", rate="1 Hz", opti
 
 TOPICS: tuple[Topic, ...] = (SENSORS_RAW, STATE, COMMAND, LOOP, LOOP_TICK, HOP, EVENTS,
                              MODEL, SIM_TRUTH, LINK)
-"""Every topic of the project; ``/loop/tick`` is internal, ``/sim/truth`` sim only,
-``/loop/link`` serial only."""
+"""Every topic of the project; ``/loop/tick`` is internal, ``/sim/truth`` and
+``/loop/link`` are a backend's (:data:`BACKEND_TOPICS`)."""
+
+#: The topics a backend adds when it declares them (:attr:`drivers.base.Backend.topics`).
+BACKEND_TOPICS: tuple[str, ...] = (SIM_TRUTH.name, LINK.name)
 
 
-def run_topics(*, sim: bool = False, link: bool = False) -> tuple[Topic, ...]:
-    """The topics of one run: all of :data:`TOPICS`, ``/sim/truth`` only when ``sim``,
-    ``/loop/link`` only when ``link``."""
-    return tuple(t for t in TOPICS
-                 if (sim or t is not SIM_TRUTH) and (link or t is not LINK))
+def run_topics(backend_topics: Iterable[str] = (), *, sim: bool = False,
+               link: bool = False) -> tuple[Topic, ...]:
+    """The topics of one run: all of :data:`TOPICS` but the backends' own
+    (:data:`BACKEND_TOPICS`), of which those the backend declares
+    (:attr:`drivers.base.Backend.topics`) or asked for by ``sim`` (``/sim/truth``) and
+    ``link`` (``/loop/link``).
+
+    Raises
+    ------
+    ValueError
+        A declared topic that is not one of :data:`BACKEND_TOPICS` (its record type and
+        schema live here, so a backend names one of them).
+    """
+    wanted = set(backend_topics)
+    unknown = sorted(wanted - set(BACKEND_TOPICS))
+    if unknown:
+        raise ValueError(f"backend topic {unknown[0]!r} is not one of "
+                         f"{', '.join(BACKEND_TOPICS)}")
+    wanted |= {SIM_TRUTH.name} if sim else set()
+    wanted |= {LINK.name} if link else set()
+    return tuple(t for t in TOPICS if t.name not in BACKEND_TOPICS or t.name in wanted)
 
 
 def record_json(record) -> bytes:
