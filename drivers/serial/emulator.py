@@ -2,7 +2,8 @@
 by the simulated rig (:class:`~drivers.sim.backend.SimBackend`).
 
 The port is anything with ``read(n)``, ``write(data)`` and ``in_waiting`` (a pyserial
-port, or :class:`PtyMaster`, the master end of a pseudo-terminal from :func:`open_pty`).
+port, or :class:`PtyMaster`, the master end of a pseudo-terminal from :func:`open_pty`;
+both in :mod:`drivers.serial.pty_port`, re-exported here).
 
 Two clocks:
 
@@ -29,10 +30,7 @@ is the board's record of a fault campaign (docs/emulator.md).
 
 from __future__ import annotations
 
-import fcntl
 import math
-import os
-import termios
 import threading
 import time
 from collections.abc import Iterator, Sequence
@@ -63,6 +61,7 @@ from drivers.serial.protocol import (
     Sample,
     Status,
 )
+from drivers.serial.pty_port import PtyMaster, open_pty
 from drivers.sim.backend import SimBackend
 from hopper_rt.config.schema import Config, DacScaling
 
@@ -75,61 +74,6 @@ _PERIOD_RANGE = (250, 100_000)
 BOARD_DAC = DacScaling(range_v=REFERENCE_DAC_FULL_SCALE_V, bits=REFERENCE_DAC_BITS)
 
 
-class PtyMaster:
-    """The master end of a pseudo-terminal as a minimal port (read/write/in_waiting).
-
-    Parameters
-    ----------
-    fd : int
-        The master's file descriptor (made non-blocking).
-    write_timeout_s : float
-        Longest wait for room in the pty's buffer, s. A UART has no back-pressure: when
-        nobody reads (the host exited, or stalls for longer), the bytes that do not fit are
-        discarded and counted in :attr:`overflow_bytes`, and later writes do not wait until
-        one goes through again, so a free-running board never blocks on an absent host.
-    """
-
-    def __init__(self, fd: int, write_timeout_s: float = 0.25) -> None:
-        self.fd = fd
-        self.write_timeout_s = write_timeout_s
-        self.overflow_bytes = 0
-        self._stalled = False
-        os.set_blocking(fd, False)
-
-    @property
-    def in_waiting(self) -> int:
-        buf = fcntl.ioctl(self.fd, termios.FIONREAD, b"\0\0\0\0")
-        return int.from_bytes(buf, "little")
-
-    def read(self, n: int = 1) -> bytes:
-        try:
-            return os.read(self.fd, n)
-        except (BlockingIOError, OSError):
-            return b""
-
-    def write(self, data: bytes) -> int:
-        view = memoryview(data)
-        deadline = None
-        while view:
-            try:
-                sent = os.write(self.fd, view)
-            except BlockingIOError:
-                now = time.monotonic()
-                deadline = now + self.write_timeout_s if deadline is None else deadline
-                if self._stalled or now >= deadline:
-                    self._stalled = True
-                    self.overflow_bytes += len(view)
-                    return len(data) - len(view)
-                time.sleep(0.0001)
-                continue
-            self._stalled = False
-            view = view[sent:]
-        return len(data)
-
-    def close(self) -> None:
-        os.close(self.fd)
-
-
 def _check_dac(dac: DacScaling) -> None:
     lo, hi = DAC_FULL_SCALE_V_RANGE
     if not lo <= dac.range_v <= hi:
@@ -139,16 +83,6 @@ def _check_dac(dac: DacScaling) -> None:
     if not lo <= dac.bits <= hi:
         raise ValueError(f"board DAC resolution {dac.bits!r} bits is outside {lo}..{hi} "
                          "(COMMAND carries i16 codes)")
-
-
-def open_pty() -> tuple[PtyMaster, str, int]:
-    """A pseudo-terminal pair: (master port, slave device name, slave fd).
-
-    Open the slave by name with pyserial (``serial.serial_for_url(name)``), which puts it
-    in raw mode; keep ``slave_fd`` open while the pair is used, close it afterwards.
-    """
-    master, slave = os.openpty()
-    return PtyMaster(master), os.ttyname(slave), slave
 
 
 class BoardEmulator:
