@@ -32,7 +32,6 @@ import signal
 import struct
 import time
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
 
 from hopper_rt import __version__
 from hopper_rt.held_signals import stop_signals_held
@@ -47,53 +46,12 @@ from hopper_rt.mcaplog.topics import (
     encode_str,
     run_topics,
 )
+from hopper_rt.mcaplog.writer_process import _process_stat, _stop, _wait_reply
+from hopper_rt.mcaplog.writer_stats import LogStats
 
 DEFAULT_RING_SLOTS = 32768
 """6.5 s of 5 records per tick at 1 kHz (16 MiB with the 512-byte slots of /events)."""
 """Chunk size in bytes, before compression; the timed flush usually closes chunks first."""
-
-
-@dataclass(frozen=True)
-class LogStats:
-    """How a log went, from :meth:`LogWriter.close`.
-
-    Attributes
-    ----------
-    path : str
-        The file.
-    messages : dict of str to int
-        Messages written per topic (``/loop``: the 1 Hz rows).
-    ticks : int
-        ``/loop/tick`` timings received.
-    dropped : int
-        Records the ring dropped because it was full.
-    dropped_by_topic : dict of str to int
-        The same per topic (topics without drops left out).
-    ended : str
-        ``"closed"``, ``"terminated"``, ``"parent-died"`` or ``"error"``.
-    corrupt : int
-        Ring slots that never passed their check (should be 0).
-    bytes : int
-        File size.
-    cpu_s : float
-        CPU time (user + system) of the writer process from the file's start to its end
-        (its start-up imports left out).
-    """
-
-    path: str
-    messages: dict[str, int] = field(default_factory=dict)
-    ticks: int = 0
-    dropped: int = 0
-    dropped_by_topic: dict[str, int] = field(default_factory=dict)
-    ended: str = "closed"
-    corrupt: int = 0
-    bytes: int = 0
-    cpu_s: float = 0.0
-
-    @property
-    def total(self) -> int:
-        """All messages written."""
-        return sum(self.messages.values())
 
 
 class LogWriter:
@@ -456,18 +414,6 @@ class LogWriter:
         return LogError(f"unknown log topic {topic!r}; known: {known}")
 
 
-def _process_stat(pid: int) -> tuple[str, float] | None:
-    """``(state letter, CPU seconds used)`` of process ``pid``, from Linux's /proc; None
-    without /proc (or once the process is gone)."""
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            fields = f.read().rsplit(b")", 1)[1].split()  # after the command's name
-    except (OSError, IndexError):
-        return None
-    utime, stime = int(fields[11]), int(fields[12])  # fields 14 and 15, in clock ticks
-    return fields[0].decode(), (utime + stime) / os.sysconf("SC_CLK_TCK")
-
-
 def _one_tuple(getter):
     return lambda record: (getter(record),)
 
@@ -484,38 +430,3 @@ def _check_metadata(metadata: Mapping, path: str) -> dict[str, dict[str, str]]:
                                f"got {key!r}: {type(value).__name__}")
         out[name] = dict(data)
     return out
-
-
-def _wait_reply(conn, process, timeout_s: float, want: str | None = None):
-    """The writer's next message (``(kind, data)``), ``("dead", exit code)`` if it exited
-    without one, or None if the time ran out."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        left = deadline - time.monotonic()
-        if left <= 0:
-            return None
-        try:
-            if conn.poll(min(left, 0.05)):
-                reply = conn.recv()
-                if want is None or reply[0] == want or reply[0] == "error":
-                    return reply
-                continue
-        except (EOFError, OSError):
-            process.join(timeout=1.0)
-            return ("dead", process.exitcode)
-        if not process.is_alive():
-            with contextlib.suppress(EOFError, OSError):
-                if conn.poll(0):
-                    continue
-            return ("dead", process.exitcode)
-
-
-def _stop(process) -> None:
-    """SIGTERM (the writer then finishes the file), then SIGKILL if it does not exit."""
-    with contextlib.suppress(OSError):
-        os.kill(process.pid, signal.SIGCONT)  # a stopped process takes SIGTERM only then
-    process.terminate()
-    process.join(timeout=5.0)
-    if process.is_alive():
-        process.kill()
-        process.join(timeout=5.0)
