@@ -118,9 +118,14 @@ class HopperController:
         Demanded period per hop.
     belt_speed_m_s : float
         Treadmill speed at the start (the loop updates :attr:`belt_speed_m_s`).
+    law : HopLaw, optional
+        The hop law, chosen here and kept for the run (the calibration's transient stage
+        gives its dithering one); default the one ``controller.hop.law`` names
+        (:func:`make_hop_controller`). Its lookup sets the envelope and the first V_c.
     """
 
-    def __init__(self, cfg: Config, demand: DemandSchedule, belt_speed_m_s: float = 0.0):
+    def __init__(self, cfg: Config, demand: DemandSchedule, belt_speed_m_s: float = 0.0,
+                 law: HopLaw | None = None):
         dt = 1.0 / cfg.loop.rate_hz
         self.cfg, self.demand = cfg, demand
         self.scaling = Scaling(cfg.rig.scaling)
@@ -135,7 +140,7 @@ class HopperController:
         p = cfg.controller.phase
         self.phase = PhaseDetector(p.touchdown_accel_m_s2, p.stance_timeout_s,
                                    p.flight_lockout_s)
-        self.hop_controller = make_hop_controller(cfg)
+        self.hop_controller = make_hop_controller(cfg) if law is None else law
         self.lookup = self.hop_controller.lookup
         h = cfg.controller.hop
         self.envelope = self.lookup.envelope(h.v_c_min_v, h.v_c_max_v)

@@ -1,9 +1,8 @@
 """``hopper-rt run``: one run of the loop against a backend, logged to MCAP.
 
-Order of things, chosen for safety: the log writer starts first (a bad log path fails
-before any valve moves), then the backend is configured and activated inside a ``with``
-block, so whatever happens afterwards its ``close()`` nulls and disarms the valves; the
-log is closed last, after the loop has written the safe command.
+The session (:class:`~hopper_rt.session.Session`) starts the log writer, the backend
+and the loop in the safe order and stops them in reverse; this module says what the run
+is (its demand, limits and log metadata) and what it did (the summary).
 """
 
 from __future__ import annotations
@@ -16,20 +15,17 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from drivers import backend_class, open_backend
-from drivers.base import Backend
-from drivers.capabilities import LinkHealth, SimulatedPlant, provides
-from drivers.errors import DriverError
+from drivers import backend_class
 from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
-from hopper_rt.controller import HopperController, TickOutput
+from hopper_rt.controller import HopperController
 from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_demand
 from hopper_rt.derived import replay_records
-from hopper_rt.loop import STOP_SIGNALS, ControlLoop, LoopResult, Sink
-from hopper_rt.mcaplog import LogError, LogStats, LogWriter, run_topics
+from hopper_rt.loop import STOP_SIGNALS, LoopResult, Sink
+from hopper_rt.mcaplog import LogError, LogWriter, run_topics
 from hopper_rt.metrics import TrackingStats, tracking
 from hopper_rt.provenance import provenance
-from hopper_rt.records import FLIGHT, EventRecord
+from hopper_rt.session import BackendPlan, NoLog, Session
 from hopper_rt.yardstick import Yardstick
 
 #: Longest a hop may take before a --hops run gives up waiting for it, s.
@@ -144,20 +140,6 @@ def _limits(cfg: Config, opts: RunOptions) -> tuple[int | None, int]:
     return None, round(duration * rate)
 
 
-def _backend(cfg: Config, opts: RunOptions, seed: int) -> Backend:
-    cls = backend_class(opts.driver)
-    options = dict(opts.driver_options)
-    if provides(cls, SimulatedPlant):
-        options.update(seed=seed, ground=opts.ground, belt_speed_m_s=opts.treadmill_speed_m_s)
-    if opts.fast:  # what the backend needs to wait for the loop (a lockstep board: no clock)
-        lockstep = cls.lockstep_options()
-        if lockstep is None:
-            raise DriverError(f"--fast: the {opts.driver} backend cannot run lockstep (its "
-                              "plant moves on wall-clock time)")
-        options = lockstep | options
-    return open_backend(opts.driver, cfg, **options)
-
-
 def _metadata(cfg: Config, opts: RunOptions, seed: int, demand: str,
               schedule: DemandSchedule, controller: HopperController) -> dict:
     return {
@@ -185,40 +167,6 @@ def _metadata(cfg: Config, opts: RunOptions, seed: int, demand: str,
     }
 
 
-class _Scenario:
-    """Applies the scenario events at their hops and logs the sim's truth each tick."""
-
-    def __init__(self, backend: Backend, controller: HopperController, writer: LogWriter,
-                 events: tuple[ScenarioEvent, ...], log_truth: bool) -> None:
-        self.backend, self.controller, self.writer = backend, controller, writer
-        self.pending = sorted(events, key=lambda e: e.hop)
-        self.truth = backend.truth if log_truth and provides(backend, SimulatedPlant) else None
-        self.first_t_ns: int | None = None  # the run's first sample, board time
-
-    def __call__(self, out: TickOutput, t_ns: int) -> None:
-        if self.first_t_ns is None:
-            self.first_t_ns = t_ns
-        if self.truth is not None:
-            # Sampled after the tick's step: stamped with its own sim time (a period after
-            # the tick's sample), so a viewer lines it up with /state where it belongs.
-            truth = self.truth()
-            self.writer.log("/sim/truth", round(truth.t_s * 1e9), truth)
-        # An event for hop n applies in the flight before touchdown n (after touchdown
-        # n - 1), so the ground does not change under a loaded foot.
-        while (self.pending and self.controller.hops >= self.pending[0].hop
-               and out.state is not None and out.state.phase == FLIGHT):
-            self._apply(self.pending.pop(0), out.state.t_s, t_ns)
-
-    def _apply(self, event: ScenarioEvent, t_s: float, t_ns: int) -> None:
-        if event.key == "ground":
-            self.backend.set_ground(event.value)
-        elif event.key == "belt":
-            self.backend.set_belt_speed(event.value)
-            self.controller.belt_speed_m_s = float(event.value)
-        self.writer.log("/events", t_ns, EventRecord(
-            t_s, "scenario", f"hop {event.hop}: {event.key} = {event.value}"))
-
-
 def _percentiles(values) -> dict[str, float]:
     if len(values) < 2:
         return {}
@@ -235,12 +183,12 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     demand = opts.schedule or parse_demand(
         spec, seed=seed, hops=expected_hops + 10, step_hops=cfg.run.step_hops,
         random_hold=cfg.run.random_hold_hops, start_hops=cfg.run.start_hops)
-    simulated = provides(backend_class(opts.driver), SimulatedPlant)
+    plan = BackendPlan(opts.driver, dict(opts.driver_options), seed, opts.ground,
+                       opts.treadmill_speed_m_s, lockstep=opts.fast)
+    simulated = plan.simulated
     if opts.events and not simulated:
         raise DemandError("--at: scenario events (ground, belt) need --driver sim")
-    backend = _backend(cfg, opts, seed)
-    belt = opts.treadmill_speed_m_s or 0.0
-    controller = HopperController(cfg, demand, belt_speed_m_s=belt)
+    controller = HopperController(cfg, demand, belt_speed_m_s=opts.treadmill_speed_m_s or 0.0)
     _check_envelope(spec, demand, controller.envelope, opts.warn)
     if opts.log:
         path = opts.log_path or default_log_path(cfg, opts.driver)
@@ -250,73 +198,24 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         if not simulated or opts.live is not None:
             raise LogError("a run without a log is for the sim only (a rig run is always "
                            "logged, and the live view serves the log's channels)")
-        path, writer = Path(""), _Unlogged()
-    writer.start()
-    if opts.live is not None and opts.say is not None:
-        from hopper_rt.mcaplog.live import live_url
-
-        opts.say(f"live view: {live_url(opts.live[0], writer.live_port)} (Foxglove: Open "
-                 "connection, Foxglove WebSocket)")
-    try:
-        try:
-            backend.__enter__()  # configure and activate (it closes itself if that fails)
-        except Exception as err:  # the log says why it holds no tick
-            writer.log("/events", 0, EventRecord(0.0, "fault", f"the {opts.driver} backend "
-                                                 f"did not start: {err}"))
-            raise
-        try:
-            for text, tell_operator in backend.startup_notes():  # what it connected to
-                writer.log("/events", 0, EventRecord(0.0, "info", text))
-                if tell_operator and opts.say is not None:
-                    opts.say(text)
-            scenario = _Scenario(backend, controller, writer, opts.events,
-                                 cfg.log.truth and opts.log)
-            loop = ControlLoop(backend, controller, cfg.loop, writer, realtime=not opts.fast,
-                               after_tick=scenario, keep_timings=opts.keep_timings)
-            result = loop.run(max_ticks=max_ticks, max_hops=max_hops, warn=opts.warn)
-            sim_time = backend.latest().board_time_us * 1e-6 if result.ticks else 0.0
-            # The run's duration counts from its own first sample: a real board's clock
-            # does not restart for a new session.
-            scenario_start_s = 0.0 if scenario.first_t_ns is None else scenario.first_t_ns * 1e-9
-            clipped = sum(h.demand_clipped for h in result.hop_records)
-            if clipped:  # the lookup's envelope held them back: the user should know
-                lo, hi = controller.envelope
-                text = (f"{clipped} hop demand(s) clipped to the controller's envelope "
-                        f"{lo:.3f}-{hi:.3f} s")
-                result.warnings.append(text)
-                if opts.warn is not None:
-                    opts.warn(text)
-            no_hop = _no_hop_text(result, sim_time - scenario_start_s)
-            if no_hop is not None:  # e.g. a plant that cannot lift the leg: not a result
-                result.warnings.append(no_hop)
-                writer.log("/events", round(sim_time * 1e9),
-                           EventRecord(sim_time, "warning", no_hop))
-                if opts.warn is not None:
-                    opts.warn(no_hop)
-            for event in scenario.pending:  # the run ended first: say so, never silently
-                text = (f"--at {event.hop}:{event.key}={event.value} never applied: the "
-                        f"run ended after hop {max(result.hops - 1, 0)}")
-                result.warnings.append(text)
-                if opts.warn is not None:
-                    opts.warn(text)
-        finally:
-            close_error = _close(backend)
-        if close_error is not None:  # e.g. a pulled cable: the board's watchdog acts
-            reason = f"closing the {backend.name} backend failed: {close_error}"
-            result.fault = result.fault or reason
-            writer.log("/events", round(sim_time * 1e9), EventRecord(sim_time, "fault", reason))
-        link = link_summary(backend)
-        safe_state = backend.safe_state_text(close_error)
-        confirmed = backend.disarm_confirmed
-        if confirmed is not None:  # the board's word on the safe state, after close()
-            writer.log("/events", round(sim_time * 1e9), EventRecord(sim_time, "info", (
-                "the board confirmed valves null and disarmed" if confirmed else
-                "the board did not confirm the safe state: its watchdog nulls and "
-                "disarms the valves")))
-    finally:
-        stats, log_fault = _close_log(writer)
-    if log_fault is not None:  # the summary still comes: the fault is the log's
-        result.fault = result.fault or log_fault
+        path, writer = Path(""), NoLog()
+    session = Session(cfg, plan, controller, writer, events=opts.events,
+                      log_truth=cfg.log.truth and opts.log, keep_timings=opts.keep_timings,
+                      say=opts.say, on_log_started=_live_note(opts))
+    with session:
+        result = session.loop.run(max_ticks=max_ticks, max_hops=max_hops, warn=opts.warn)
+        sim_time = session.t_s if result.ticks else 0.0
+        # The run's duration counts from its own first sample: a real board's clock does
+        # not restart for a new session.
+        first_t_ns = session.after_tick.first_t_ns
+        run_time = sim_time - (0.0 if first_t_ns is None else first_t_ns * 1e-9)
+        no_hop = _report_end(session, controller, result, run_time, opts.warn)
+    end = session.end
+    if end.close_error is not None:
+        result.fault = result.fault or (f"closing the {session.backend.name} backend "
+                                        f"failed: {end.close_error}")
+    if end.log_fault is not None:  # the summary still comes: the fault is the log's
+        result.fault = result.fault or end.log_fault
     exit_code = 0
     if result.signal is not None:
         exit_code = STOP_SIGNALS[result.signal]
@@ -331,14 +230,52 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     return RunSummary(
         driver=opts.driver, clock="lockstep" if opts.fast else "realtime",
         log_path=str(path) if opts.log else "", ticks=result.ticks,
-        hops=max(result.hops - 1, 0),
-        sim_time_s=sim_time - scenario_start_s, overruns=result.overruns,
+        hops=max(result.hops - 1, 0), sim_time_s=run_time, overruns=result.overruns,
         tracking=tracking(result.hop_records, SCORED_FROM_HOP, STEP_TOLERANCE_S,
                           asked=demand.period_s, yardstick=Yardstick.nominal()),
-        fault=result.fault, exit_code=exit_code, dropped_records=stats.dropped,
-        warnings=result.warnings, timing_us=timing, loop=result, link=link,
-        law=cfg.controller.hop.law, safe_state=safe_state, writer_cpu_s=stats.cpu_s,
+        fault=result.fault, exit_code=exit_code, dropped_records=end.stats.dropped,
+        warnings=result.warnings, timing_us=timing, loop=result, link=end.link,
+        law=cfg.controller.hop.law, safe_state=end.safe_state, writer_cpu_s=end.stats.cpu_s,
     )
+
+
+def _live_note(opts: RunOptions) -> Callable[[Sink], None] | None:
+    """Say the live view's address once the writer serves it."""
+    if opts.live is None or opts.say is None:
+        return None
+
+    def note(writer) -> None:
+        from hopper_rt.mcaplog.live import live_url
+
+        opts.say(f"live view: {live_url(opts.live[0], writer.live_port)} (Foxglove: Open "
+                 "connection, Foxglove WebSocket)")
+
+    return note
+
+
+def _report_end(session: Session, controller: HopperController, result: LoopResult,
+                run_time_s: float, warn: Callable[[str], None] | None) -> str | None:
+    """The run's warnings after its last tick (each in the summary, the log and on the
+    terminal); the no-hop text, if the run made no hop."""
+    def say(text: str, log: bool = False) -> None:
+        result.warnings.append(text)
+        if log:
+            session.log("warning", text)
+        if warn is not None:
+            warn(text)
+
+    clipped = sum(h.demand_clipped for h in result.hop_records)
+    if clipped:  # the lookup's envelope held them back: the user should know
+        lo, hi = controller.envelope
+        say(f"{clipped} hop demand(s) clipped to the controller's envelope "
+            f"{lo:.3f}-{hi:.3f} s")
+    no_hop = _no_hop_text(result, run_time_s)
+    if no_hop is not None:  # e.g. a plant that cannot lift the leg: not a result
+        say(no_hop, log=True)
+    for event in session.after_tick.schedule.pending:  # never silently
+        say(f"--at {event.hop}:{event.key}={event.value} never applied: the run ended "
+            f"after hop {max(result.hops - 1, 0)}")
+    return no_hop
 
 
 def _no_hop_text(result: LoopResult, run_time_s: float) -> str | None:
@@ -381,43 +318,3 @@ def _log_writer(cfg: Config, opts: RunOptions, path: Path, metadata: dict) -> Lo
                      flush_interval_s=cfg.log.flush_interval_s, print_hops=opts.print_hops,
                      wait_when_full=opts.fast, stall_s=cfg.log.writer_stall_s,
                      fault_on_drop=cfg.log.on_overflow == "fault", live=opts.live)
-
-
-class _Unlogged(Sink):
-    """The writer of a run that keeps no log (:attr:`RunOptions.log` False): records go
-    nowhere, nothing can be lost, and closing gives empty stats."""
-
-    path = ""
-    stats = None
-
-    def start(self) -> _Unlogged:
-        return self
-
-    def close(self, timeout_s: float = 0.0) -> LogStats:
-        return LogStats("", ended="closed")
-
-
-def _close_log(writer: LogWriter) -> tuple[LogStats, str | None]:
-    """Finish the log; its stats and, if the writer failed, why (a one-line fault that
-    must not replace the run's summary). A writer found dead or stalled is not waited
-    for long: what it wrote is kept for `hopper-rt log recover`."""
-    stalled = writer.health() is not None
-    try:
-        return writer.close(timeout_s=2.0 if stalled else 10.0), None
-    except LogError as err:
-        return writer.stats or LogStats(str(writer.path), ended="error"), str(err)
-
-
-def _close(backend: Backend) -> Exception | None:
-    """Close the backend (it nulls and disarms first); what failed, or None."""
-    try:
-        backend.close()
-    except DriverError as err:
-        return err
-    return None
-
-
-def link_summary(backend: Backend) -> dict:
-    """A linked backend's counters and round-trip percentiles over the run ({} for a
-    backend without a link)."""
-    return backend.link_summary() if provides(backend, LinkHealth) else {}

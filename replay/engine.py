@@ -3,9 +3,10 @@
 :func:`replay` rebuilds the run's controller from the log's metadata
 (:func:`replay.log.open_run_log`), optionally changed by a config override and/or a
 calibration file, feeds it the recorded ``/sensors/raw`` samples in tick order, applies the
-run's belt-speed scenario events to ``controller.belt_speed_m_s`` with the timing rule of
-:class:`hopper_rt.run._Scenario` (after a tick, in flight, once ``controller.hops`` reached
-the event's hop; ground events only change the sim and are skipped in the same order), and
+run's belt-speed scenario events to ``controller.belt_speed_m_s`` by the run's own
+:class:`~hopper_rt.scenario.ScenarioSchedule` (after a tick, in flight, once
+``controller.hops`` reached the event's hop; ground events only change the sim and are
+skipped in the same order), and
 compares every tick's :class:`~hopper_rt.records.CommandRecord` with the recorded
 ``/command`` bit for bit (float equality with the sign of zero; NaN equals NaN; the log's
 JSON round-trips doubles exactly).
@@ -31,7 +32,8 @@ from pathlib import Path
 
 from hopper_rt.controller import HopperController
 from hopper_rt.mcaplog.errors import LogError
-from hopper_rt.records import FLIGHT, CommandRecord, HopRecord
+from hopper_rt.records import CommandRecord, HopRecord
+from hopper_rt.scenario import ScenarioSchedule
 from replay.cause import Cause, find_cause
 from replay.log import RunLog, open_run_log
 
@@ -307,7 +309,7 @@ def _run(log: RunLog, report: ReplayReport, keep: bool, controller: HopperContro
          ) -> tuple[list[tuple[str, float]], dict[int, bool]]:
     """Feed every recorded tick; returns the replayed phase events and, per model update,
     whether the replayed law refused it."""
-    pending = sorted(log.events, key=lambda e: e.hop)
+    due = ScenarioSchedule(log.events).pop_due  # the run's rule for when an event applies
     phase_events: list[tuple[str, float]] = []
     hops: list[tuple[int, HopRecord]] = report.replayed_hops
     commands = report.replayed_commands
@@ -368,11 +370,11 @@ def _run(log: RunLog, report: ReplayReport, keep: bool, controller: HopperContro
             refusals[out.model.hop] = out.model.refused
         if keep:
             commands.append((tick.t_ns, rec))
-        while (pending and controller.hops >= pending[0].hop and out.state is not None
-               and out.state.phase == FLIGHT):
-            event = pending.pop(0)
+        event = due(controller.hops, out.state)
+        while event is not None:  # ground events change only the sim: skipped
             if event.key == "belt":
                 controller.belt_speed_m_s = float(event.value)
+            event = due(controller.hops, out.state)
         index += 1
     ended_in_tick = report.recorded_end is not None  # that tick was compared too
     if not ended_in_tick and report.fault is None and log.end_events:

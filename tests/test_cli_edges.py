@@ -589,7 +589,7 @@ def test_paper_says_each_figure_when_its_output_is_not_a_terminal(tmp_path):
 
 def test_driver_options_reach_the_backend_typed_as_toml(monkeypatch, tmp_path):
     """Before: the only backend option on the command line was serial's --port."""
-    import hopper_rt.run as run_module
+    import hopper_rt.session as session_module
     from hopper_rt.errors import HopperError
 
     seen = {}
@@ -598,7 +598,7 @@ def test_driver_options_reach_the_backend_typed_as_toml(monkeypatch, tmp_path):
         seen.update(options, name=name)
         raise HopperError("stop here")
 
-    monkeypatch.setattr(run_module, "open_backend", open_backend)
+    monkeypatch.setattr(session_module, "open_backend", open_backend)
     res = CliRunner().invoke(cli, [
         "run", "--driver", "serial", "--port", "/dev/ttyX", "--driver-option",
         "link_timeout_s=0.05", "--driver-option", "low_latency=false", "--driver-option",

@@ -3,24 +3,24 @@ and the controller configurations its stages run."""
 
 from __future__ import annotations
 
-import contextlib
 import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
-from drivers import backend_class, open_backend
-from drivers.capabilities import SimulatedPlant, provides
+from drivers import backend_class
 from hopper_rt import __version__
 from hopper_rt.calibration.errors import CalibrationInterrupted
 from hopper_rt.calibration.settings import CalibrationSettings
 from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
+from hopper_rt.control.law import HopLaw
 from hopper_rt.controller import HopperController
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.derived import replay_records
-from hopper_rt.loop import ControlLoop, Sink
+from hopper_rt.mcaplog.errors import LogError
 from hopper_rt.records import HopRecord
 from hopper_rt.run import MAX_HOP_S
+from hopper_rt.session import BackendPlan, NoLog, Session
 
 # --- controller configurations -----------------------------------------------------------
 
@@ -70,16 +70,6 @@ class PointFault(Exception):
     """A point ended in the safe state before it was done."""
 
 
-class _Truth:
-    """``after_tick``: the sim's ground truth to the log."""
-
-    def __init__(self, backend, writer) -> None:
-        self.truth, self.writer = backend.truth, writer
-
-    def __call__(self, out, t_ns: int) -> None:
-        self.writer.log("/sim/truth", t_ns, self.truth())
-
-
 class HopSession:
     """One backend, :class:`HopperController` and :class:`ControlLoop` for one point.
 
@@ -101,62 +91,58 @@ class HopSession:
         File name of the point's MCAP log, when ``settings.log_dir`` is set.
     warn : callable, optional
         Told each real-time privilege the loop did not get.
+    law : HopLaw, optional
+        The hop law (the transient stage's dithering one); default the config's.
     """
 
     def __init__(self, cfg: Config, settings: CalibrationSettings, demand_s: float,
                  belt_speed_m_s: float = 0.0, log_name: str = "calibrate.mcap",
-                 warn: Callable[[str], None] | None = None) -> None:
+                 warn: Callable[[str], None] | None = None, law: HopLaw | None = None) -> None:
         self.cfg, self.settings = cfg, settings
         self.demand_s, self.belt = float(demand_s), float(belt_speed_m_s)
-        self.log_name, self.warn = log_name, warn
+        self.log_name, self.warn, self.law = log_name, warn, law
         self.records: list[HopRecord] = []
-        self._stack = contextlib.ExitStack()
+        self._session: Session | None = None
         self._calls = 0
 
     def __enter__(self) -> HopSession:
         s, cfg = self.settings, self.cfg
         seed = cfg.run.seed if s.seed is None else s.seed
-        cls = backend_class(s.driver)
-        simulated = provides(cls, SimulatedPlant)
-        try:
-            sink = Sink()
-            writer = None
-            demand = DemandSchedule((self.demand_s,), 1, 0, f"{self.demand_s}")
-            self.controller = HopperController(cfg, demand, belt_speed_m_s=self.belt)
-            if s.log_dir is not None:
-                from hopper_rt.mcaplog import LogWriter, run_topics
+        plan = BackendPlan(s.driver, dict(s.driver_options), seed, s.ground, self.belt,
+                           lockstep=s.lockstep)
+        demand = DemandSchedule((self.demand_s,), 1, 0, f"{self.demand_s}")
+        self.controller = HopperController(cfg, demand, belt_speed_m_s=self.belt,
+                                           law=self.law)
+        writer = NoLog()
+        if s.log_dir is not None:
+            from hopper_rt.mcaplog import LogWriter, run_topics
 
-                Path(s.log_dir).mkdir(parents=True, exist_ok=True)
-                writer = LogWriter(
-                    Path(s.log_dir) / self.log_name,
-                    {"hopper-rt": {"version": __version__, "driver": s.driver,
-                                   "seed": str(seed), "command": "calibrate",
-                                   "clock": "lockstep" if s.lockstep else "realtime",
-                                   "demand": f"{self.demand_s}", "events": ""},
-                     "config": {"toml": dump_config(cfg)},
-                     **replay_records(self.controller)},
-                    run_topics(cls.topics), chunk_size=cfg.log.chunk_size_bytes,
-                    flush_interval_s=cfg.log.flush_interval_s)
-                writer.start()
-                self._stack.callback(writer.close)
-                sink = writer
-            options = dict(s.driver_options)
-            if simulated:
-                options.update(seed=seed, ground=s.ground, belt_speed_m_s=self.belt)
-            backend = self._stack.enter_context(open_backend(s.driver, cfg, **options))
-            after = None
-            if writer is not None and simulated and cfg.log.truth:
-                after = _Truth(backend, writer)
-            self.backend = backend
-            self.loop = ControlLoop(backend, self.controller, cfg.loop, sink,
-                                    realtime=not s.lockstep, after_tick=after)
-        except BaseException:
-            self._stack.close()
-            raise
+            Path(s.log_dir).mkdir(parents=True, exist_ok=True)
+            writer = LogWriter(
+                Path(s.log_dir) / self.log_name,
+                {"hopper-rt": {"version": __version__, "driver": s.driver,
+                               "seed": str(seed), "command": "calibrate",
+                               "clock": "lockstep" if s.lockstep else "realtime",
+                               "demand": f"{self.demand_s}", "events": ""},
+                 "config": {"toml": dump_config(cfg)},
+                 **replay_records(self.controller)},
+                run_topics(backend_class(s.driver).topics),
+                chunk_size=cfg.log.chunk_size_bytes, flush_interval_s=cfg.log.flush_interval_s)
+        session = Session(cfg, plan, self.controller, writer,
+                          log_truth=s.log_dir is not None and cfg.log.truth)
+        self._session = session.__enter__()  # on failure it has closed what it opened
+        self.backend, self.loop = session.backend, session.loop
         return self
 
-    def __exit__(self, *exc) -> None:
-        self._stack.close()
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if self._session is None:
+            return
+        self._session.__exit__(exc_type, exc, tb)
+        end = self._session.end
+        if exc is None and end.close_error is not None:  # an error of the block wins
+            raise end.close_error
+        if exc is None and end.log_fault is not None:
+            raise LogError(end.log_fault)
 
     def hops(self, n: int = 1) -> list[HopRecord]:
         """Run the loop until ``n`` more touchdowns; their records.

@@ -95,6 +95,11 @@ class DitherLaw:
         self._limits, self._rng = v_c_limits_v, random.Random(seed)
         self.hops, self._t_prev, self._demand = 0, math.nan, math.nan
 
+    def derived(self) -> dict[str, float]:
+        """Its start-up constants (the log's ``derived`` record)."""
+        return {"dither.amplitude_v": self._dither, "dither.period_min_s": self._range[0],
+                "dither.period_max_s": self._range[1]}
+
     def on_touchdown(self, t_s: float, next_demand_s: float, belt_speed_m_s: float = 0.0,
                      touchdown_speed_m_s: float = math.nan,
                      following_demand_s: float = math.nan,
@@ -199,14 +204,13 @@ def measure_transient(cfg: Config, settings, lookup: SteadyStateLookup,
     h = cfg.controller.hop
     seed = cfg.run.seed if settings.seed is None else settings.seed
     skip = settings.transient_skip
+    law = DitherLaw(lookup, settings.demanded_s, settings.transient_dither_v,
+                    (h.v_c_min_v, h.v_c_max_v), seed)
     session = HopSession(open_loop_config(cfg, 0.0), settings, settings.reference_period_s,
-                         log_name="calibrate-transient.mcap", warn=warn)
+                         log_name="calibrate-transient.mcap", warn=warn, law=law)
     fault = None
     try:
         with session:
-            session.controller.hop_controller = DitherLaw(
-                lookup, settings.demanded_s, settings.transient_dither_v,
-                (h.v_c_min_v, h.v_c_max_v), seed)
             session.hops(skip + settings.transient_hops + 1)
     except PointFault as err:
         fault = str(err)
