@@ -51,6 +51,12 @@ The prior
     ``speed_carryover`` comes back at lift-off.
 
 Every operation is plain Python floats in a fixed order, so decisions replay bit for bit.
+
+This module holds :class:`ModelLaw` and its constants; the knobs, the scaling and the
+lookup prior are in :mod:`~hopper_rt.control.model_law_params`, the predictions and the
+preview's plans (:class:`~hopper_rt.control.model_law_plan.ModelLawPlanning`, a mixin of
+:class:`ModelLaw`) in :mod:`~hopper_rt.control.model_law_plan`; both are importable
+from here.
 """
 
 from __future__ import annotations
@@ -58,18 +64,19 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass
 
 from hopper_rt.control import quadratic as q
 from hopper_rt.control import retraction as r
 from hopper_rt.control.hop import HopController
 from hopper_rt.control.lookup import SteadyStateLookup
+from hopper_rt.control.model_law_params import ModelLawParams, prior_from_lookup, scaling
+from hopper_rt.control.model_law_plan import _PREVIEW_GRID as _PREVIEW_GRID
+from hopper_rt.control.model_law_plan import _RETRACT_GRID as _RETRACT_GRID
+from hopper_rt.control.model_law_plan import ModelLawPlanning
 from hopper_rt.errors import ModelError
 from hopper_rt.records import EventRecord, HopRecord, ModelRecord
 
 LAW = "model"
-_PREVIEW_GRID = 40  #: coarse grid of this hop's command when preparing the next
-_RETRACT_GRID = 8  #: steps of the retraction's grid, up to ``retract_max_m``
 #: The consistency check's region: the (u, z) of the hops the models remember, widened by
 #: this much (scaled units: a tenth of the half-range, 0.5 V and 0.12 m/s by default).
 REGION_MARGIN = 0.1
@@ -101,129 +108,7 @@ STANCE_GAIN_SCALE_MAX = 1.5
 STANCE_GAIN_MIN_S = 0.005
 
 
-@dataclass(frozen=True, slots=True)
-class ModelLawParams:
-    """The knobs of :class:`ModelLaw` (``[controller.model]``; docs/controller.md).
-
-    Attributes
-    ----------
-    preview : int
-        0: solve each hop alone; 1: look one hop ahead (prepare infeasible steps).
-    preview_max_miss_s : float
-        The most a prepared hop may be planned to miss its own demand, s.
-    memory_hops : float
-        Hops over which an observation's information fades back to the prior, ``> 1``.
-    period_noise_s : float
-        Standard deviation of a hop's period about the model, s.
-    speed_noise_m_s : float
-        Standard deviation of a touchdown speed about the speed model, m/s.
-    prior_period_sd_s, prior_speed_sd_m_s : float
-        How far each (scaled) prior coefficient may be off, s and m/s.
-    huber_k : float
-        Innovations beyond this many standard deviations are down-weighted.
-    speed_min_m_s, speed_max_m_s : float
-        Touchdown speeds the model works over (its scaling and the monotonicity check).
-    contact_time_s, speed_carryover : float
-        The lookup prior's assumptions (module docstring).
-    prior_period_coefficients, prior_speed_coefficients : tuple of float
-        A calibrated prior in physical units, terms ``1, V, s, V², V s, s²``; empty:
-        build the prior from the lookup.
-    max_touchdown_speed_m_s : float
-        The safety envelope: no command whose predicted next touchdown is faster, m/s,
-        nor one past the speed model's peak.
-    speed_smoothing : float
-        Share of the measured touchdown speed against the speed model's prediction of
-        it, in ``(0, 1]`` (1: the measurement alone).
-    envelope_peak_accel_m_s2 : float
-        The envelope learns: a hop whose largest accelerometer reading is beyond this,
-        m/s², lowers the touchdown-speed ceiling below the speed it touched down at.
-    fallback_to_paper : bool
-        Hand the hop over to the paper law's PI while the model is refused.
-    retract_max_m : float
-        The most the preview may retract the leg at the end of a flight, m
-        (:mod:`~hopper_rt.control.retraction`; 0: never).
-    """
-
-    preview: int
-    preview_max_miss_s: float
-    memory_hops: float
-    period_noise_s: float
-    speed_noise_m_s: float
-    prior_period_sd_s: float
-    prior_speed_sd_m_s: float
-    huber_k: float
-    speed_min_m_s: float
-    speed_max_m_s: float
-    contact_time_s: float
-    speed_carryover: float
-    prior_period_coefficients: tuple[float, ...] = ()
-    prior_speed_coefficients: tuple[float, ...] = ()
-    max_touchdown_speed_m_s: float = math.inf
-    speed_smoothing: float = 1.0
-    fallback_to_paper: bool = False
-    envelope_peak_accel_m_s2: float = math.inf
-    retract_max_m: float = 0.0
-
-
-def prior_from_lookup(lookup: SteadyStateLookup, v_min: float, v_max: float,
-                      params: ModelLawParams, g_m_s2: float) -> tuple[tuple[float, ...], ...]:
-    """Physical-unit prior coefficients ``(period, speed)`` built from the lookup.
-
-    The steady period of a command ``V`` is the lookup's inverse ``T_ss(V)``, extended
-    beyond the lookup's commands by the straight line through its two ends (the lookup
-    says nothing there); its steady touchdown speed is ``s_ss = g (T_ss - t_c) / 2``. Off
-    the steady state, a touchdown speed ``s`` lifts off at ``s_lo = s_ss + c (s - s_ss)``
-    (``c = speed_carryover``), so
-
-    .. math:: T(V, s) = T_{ss}(V) + \\frac{2 c}{g} (s - s_{ss}), \\qquad S(V, s) = s_{lo},
-
-    sampled on an 11 × 11 grid of the working box and fitted by the quadratic (which
-    misses the lookup's own steady states by up to about 12 ms on Eq. 20: the inverse of
-    a cubic with a straight extension is not a quadratic).
-    """
-    t_lo, t_hi = lookup.valid_range_s
-    v_lo, v_hi = lookup(t_lo), lookup(t_hi)
-    if not v_hi > v_lo:
-        raise ModelError("model law prior: the lookup must rise over its range")
-    secant = (t_hi - t_lo) / (v_hi - v_lo)
-
-    def steady_period(v: float) -> float:  # the lookup's inverse, by bisection
-        if v <= v_lo:
-            return t_lo + (v - v_lo) * secant
-        if v >= v_hi:
-            return t_hi + (v - v_hi) * secant
-        a, b = t_lo, t_hi
-        for _ in range(60):
-            mid = 0.5 * (a + b)
-            a, b = (mid, b) if lookup(mid) < v else (a, mid)
-        return 0.5 * (a + b)
-
-    c, tc = params.speed_carryover, params.contact_time_s
-    v0, vs, s0, ss = scaling(v_min, v_max, params)
-    points, periods, speeds = [], [], []
-    for i in range(11):
-        for j in range(11):
-            u, z = -1.0 + 0.2 * i, -1.0 + 0.2 * j
-            v, s = v0 + vs * u, s0 + ss * z
-            t_ss = steady_period(v)
-            s_ss = 0.5 * g_m_s2 * (t_ss - tc)
-            s_lo = s_ss + c * (s - s_ss)
-            points.append((u, z))
-            periods.append(tc + 2.0 * s_lo / g_m_s2)
-            speeds.append(s_lo)
-    knot = q.knot_of(v0, vs)
-    return (q.to_physical(q.fit(points, periods, knot), v0, vs, s0, ss),
-            q.to_physical(q.fit(points, speeds, knot), v0, vs, s0, ss))
-
-
-def scaling(v_min: float, v_max: float, params: ModelLawParams) -> tuple[float, ...]:
-    """``(V_0, V_s, s_0, s_s)``: the middle and half-width of the command and speed ranges."""
-    return (0.5 * (v_min + v_max), 0.5 * (v_max - v_min),
-            0.5 * (params.speed_min_m_s + params.speed_max_m_s),
-            0.5 * (params.speed_max_m_s - params.speed_min_m_s))
-
-
-class ModelLaw:
+class ModelLaw(ModelLawPlanning):
     """The ``model`` hop law (module docstring).
 
     Parameters
@@ -309,10 +194,6 @@ class ModelLaw:
             self.fallback.reset()
         self.model_record: ModelRecord | None = None
         self.events: tuple[EventRecord, ...] = ()
-
-    def _z(self, speed_m_s: float) -> float:
-        """The scaled coordinate ``z`` of a downward touchdown speed."""
-        return (speed_m_s - self._scale[2]) / self._scale[3]
 
     def on_touchdown(self, t_s: float, next_demand_s: float, belt_speed_m_s: float = 0.0,
                      touchdown_speed_m_s: float = math.nan,
@@ -461,16 +342,6 @@ class ModelLaw:
             ceiling -= self._stance_gain(retract_m, 1.0)[1]
         return q.solve_u(self.speed_model.theta, z, ceiling, self._knot)[0]
 
-    def _stance_gain(self, retract_m: float, u: float) -> tuple[float, float]:
-        """:func:`~hopper_rt.control.retraction.stance_gain` at the scaled command ``u``,
-        times :attr:`stance_gain_scale`."""
-        if retract_m == 0.0:
-            return 0.0, 0.0
-        k = self.stance_gain_scale
-        gain_s, gain_m_s = r.stance_gain(retract_m, self._scale[0] + self._scale[1] * u,
-                                         self._v_max)
-        return k * gain_s, k * gain_m_s
-
     def _learn_stance_gain(self, period_s: float, u_prev: float, z_prev: float) -> None:
         """Move :attr:`stance_gain_scale` towards what the hop that just ended showed, if
         it started retracted (:data:`STANCE_GAIN_RATE`): its period less the period
@@ -484,67 +355,6 @@ class ModelLaw:
         ratio = (period_s - self.period_model.predict(u_prev, z_prev)) / fitted
         ratio = min(max(ratio, 0.0), STANCE_GAIN_SCALE_MAX)
         self.stance_gain_scale += STANCE_GAIN_RATE * (ratio - self.stance_gain_scale)
-
-    def _predict(self, u: float, z: float, retract_m: float,
-                 retract_next_m: float) -> tuple[float, float, float]:
-        """``(period_s, z_next, speed_next_m_s)`` of a hop at ``u`` from ``z``, its stance
-        starting ``retract_m`` short and its flight ending ``retract_next_m`` short."""
-        gain_s, gain_m_s = self._stance_gain(retract_m, u)
-        k = self._knot
-        home = q.evaluate(self.speed_model.theta, u, z, k) + gain_m_s
-        speed, delay = r.retracted(home, retract_next_m, self._g)
-        period = q.evaluate(self.period_model.theta, u, z, k) + gain_s + delay
-        return period, self._z(speed), speed
-
-    def _solve(self, z: float, retract_m: float, target_s: float) -> tuple[float, bool]:
-        """:func:`~hopper_rt.control.quadratic.solve_u` for a stance starting
-        ``retract_m`` short. Its gain is nil up to ``V_from`` and linear in ``u`` above
-        (:func:`~hopper_rt.control.retraction.stance_gain_line`), so the period is still
-        a quadratic in ``u`` there: the plain solution stands if it is at or below
-        ``V_from`` (the gain only adds), else the solution with the line added."""
-        theta, k = self.period_model.theta, self._knot
-        u, ok = q.solve_u(theta, z, target_s, k)
-        if retract_m == 0.0:
-            return u, ok
-        v0, vs = self._scale[0], self._scale[1]
-        at_max, v_from = r.stance_gain_line(retract_m, self._v_max)
-        at_max *= self.stance_gain_scale
-        if at_max == 0.0 or v0 + vs * u <= v_from:
-            return u, ok
-        per_volt = at_max / (self._v_max - v_from)
-        shifted = list(theta)
-        shifted[0] += per_volt * (v0 - v_from)
-        shifted[1] += per_volt * vs
-        return q.solve_u(shifted, z, target_s, k)
-
-    def _plan_retraction(self, u: float, z: float, retract_m: float, demand: float,
-                         following: float) -> float:
-        """How short this hop's flight should end: 0 unless this hop or the next (its
-        command solved from the touchdown this one leads to) is predicted too short;
-        then the retraction on a grid up to ``retract_max_m`` that minimises the two
-        hops' summed squared error, this hop missing by at most ``preview_max_miss_s``
-        long and touching down no faster than the envelope's ceiling."""
-        max_miss, ceiling = self.params.preview_max_miss_s, self.speed_ceiling_m_s
-
-        def errors(retract_next: float) -> tuple[float, float]:
-            period, z2, speed = self._predict(u, z, retract_m, retract_next)
-            if speed > ceiling:
-                return math.inf, math.inf
-            u2 = self._solve(z2, retract_next, following)[0]
-            return period - demand, self._predict(u2, z2, retract_next, 0.0)[0] - following
-
-        e1, e2 = errors(0.0)
-        floor = -self.params.period_noise_s
-        if not (e1 < floor or e2 < floor):
-            return 0.0
-        best, best_cost = 0.0, e1 * e1 + e2 * e2
-        for k in range(1, _RETRACT_GRID + 1):
-            retract_next = self.params.retract_max_m * k / _RETRACT_GRID
-            e1, e2 = errors(retract_next)
-            cost = e1 * e1 + e2 * e2
-            if e1 <= max_miss and cost < best_cost:
-                best, best_cost = retract_next, cost
-        return best
 
     def _learn_envelope(self, t_s: float, peak_accel_m_s2: float) -> None:
         """Lower the touchdown-speed ceiling when the hop that just ended read more than
@@ -596,40 +406,3 @@ class ModelLaw:
         m = REGION_MARGIN
         return (max(min(zs) - m, -1.0), min(max(zs) + m, 1.0),
                 max(min(us) - m, -1.0), min(max(us) + m, 1.0))
-
-    def _prepare(self, u: float, z: float, retract_m: float, retract_next_m: float,
-                 demand: float, following: float) -> tuple[float, bool]:
-        """This hop's ``u`` and whether it was chosen for the next hop (the stance
-        starting ``retract_m`` short, its flight ending ``retract_next_m`` short).
-
-        The plain solve ``u`` stands when the model says the next demand can be met from
-        the touchdown speed it leads to. Otherwise this hop's ``u₁`` is chosen, with the
-        next hop's ``u₂`` solved from the speed ``u₁`` leads to, to minimise
-        ``e₁² + e₂²`` (both hops' predicted errors) under the limits, among the ``u₁``
-        whose own hop misses by at most ``preview_max_miss_s``: a coarse grid over
-        ``[-1, 1]``, then a finer one around its best point.
-        """
-        if self._solve(self._predict(u, z, retract_m, retract_next_m)[1], retract_next_m,
-                       following)[1]:
-            return u, False
-        max_miss = self.params.preview_max_miss_s
-
-        def cost(u1: float) -> float:
-            period, z2, _ = self._predict(u1, z, retract_m, retract_next_m)
-            e1 = period - demand
-            if abs(e1) > max_miss:
-                return math.inf
-            u2 = self._solve(z2, retract_next_m, following)[0]
-            e2 = self._predict(u2, z2, retract_next_m, 0.0)[0] - following
-            return e1 * e1 + e2 * e2
-
-        best_u, best = u, cost(u)
-        step = 2.0 / _PREVIEW_GRID
-        grid = [-1.0 + step * k for k in range(_PREVIEW_GRID + 1)]
-        costs = [cost(u1) for u1 in grid]  # once each: the touchdown tick has a deadline
-        centre = grid[min(range(len(grid)), key=costs.__getitem__)]  # as min(grid, key=cost)
-        fine = [min(max(centre + 0.05 * step * k, -1.0), 1.0) for k in range(-20, 21)]
-        for u1, c in (*zip(grid, costs, strict=True), *((u1, cost(u1)) for u1 in fine)):
-            if c < best:
-                best_u, best = u1, c
-        return best_u, best_u != u
