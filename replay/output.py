@@ -7,18 +7,21 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from mcap.writer import Writer
-
 from hopper_rt import __version__
 from hopper_rt.atomic import atomic_output
 from hopper_rt.mcaplog import LogError, layout_of, log_info
 from hopper_rt.mcaplog.chunks import indexed_messages
 from hopper_rt.mcaplog.errors import one_line
+from hopper_rt.mcaplog.format import resolve_compression
+from hopper_rt.mcaplog.mcapfile import GroupedWriter
 from hopper_rt.mcaplog.scan import Scan, open_log, read_summary, scan_messages
-from hopper_rt.mcaplog.sink import compression_type
 from hopper_rt.mcaplog.topics import record_json
 from hopper_rt.records import CommandRecord, HopRecord
 from replay.engine import ReplayReport
+
+#: Chunk size of a replay output (the records of a chunk before compression), bytes:
+#: mcap-py's default, which this output was written with before.
+OUTPUT_CHUNK_BYTES = 1024 * 1024
 
 REPLAY_COMMAND, REPLAY_HOP = "/replay/command", "/replay/hop"
 
@@ -55,7 +58,8 @@ def write_replay_log(report: ReplayReport, out: str | os.PathLike) -> int:
 
 
 def _write(fh, src: str, metadata: dict, report: ReplayReport) -> int:
-    writer = Writer(fh, compression=compression_type("auto"))
+    writer = GroupedWriter(fh, groups=1, chunk_size=OUTPUT_CHUNK_BYTES,
+                           compression=resolve_compression("auto"))
     writer.start(profile="", library=f"hopper-rt {__version__} replay")
     schemas: dict[int, int] = {}
     channels: dict[int, int] = {}
@@ -77,7 +81,7 @@ def _write(fh, src: str, metadata: dict, report: ReplayReport) -> int:
         nonlocal k, seq, count
         while k < len(replayed) and (t is None or replayed[k][0] < t):
             time_ns, kind, _, rec = replayed[k]
-            writer.add_message(cmd_ch if kind == 0 else hop_ch, time_ns, record_json(rec),
+            writer.add_message(0, cmd_ch if kind == 0 else hop_ch, time_ns, record_json(rec),
                                time_ns, seq)
             k += 1
             seq += 1
@@ -95,7 +99,7 @@ def _write(fh, src: str, metadata: dict, report: ReplayReport) -> int:
                         schema.name, schema.encoding, schema.data)
             cid = channels[channel.id] = writer.register_channel(
                 channel.topic, channel.message_encoding, sid, dict(channel.metadata))
-        writer.add_message(cid, message.log_time, message.data, message.publish_time,
+        writer.add_message(0, cid, message.log_time, message.data, message.publish_time,
                            message.sequence)
         count += 1
     flush_until(None)

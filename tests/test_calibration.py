@@ -355,6 +355,7 @@ def test_the_open_loop_config_holds_the_command_at_every_hop(cfg):
     assert ctrl.v_c == 4.2
 
 
+@pytest.mark.slow
 def test_a_short_closed_loop_calibration_on_the_sim(cfg, tmp_path):
     settings = CalibrationSettings(
         points_v=(3.0, 4.5, 6.0), speeds_m_s=(0.37,), max_hops=30, measure_hops=4,
@@ -438,6 +439,7 @@ def _cli(*args, cwd, env_extra):
                           capture_output=True, text=True, timeout=300)
 
 
+@pytest.mark.slow
 def test_calibrate_writes_where_run_finds_it_from_any_folder(tmp_path):
     """Issue 14: after `pip install .`, `run` looked in site-packages and `calibrate -o`
     wrote ./calibration.toml: the calibration was never used. Now both use the user's

@@ -93,6 +93,7 @@ def test_version(runner):
     assert result.output.startswith("hopper-rt, version ")
 
 
+@pytest.mark.slow
 def test_bench_paper_reports_ratio_against_its_baseline(runner):
     result = runner.invoke(cli, ["bench", "paper", "--repeat", "1", "--json"])
     assert result.exit_code == 0, result.output

@@ -279,6 +279,7 @@ def test_two_channels_of_one_topic_read_in_file_order(tmp_path):
     assert [(t, m["x"]) for _, t, m in read_messages(path)] == [(i, i) for i in range(200)]
 
 
+@pytest.mark.damaged_logs
 def test_the_fast_summary_is_mcap_pys(sim_log, tmp_path):
     """The summary read in one go (chunk indexes by struct) equals mcap-py's, record for
     record; a file whose summary is not what it expects gets None (mcap-py's then)."""

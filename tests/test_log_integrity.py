@@ -89,6 +89,7 @@ def damaged(tmp_path):
     return good, bad, hit, n
 
 
+@pytest.mark.damaged_logs
 def test_log_info_finds_a_damaged_chunk_by_number_and_time(damaged):
     """Before, `log info` said "complete" (it read the index only)."""
     _, bad, hit, _ = damaged
@@ -99,6 +100,7 @@ def test_log_info_finds_a_damaged_chunk_by_number_and_time(damaged):
     assert "chunk 3 (log time" in info.problem and "\n" not in info.problem
 
 
+@pytest.mark.damaged_logs
 def test_recover_skips_the_damaged_chunk_and_keeps_every_intact_one_after_it(damaged,
                                                                              tmp_path):
     """Before, recover stopped at the damaged chunk and dropped everything after it."""
@@ -115,6 +117,7 @@ def test_recover_skips_the_damaged_chunk_and_keeps_every_intact_one_after_it(dam
     assert kept[-1] == everything[-1]  # the chunks after the damage are all there
 
 
+@pytest.mark.damaged_logs
 def test_recover_of_a_complete_log_whose_first_chunk_length_is_broken_keeps_the_rest(
         tmp_path):
     """Issue 25, case 14: recover scanned in file order, stopped at chunk 1 (its length
@@ -164,6 +167,7 @@ def test_recover_of_a_file_it_can_take_nothing_from_exits_non_zero(tmp_path):
     assert line.endswith(f"{fixed} not written") and not fixed.exists()
 
 
+@pytest.mark.damaged_logs
 def test_plot_and_replay_of_a_damaged_log_give_one_line(tmp_path):
     """Before, `plot` printed a traceback."""
     from click.testing import CliRunner

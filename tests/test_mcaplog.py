@@ -405,6 +405,7 @@ def test_round_trip_counts_values_times_and_metadata(written):
     assert metadata["hopper-rt.log"]["ended"] == "closed"
 
 
+@pytest.mark.slow
 def test_every_message_validates_against_its_channel_schema(written):
     path, _, _ = written
     with open(path, "rb") as f:

@@ -162,6 +162,7 @@ def test_the_log_has_every_topic_with_a_json_schema(cli_run):
     assert schemas  # used below
 
 
+@pytest.mark.slow
 def test_every_channel_follows_the_viewer_rules_and_every_message_validates(cli_run):
     """Issue 13: one JSON type per property, numbers optional, titles and descriptions
     of their own, draft-07; every message checked by jsonschema (tests/viewer_rules.py).
@@ -258,6 +259,7 @@ def test_closed_loop_tracks_a_constant_period(tmp_path):
     assert tracking(hop_records(s.log_path)).rms_error_s == t.rms_error_s
 
 
+@pytest.mark.slow
 def test_without_feedback_the_constant_period_is_missed(tmp_path):
     hop = dataclasses.replace(CFG.controller.hop, law="paper", kp_v_per_s=0.0,
                               ki_v_per_s=0.0, adapt_kp=False, kp_min_v_per_s=0.0)

@@ -4,6 +4,8 @@ replay; the hop law is chosen when the controller is built."""
 
 from __future__ import annotations
 
+from typing import ClassVar
+
 import pytest
 
 from drivers.errors import DriverError
@@ -64,8 +66,8 @@ class _Journal(Sink):
 
 
 class _Watched(MockBackend):
-    said: list = []
-    fail_on: str | None = None
+    said: ClassVar[list] = []  # the test's own list, set by monkeypatch
+    fail_on: ClassVar[str | None] = None
 
     def _configure(self) -> None:
         self.said.append("backend configured")

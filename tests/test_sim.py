@@ -611,6 +611,7 @@ def fidelity_rows():
     return fidelity_table(CONFIG)[0]
 
 
+@pytest.mark.slow
 def test_the_fidelity_table_marks_each_fitted_quantity(fidelity_rows):
     status = [r["status"] for r in fidelity_rows]
     fitted = [s for s in status if s.startswith("fitted")]

@@ -132,6 +132,7 @@ def test_a_logged_point_on_the_cluster_writes_a_log_that_replays(tmp_path, clust
     assert report.identical and report.ticks > 2000
 
 
+@pytest.mark.slow
 def test_replay_and_calibrate_take_the_same_seam_to_the_cluster(tmp_path, cluster):
     from hopper_rt.config import load_config
     from hopper_rt.run import RunOptions, execute

@@ -24,6 +24,7 @@ from mcap.summary import Summary
 
 from hopper_rt.mcaplog.errors import LogError
 from hopper_rt.mcaplog.fastread import chunk_payloads
+from hopper_rt.mcaplog.format import known_compressions
 
 __all__ = ["MAX_CHUNK_BYTES", "chunk_data", "chunk_records", "indexed_chunk_data",
            "indexed_messages", "message_index_bytes", "verify_chunks"]
@@ -94,8 +95,8 @@ def _decompress(chunk: Chunk, declared: int, where: str) -> bytes:
                        "installed") from None
     except Exception as err:  # zstd/lz4 errors on damaged data
         raise LogError(f"{where} does not decompress ({type(err).__name__}: {err})") from None
-    raise LogError(f"{where} has unknown compression {chunk.compression!r} (known: zstd, "
-                   "lz4, none)")
+    raise LogError(f"{where} has unknown compression {chunk.compression!r} (known: "
+                   f"{known_compressions()})")
 
 
 def _read_up_to(reader, most: int) -> bytes:

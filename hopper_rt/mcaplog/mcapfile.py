@@ -30,6 +30,8 @@ from typing import BinaryIO
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import (
+    Attachment,
+    AttachmentIndex,
     Channel,
     Chunk,
     ChunkIndex,
@@ -43,26 +45,13 @@ from mcap.records import (
     SummaryOffset,
 )
 
+from hopper_rt.mcaplog.format import MAGIC, compressor
+
 __all__ = ["GroupedWriter"]
 
-MAGIC = b"\x89MCAP0\r\n"
 _MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, length, channel, sequence, times
 _MESSAGE_FIXED = 2 + 4 + 8 + 8
 _INDEX_HEAD = struct.Struct("<BQHI")  # opcode, length, channel, records' byte length
-
-
-def _compressor(name: str):
-    if name == "zstd":
-        import zstandard
-
-        return zstandard.ZstdCompressor().compress
-    if name == "lz4":
-        import lz4.frame
-
-        return lz4.frame.compress
-    if name == "":
-        return None
-    raise ValueError(f"unknown compression {name!r} (known: zstd, lz4, none)")
 
 
 def _record_bytes(record) -> bytes:
@@ -105,13 +94,14 @@ class GroupedWriter:
         self.stream = stream
         self.chunk_size = chunk_size
         self.compression = compression
-        self._compress = _compressor(compression)
+        self._compress = compressor(compression)
         self.groups = [_Group() for _ in range(groups)]
         self.schemas: list[Schema] = []
         self.channels: list[Channel] = []
         self._head = b""  # the schema and channel records every group's first chunk holds
         self.chunk_indexes: list[ChunkIndex] = []
         self.metadata_indexes: list[MetadataIndex] = []
+        self.attachment_indexes: list[AttachmentIndex] = []
         self.counts: dict[int, int] = {}
         self.messages = 0
         self.start_ns = self.end_ns = 0
@@ -125,7 +115,7 @@ class GroupedWriter:
         """A new schema's id (from 1)."""
         schema = Schema(id=len(self.schemas) + 1, data=data, encoding=encoding, name=name)
         self.schemas.append(schema)
-        self._head += _record_bytes(schema)
+        self._add_to_head(_record_bytes(schema))
         return schema.id
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int,
@@ -135,15 +125,35 @@ class GroupedWriter:
                           message_encoding=message_encoding, metadata=dict(metadata or {}),
                           schema_id=schema_id)
         self.channels.append(channel)
-        self._head += _record_bytes(channel)
+        self._add_to_head(_record_bytes(channel))
         self.counts[channel.id] = 0
         return channel.id
+
+    def _add_to_head(self, record: bytes) -> None:
+        """A schema or channel record: in every group's first chunk, and, registered late
+        (a copy's channels, as their first message comes), in each started group's open
+        chunk too, ahead of any message of it (a streaming reader needs it first)."""
+        self._head += record
+        for g in self.groups:
+            if not g.first or g.buf:
+                g.buf += record
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """A metadata record, written now (between chunks) and indexed."""
         record = _record_bytes(Metadata(name=name, metadata=dict(data)))
         self.metadata_indexes.append(MetadataIndex(offset=self.stream.tell(),
                                                    length=len(record), name=name))
+        self.stream.write(record)
+
+    def add_attachment(self, create_time: int, log_time: int, name: str, media_type: str,
+                       data: bytes) -> None:
+        """An attachment record, written now (between chunks) and indexed (a recovered
+        file keeps the attachments it had)."""
+        record = _record_bytes(Attachment(create_time=create_time, log_time=log_time,
+                                          name=name, media_type=media_type, data=data))
+        self.attachment_indexes.append(AttachmentIndex(
+            offset=self.stream.tell(), length=len(record), log_time=log_time,
+            create_time=create_time, data_size=len(data), name=name, media_type=media_type))
         self.stream.write(record)
 
     # per message -------------------------------------------------------------------------
@@ -235,12 +245,14 @@ class GroupedWriter:
         group(Opcode.SCHEMA, self.schemas)
         group(Opcode.CHANNEL, self.channels)
         group(Opcode.STATISTICS, [Statistics(
-            attachment_count=0, channel_count=len(self.channels),
+            attachment_count=len(self.attachment_indexes), channel_count=len(self.channels),
             channel_message_counts=dict(self.counts), chunk_count=len(self.chunk_indexes),
             message_count=self.messages, message_end_time=self.end_ns,
             message_start_time=self.start_ns, metadata_count=len(self.metadata_indexes),
             schema_count=len(self.schemas))])
         group(Opcode.CHUNK_INDEX, self.chunk_indexes)
+        if self.attachment_indexes:
+            group(Opcode.ATTACHMENT_INDEX, self.attachment_indexes)
         group(Opcode.METADATA_INDEX, self.metadata_indexes)
         offset_start = summary_start + len(summary)
         for offset in offsets:

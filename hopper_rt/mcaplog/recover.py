@@ -16,11 +16,12 @@ import os
 from dataclasses import dataclass, field
 
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
-from mcap.writer import Writer
 
 from hopper_rt.atomic import atomic_output
 from hopper_rt.mcaplog.chunks import data_records, indexed_chunk_data, verify_chunks
 from hopper_rt.mcaplog.errors import LogError, one_line
+from hopper_rt.mcaplog.format import resolve_compression
+from hopper_rt.mcaplog.mcapfile import GroupedWriter
 from hopper_rt.mcaplog.scan import DamagedChunk, Scan, open_log, read_summary
 from hopper_rt.mcaplog.topics import DEFAULT_CHUNK_SIZE
 
@@ -155,9 +156,8 @@ def _length(index) -> int:
 
 def _copy(scan: Scan, first, records, out, src: str, dst: str, chunk_size: int,
           compression: str) -> RecoverReport:
-    from hopper_rt.mcaplog.sink import compression_type  # the writer process's module
-
-    writer = Writer(out, chunk_size=chunk_size, compression=compression_type(compression))
+    writer = GroupedWriter(out, groups=1, chunk_size=chunk_size,
+                           compression=resolve_compression(compression))
     if isinstance(first, Header):
         writer.start(profile=first.profile, library=first.library)
         pending = []
@@ -179,7 +179,7 @@ def _copy(scan: Scan, first, records, out, src: str, dst: str, chunk_size: int,
                 orphans += 1
                 return
             cid, topic = target
-            writer.add_message(channel_id=cid, log_time=record.log_time, data=record.data,
+            writer.add_message(0, channel_id=cid, log_time=record.log_time, data=record.data,
                                publish_time=record.publish_time, sequence=record.sequence)
             counts[topic] += 1
             t = record.log_time

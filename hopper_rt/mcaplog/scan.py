@@ -34,9 +34,9 @@ from mcap.summary import Summary
 from hopper_rt.inputs import InputFileError, open_regular
 from hopper_rt.mcaplog.chunks import DamagedChunk, chunk_records
 from hopper_rt.mcaplog.errors import LogError, one_line
+from hopper_rt.mcaplog.format import MAGIC
 from hopper_rt.mcaplog.summary import fast_summary
 
-MAGIC = b"\x89MCAP0\r\n"
 _FOOTER_BYTES = 1 + 8 + 20  # opcode, length, summary start, summary offset start, crc
 _FOOTER_OPCODE = 0x02
 

@@ -27,10 +27,10 @@ from dataclasses import dataclass
 from math import isfinite, nan
 
 import orjson
-from mcap.writer import CompressionType
 
 from hopper_rt.held_signals import release_stop_signals
 from hopper_rt.mcaplog.errors import LogError, one_line
+from hopper_rt.mcaplog.format import resolve_compression
 from hopper_rt.mcaplog.loopstats import LoopStats
 from hopper_rt.mcaplog.mcapfile import GroupedWriter
 from hopper_rt.mcaplog.ring import SLOT_HEADER_BYTES, Ring
@@ -74,30 +74,6 @@ class WriterJob:
     live: tuple[str, int] | None = None  # serve the channels live here (host, port)
 
 
-_COMPRESSION = {CompressionType.ZSTD: "zstd", CompressionType.LZ4: "lz4",
-                CompressionType.NONE: ""}
-
-
-def compression_type(name: str) -> CompressionType:
-    """``"auto"`` (zstd, else lz4, else none), ``"zstd"``, ``"lz4"`` or ``"none"``."""
-    available = {"none": CompressionType.NONE}
-    with contextlib.suppress(ImportError):
-        import lz4.frame  # noqa: F401
-
-        available["lz4"] = CompressionType.LZ4
-    with contextlib.suppress(ImportError):
-        import zstandard  # noqa: F401
-
-        available["zstd"] = CompressionType.ZSTD
-    if name == "auto":
-        return available.get("zstd") or available.get("lz4") or CompressionType.NONE
-    if name not in ("zstd", "lz4", "none"):
-        raise LogError(f"unknown log compression {name!r}; known: auto, zstd, lz4, none")
-    if name not in available:
-        raise LogError(f"log compression {name!r} needs a package that is not installed")
-    return available[name]
-
-
 class FileSink:
     """The MCAP side of the writer process: channels, messages, ``/loop`` rows, the end.
 
@@ -130,7 +106,7 @@ class FileSink:
             raise LogError(f"cannot write the log {job.path}: {err.strerror}") from err
         self.mcap = GroupedWriter(self.file, groups=len(CHUNK_GROUPS),
                                   chunk_size=job.chunk_size,
-                                  compression=_COMPRESSION[compression_type(job.compression)])
+                                  compression=resolve_compression(job.compression))
         self.mcap.start(profile="", library=job.library)
         n = len(job.topics)
         self.names = [layout.fields for _, layout, _ in job.topics]

@@ -36,8 +36,9 @@ from collections.abc import Mapping, Sequence
 from hopper_rt import __version__
 from hopper_rt.held_signals import stop_signals_held
 from hopper_rt.mcaplog.errors import LogError, WriterLost, one_line
+from hopper_rt.mcaplog.format import resolve_compression
 from hopper_rt.mcaplog.ring import MAX_TOPICS, Ring, slot_size_for
-from hopper_rt.mcaplog.sink import WriterJob, compression_type, writer_main
+from hopper_rt.mcaplog.sink import WriterJob, writer_main
 from hopper_rt.mcaplog.topics import (
     DEFAULT_CHUNK_SIZE,
     LOOP,
@@ -124,7 +125,7 @@ class LogWriter:
             raise LogError(f"{self.path}: chunk_size must be >= 1024 and flush_interval_s > 0")
         self.chunk_size = chunk_size
         self.flush_interval_s = float(flush_interval_s)
-        compression_type(compression)  # LogError now for an unknown or missing one
+        resolve_compression(compression)  # LogError now for an unknown or missing one
         self.compression = compression
         self.ring_slots = ring_slots
         self.print_hops = print_hops
