@@ -1,7 +1,7 @@
 """The constants a controller derives at start-up, as the log records them (exact hex
 floats), and how a replay's own compare with them.
 
-A run writes :meth:`hopper_rt.controller.HopperController.derived_constants` to its log's
+A run writes :meth:`hopper_rt.control.controller.HopperController.derived_constants` to its log's
 ``derived`` metadata record (:func:`as_metadata`); replay rebuilds the controller, derives
 them again and compares (:func:`compare`): a constant that differs (a gain computed by
 other arithmetic, or by a library whose bits changed) is the first thing to name when a

@@ -43,7 +43,7 @@ from drivers.base import Backend, ValveCommand
 from drivers.capabilities import LinkHealth, provides
 from drivers.errors import DriverError
 from hopper_rt.config.schema import LoopConfig
-from hopper_rt.controller import HopperController, TickOutput
+from hopper_rt.control.controller import HopperController, TickOutput
 from hopper_rt.mcaplog.errors import WriterLost
 from hopper_rt.realtime import privileges_warning, request_realtime, saved_scheduling
 from hopper_rt.records import CommandRecord, EventRecord, HopRecord, TimingRecord

@@ -18,7 +18,7 @@ from pathlib import Path
 from drivers import backend_class
 from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
-from hopper_rt.controller import HopperController
+from hopper_rt.control.controller import HopperController
 from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_demand
 from hopper_rt.derived import replay_records
 from hopper_rt.loop import STOP_SIGNALS, LoopResult, Sink

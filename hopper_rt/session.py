@@ -22,7 +22,7 @@ from drivers.base import Backend
 from drivers.capabilities import LinkHealth, SimulatedPlant, provides
 from drivers.errors import DriverError, LifecycleError
 from hopper_rt.config.schema import Config
-from hopper_rt.controller import HopperController, TickOutput
+from hopper_rt.control.controller import HopperController, TickOutput
 from hopper_rt.demand import ScenarioEvent
 from hopper_rt.loop import ControlLoop, Sink
 from hopper_rt.mcaplog import LogError, LogStats

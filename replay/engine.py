@@ -30,7 +30,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from hopper_rt.controller import HopperController
+from hopper_rt.control.controller import HopperController
 from hopper_rt.mcaplog.errors import LogError
 from hopper_rt.records import CommandRecord, HopRecord
 from hopper_rt.scenario import ScenarioSchedule

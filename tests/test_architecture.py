@@ -112,3 +112,74 @@ def test_every_public_class_name_is_unique():
                 seen.setdefault(node.name, []).append(name)
     assert {k: v for k, v in seen.items() if len(v) > 1} == {}
     assert "Error" not in seen
+
+
+# --- layers point down --------------------------------------------------------------------
+
+#: Each module's layer, by the longest prefix listed; a module may import its own layer
+#: and those below (docs/architecture.md, "Layers"). Backends are a layer of their own
+#: that sees only the foundations and the device interface.
+LAYERS: dict[str, int] = {
+    # 0 foundations: errors, inputs and outputs, config, records, geometry
+    "hopper_rt": 0, "hopper_rt.errors": 0, "hopper_rt.inputs": 0, "hopper_rt.atomic": 0,
+    "hopper_rt.stdout": 0, "hopper_rt.held_signals": 0, "hopper_rt.kinematics": 0,
+    "hopper_rt.config": 0, "hopper_rt.records": 0, "hopper_rt.environment": 0,
+    "hopper_rt.provenance": 0, "hopper_rt.derived": 0, "hopper_rt.realtime": 0,
+    # 1 the device interface: one Backend, its records, capabilities, the registry
+    "drivers": 1,
+    # 2 the controller and what it is judged by, free of I/O
+    "hopper_rt.control": 2, "hopper_rt.demand": 2, "hopper_rt.yardstick": 2,
+    "hopper_rt.metrics": 2, "hopper_rt.section3": 2, "hopper_rt.scenario": 2,
+    # 3 the backends
+    "drivers.mock": 3, "drivers.sim": 3, "drivers.serial": 3,
+    # 4 the tick and the log
+    "hopper_rt.loop": 4, "hopper_rt.mcaplog": 4, "hopper_rt.plots": 4,
+    # 5 one session: log, backend, controller, loop
+    "hopper_rt.session": 5,
+    # 6 the commands' work
+    "hopper_rt.run": 6, "hopper_rt.calibration": 6, "hopper_rt.sweep": 6, "replay": 6,
+    "hopper_rt.executor": 6,
+    # 7 the command line and the benchmarks
+    "hopper_rt.cli": 7, "hopper_rt.__main__": 7, "hopper_rt.bench": 7,
+}
+BACKENDS = ("drivers.mock", "drivers.sim", "drivers.serial")
+
+
+def _layer(module: str) -> tuple[str, int]:
+    prefix = module
+    while prefix not in LAYERS:
+        prefix = prefix.rpartition(".")[0]
+        assert prefix, f"{module}: in no layer of LAYERS (add it)"
+    return prefix, LAYERS[prefix]
+
+
+def _upward_imports() -> list[str]:
+    modules = _modules()
+    wrong = []
+    for name, path in sorted(modules.items()):
+        home, layer = _layer(name)
+        for dep in sorted(_imports(name, path, modules)):
+            _, dep_layer = _layer(dep)
+            if dep_layer > layer:
+                wrong.append(f"{name} (layer {layer}) imports {dep} (layer {dep_layer})")
+            elif home in BACKENDS and dep_layer == 2:
+                wrong.append(f"backend {name} imports the controller's {dep}")
+    return wrong
+
+
+def test_layers_point_down():
+    """Before: drivers/sim/fidelity.py took the leg's kinematics from the controller, and
+    the controller, estimator and safety sat beside the commands instead of in control/."""
+    assert _upward_imports() == []
+
+
+def test_the_layer_rule_sees_an_upward_import(monkeypatch):
+    real = _imports
+
+    def with_one_more(name, path, modules):
+        found = real(name, path, modules)
+        return found | {"hopper_rt.session"} if name == "hopper_rt.loop" else found
+
+    monkeypatch.setattr(f"{__name__}._imports", with_one_more)
+    assert _upward_imports() == [
+        "hopper_rt.loop (layer 4) imports hopper_rt.session (layer 5)"]

@@ -49,8 +49,8 @@ from hopper_rt.calibration.settle import (
 )
 from hopper_rt.cli.calibrate import calibrate
 from hopper_rt.config import load_config
+from hopper_rt.control.controller import HopperController
 from hopper_rt.control.lookup import SteadyStateLookup
-from hopper_rt.controller import HopperController
 from hopper_rt.demand import DemandSchedule
 
 EQ20 = (437.12, -517.4, 210.08, -26.36)

@@ -12,8 +12,8 @@ from scripted import SCRIPTED_CONFIG, with_law
 
 from drivers.base import RawSample, ValveCommand
 from drivers.scaling import Scaling
+from hopper_rt.control.controller import HopperController
 from hopper_rt.control.leg import JointCommand
-from hopper_rt.controller import HopperController
 from hopper_rt.demand import DemandSchedule, parse_demand
 from hopper_rt.records import FLIGHT, STANCE
 

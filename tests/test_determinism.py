@@ -24,10 +24,10 @@ from pathlib import Path
 
 import pytest
 
-import hopper_rt.estimator as estimator
+import hopper_rt.control.estimator as estimator
 from hopper_rt.config import load_config
 from hopper_rt.control import quadratic
-from hopper_rt.estimator import steady_kalman_gain
+from hopper_rt.control.estimator import steady_kalman_gain
 from hopper_rt.run import RunOptions, execute
 from replay import replay
 

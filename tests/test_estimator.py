@@ -30,7 +30,7 @@ from drivers.scaling import Scaling
 from drivers.sim.backend import SimBackend
 from drivers.sim.fidelity import FixedCommandHopper
 from hopper_rt.config import load_config
-from hopper_rt.estimator import StateEstimator
+from hopper_rt.control.estimator import StateEstimator
 
 CFG = load_config()
 DT = 1.0 / CFG.loop.rate_hz

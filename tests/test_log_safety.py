@@ -23,7 +23,7 @@ import pytest
 from drivers import open_backend
 from drivers.base import ValveCommand
 from hopper_rt.config import load_config
-from hopper_rt.controller import HopperController
+from hopper_rt.control.controller import HopperController
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.loop import HEALTH_PERIOD_S, ControlLoop
 from hopper_rt.mcaplog import LogError, LogWriter, log_info, run_topics

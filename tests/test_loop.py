@@ -14,8 +14,8 @@ from scripted import SCRIPTED_CONFIG
 from drivers.base import ValveCommand
 from drivers.mock import MockBackend
 from drivers.scaling import Scaling
+from hopper_rt.control.controller import HopperController
 from hopper_rt.control.leg import JointCommand
-from hopper_rt.controller import HopperController
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.loop import STOP_SIGNALS, ControlLoop, Sink
 from hopper_rt.records import EventRecord, HopRecord, TimingRecord

@@ -15,8 +15,8 @@ from scripted import with_law
 
 from hopper_rt.config import load_config
 from hopper_rt.control import quadratic as q
+from hopper_rt.control.controller import make_hop_controller, make_lookup
 from hopper_rt.control.model_law import ModelLaw, ModelLawParams, prior_from_lookup
-from hopper_rt.controller import make_hop_controller, make_lookup
 from hopper_rt.errors import ModelError
 
 CFG = load_config()

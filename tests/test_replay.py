@@ -137,7 +137,7 @@ def test_a_run_stopped_from_outside_replays_identically_up_to_its_end(tmp_path):
     before, the safe command of its last tick read as DIFFERS (exit 1)."""
     import signal
 
-    from hopper_rt.controller import HopperController
+    from hopper_rt.control.controller import HopperController
 
     real = HopperController.step
     seen = []

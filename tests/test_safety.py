@@ -9,7 +9,7 @@ import pytest
 from drivers.base import RawSample
 from drivers.scaling import ScaledSample, Scaling
 from hopper_rt.config import load_config
-from hopper_rt.safety import FreezeWatch, Safety
+from hopper_rt.control.safety import FreezeWatch, Safety
 
 CFG = load_config()
 S = CFG.safety  # hip -0.25..1.30, knee -1.65..-0.08, margin 0.25, beam +/-0.45, accel 150

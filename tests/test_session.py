@@ -11,7 +11,7 @@ import pytest
 from drivers.errors import DriverError
 from drivers.mock import MockBackend
 from hopper_rt.config import load_config
-from hopper_rt.controller import HopperController
+from hopper_rt.control.controller import HopperController
 from hopper_rt.demand import DemandSchedule, ScenarioEvent
 from hopper_rt.loop import Sink
 from hopper_rt.mcaplog import LogStats
@@ -143,7 +143,7 @@ def test_the_transient_stage_logs_its_own_law_from_the_start(tmp_path):
     from hopper_rt.calibration.session import HopSession, open_loop_config
     from hopper_rt.calibration.settings import CalibrationSettings
     from hopper_rt.calibration.transient import DitherLaw
-    from hopper_rt.controller import make_lookup
+    from hopper_rt.control.controller import make_lookup
     from hopper_rt.derived import DERIVED_METADATA
     from hopper_rt.mcaplog import log_info
 

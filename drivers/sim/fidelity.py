@@ -307,7 +307,7 @@ def stance_rod_ratio(cfg: Config, v_c: float, hops: int = 20) -> RodRatio:
     allows; a valve's rod speed is roughly proportional to its command.
     """
     from drivers.sim.model import moment_arm
-    from hopper_rt.control.leg import foot_under_hip
+    from hopper_rt.kinematics import foot_under_hip
 
     sim = SimBackend(cfg, drop_height_m=0.05)
     ctrl = FixedCommandHopper(cfg, v_c)

@@ -31,7 +31,7 @@ def host_fault(kind: str, when_s: float) -> Iterator[dict]:
     """Make fault ``kind`` on the run's log writer at board time ``when_s``; yields its
     record, filled in when it acts: ``start_board_s``, ``start_monotonic_s`` and
     ``frames_affected`` (1 once it acted), as the emulator reports its own faults."""
-    from hopper_rt.controller import HopperController
+    from hopper_rt.control.controller import HopperController
     from hopper_rt.mcaplog import LogWriter
 
     if kind not in HOST_KINDS:

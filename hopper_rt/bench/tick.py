@@ -2,10 +2,10 @@
 writer's CPU per tick.
 
 1. Controller: a 60 s lockstep sim log is recorded, its 60 000 raw samples are loaded,
-   and a fresh :class:`~hopper_rt.controller.HopperController` steps through them (the
+   and a fresh :class:`~hopper_rt.control.controller.HopperController` steps through them (the
    serial path's work: no sim in the loop), each step timed with ``perf_counter_ns``:
    p50, p99 and max. Baseline in the same run: the estimator alone (scaling and
-   :class:`~hopper_rt.estimator.StateEstimator`), the floor of any tick. The touchdown
+   :class:`~hopper_rt.control.estimator.StateEstimator`), the floor of any tick. The touchdown
    ticks alone (``touchdown_*``: the hop law's once-a-hop work, the model law's update,
    solve and preview) are the law's cost per hop, against the plain tick's p50.
 2. Writer: the CPU time (user + system) of the log writer's process from the file's
@@ -36,7 +36,7 @@ def _percentiles(ns: list[int]) -> dict[str, float]:
 
 
 def _step_times(log, raws) -> list[int]:
-    from hopper_rt.controller import HopperController
+    from hopper_rt.control.controller import HopperController
 
     step = HopperController(log.config, log.demand, belt_speed_m_s=log.belt_speed_m_s).step
     clock = time.perf_counter_ns
@@ -50,7 +50,7 @@ def _step_times(log, raws) -> list[int]:
 
 def _estimator_times(log, raws) -> list[int]:
     from drivers.scaling import Scaling
-    from hopper_rt.estimator import StateEstimator
+    from hopper_rt.control.estimator import StateEstimator
 
     cfg = log.config
     scale = Scaling(cfg.rig.scaling).scale
@@ -68,7 +68,7 @@ def _estimator_times(log, raws) -> list[int]:
 
 def _touchdown_ticks(log, raws) -> list[int]:
     """The indices of the ticks at which the controller decided a hop."""
-    from hopper_rt.controller import HopperController
+    from hopper_rt.control.controller import HopperController
 
     step = HopperController(log.config, log.demand, belt_speed_m_s=log.belt_speed_m_s).step
     return [i for i, raw in enumerate(raws) if step(raw).hop is not None]
@@ -78,7 +78,7 @@ def _encode_floor_s(log, raws) -> float:
     """orjson.dumps of one tick's /sensors/raw, /state and /command records, per tick."""
     import orjson
 
-    from hopper_rt.controller import HopperController
+    from hopper_rt.control.controller import HopperController
 
     c = HopperController(log.config, log.demand)
     records = [(dataclasses.asdict(raw), dataclasses.asdict(out.state),

@@ -23,7 +23,7 @@ Steady-state lookup (Sec. 4.3.1, Fig. 12, Eq. 20)
 
 Speed offset (Sec. 5.3, Fig. 16)
     A least-squares line ``offset(v) = a + b v`` through the offsets measured at each
-    treadmill speed, with its residuals. (:func:`hopper_rt.controller.make_hop_controller`
+    treadmill speed, with its residuals. (:func:`hopper_rt.control.controller.make_hop_controller`
     applies ``speed_offset_v + speed_offset_v_per_m_s * |v|`` for ``v != 0`` and 0 at
     rest.)
 """

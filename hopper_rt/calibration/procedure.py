@@ -2,7 +2,7 @@
 
 Two measurements, each made of independent *points*; every point is one fresh session of
 the ordinary run machinery: a backend from :func:`drivers.open_backend`, a
-:class:`~hopper_rt.controller.HopperController` and a :class:`~hopper_rt.loop.ControlLoop`
+:class:`~hopper_rt.control.controller.HopperController` and a :class:`~hopper_rt.loop.ControlLoop`
 (lockstep on the sim, real time on anything else), closed (valves nulled and disarmed)
 when the point ends. No second control loop: the controller is the normal stack, only
 configured differently per point (:func:`open_loop_config`, :func:`offset_search_config`).
@@ -95,8 +95,8 @@ from hopper_rt.calibration.settings import (
 from hopper_rt.calibration.settle import SettleDetector, Settling, window_stats
 from hopper_rt.calibration.transient import TransientResult, measure_transient
 from hopper_rt.config.schema import Config
+from hopper_rt.control.controller import make_lookup
 from hopper_rt.control.lookup import SteadyStateLookup
-from hopper_rt.controller import make_lookup
 from hopper_rt.executor import open_executor, task_running, worker_died
 from hopper_rt.loop import STOP_SIGNALS
 from hopper_rt.records import HopRecord

@@ -13,8 +13,8 @@ from hopper_rt.calibration.errors import CalibrationInterrupted
 from hopper_rt.calibration.settings import CalibrationSettings
 from hopper_rt.config import dump_config
 from hopper_rt.config.schema import Config
+from hopper_rt.control.controller import HopperController
 from hopper_rt.control.law import HopLaw
-from hopper_rt.controller import HopperController
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.derived import replay_records
 from hopper_rt.mcaplog.errors import LogError

@@ -15,7 +15,7 @@ from hopper_rt.config.fields import choice, flag, integer, number, numbers
 
 @dataclass(frozen=True)
 class EstimatorConfig:
-    """State estimation (``hopper_rt/estimator.py``)."""
+    """State estimation (``hopper_rt/control/estimator.py``)."""
 
     accel_noise_m_s2: float = number("accelerometer noise the height filter assumes",
                                      unit="m/s^2", ge=1e-4, le=100)

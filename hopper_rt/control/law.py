@@ -1,11 +1,11 @@
 """The hop law interface: what decides the stance command once per touchdown.
 
 Two laws implement it, chosen by ``[controller.hop] law``
-(:func:`hopper_rt.controller.make_hop_controller`): ``paper``
+(:func:`hopper_rt.control.controller.make_hop_controller`): ``paper``
 (:class:`~hopper_rt.control.hop.HopController`, Fig. 11) and ``model``
 (:class:`~hopper_rt.control.model_law.ModelLaw`); the calibration's transient stage has a
 dithering one of its own (:class:`~hopper_rt.calibration.transient.DitherLaw`). A law is
-deterministic and does no I/O: :class:`~hopper_rt.controller.HopperController` calls it
+deterministic and does no I/O: :class:`~hopper_rt.control.controller.HopperController` calls it
 at each touchdown and logs what it returns and, after the call, its ``model_record`` and
 ``events``.
 """

@@ -22,14 +22,15 @@ from dataclasses import dataclass
 from drivers.base import RawSample, ValveCommand
 from drivers.scaling import Scaling
 from hopper_rt.config.schema import Config
+from hopper_rt.control.estimator import StateEstimator
 from hopper_rt.control.hop import HopController, HopGains
 from hopper_rt.control.law import HopLaw
 from hopper_rt.control.leg import LegController
 from hopper_rt.control.lookup import SteadyStateLookup
 from hopper_rt.control.model_law import ModelLaw, ModelLawParams
 from hopper_rt.control.phase import LIFTOFF, TOUCHDOWN, PhaseDetector
+from hopper_rt.control.safety import FreezeWatch, Safety
 from hopper_rt.demand import DemandSchedule
-from hopper_rt.estimator import StateEstimator
 from hopper_rt.records import (
     FLIGHT,
     STANCE,
@@ -39,7 +40,6 @@ from hopper_rt.records import (
     ModelRecord,
     StateRecord,
 )
-from hopper_rt.safety import FreezeWatch, Safety
 
 _NO_EVENTS: tuple[EventRecord, ...] = ()
 
