@@ -39,6 +39,7 @@ __all__ = [
     "ValveCommand",
     "backend_class",
     "backend_names",
+    "backend_settings",
     "check_options",
     "is_simulated",
     "open_backend",
@@ -128,8 +129,17 @@ def backend_class(name: str) -> type[Backend]:
     return cls
 
 
+def _own_fields(cls: type[Backend]) -> set[str]:
+    """The fields of the backend's own settings table (none without one)."""
+    import dataclasses
+
+    return ({f.name for f in dataclasses.fields(cls.settings_type)}
+            if cls.settings_type is not None else set())
+
+
 def check_options(name: str, options: dict[str, Any]) -> type[Backend]:
-    """The class of backend ``name``, once its constructor takes ``options``.
+    """The class of backend ``name``, once its constructor (or its own settings table,
+    :attr:`~drivers.base.Backend.settings_type`) takes ``options``.
 
     Raises
     ------
@@ -137,18 +147,48 @@ def check_options(name: str, options: dict[str, Any]) -> type[Backend]:
         One line naming the options it does not take, and those it does.
     """
     cls = backend_class(name)
+    own = _own_fields(cls)
+    rest = {key: value for key, value in options.items() if key not in own}
+    if cls.settings_type is not None:
+        rest["settings"] = None
     signature = inspect.signature(cls)
     try:
-        signature.bind(None, **options)
+        signature.bind(None, **rest)
     except TypeError:
         params = signature.parameters.values()
-        takes = [p.name for p in params if p.kind is p.KEYWORD_ONLY
-                 or (p.kind is p.POSITIONAL_OR_KEYWORD and p.name != "config")]
+        takes = sorted(own) + [p.name for p in params if p.name not in ("config", "settings")
+                               and (p.kind is p.KEYWORD_ONLY
+                                    or p.kind is p.POSITIONAL_OR_KEYWORD)]
         unknown = sorted(set(options) - set(takes))
         raise DriverError(f"driver {name!r} takes no option "
                           f"{', '.join(map(repr, unknown)) or '(as given)'}; its options: "
                           f"{', '.join(takes) or 'none'}") from None
     return cls
+
+
+def backend_settings(cls: type[Backend], name: str, config: Config,
+                     options: dict[str, Any]) -> tuple[Any, dict[str, Any]]:
+    """``(settings, other options)``: the backend's own settings dataclass built from
+    ``[backends.NAME]`` with the options its fields name on top, validated as any config
+    table is (one line naming the key, where it came from and what is allowed).
+
+    Raises
+    ------
+    ConfigError
+    """
+    from hopper_rt.config.loader import build_table
+
+    own = _own_fields(cls)
+    key = f"backends.{name}"
+    table = dict(config.backends.get(name, {}))
+    sources = {key: f"the config's [{key}]"}
+    sources |= {f"{key}.{k}": f"the config's [{key}]" for k in table}
+    for option, value in options.items():
+        if option in own:
+            table[option] = value
+            sources[f"{key}.{option}"] = f"--driver-option {option}"
+    rest = {k: v for k, v in options.items() if k not in own}
+    return build_table(cls.settings_type, table, key, sources), rest
 
 
 def open_backend(name: str, config: Config, **options: Any) -> Backend:
@@ -161,12 +201,28 @@ def open_backend(name: str, config: Config, **options: Any) -> Backend:
     config : Config
         The resolved configuration.
     **options
-        Backend-specific keyword arguments (e.g. ``samples=`` for ``mock``).
+        Backend-specific keyword arguments (e.g. ``samples=`` for ``mock``); for a backend
+        with its own settings table, its fields too (over ``[backends.NAME]``).
 
     Returns
     -------
     Backend
         In the ``created`` state; use it as a context manager to configure, activate and
         finally close it.
+
+    Raises
+    ------
+    DriverError
+        An option the backend does not take; a ``[backends.NAME]`` table for a backend
+        that declares none.
+    ConfigError
+        A value its own settings table does not allow.
     """
-    return check_options(name, options)(config, **options)
+    cls = check_options(name, options)
+    if cls.settings_type is None:
+        if name in config.backends:
+            raise DriverError(f"[backends.{name}]: the {name} backend has no table of its "
+                              "own (its options come from --driver-option)")
+        return cls(config, **options)
+    settings, rest = backend_settings(cls, name, config, options)
+    return cls(config, settings=settings, **rest)

@@ -163,6 +163,11 @@ class Backend(ABC):
     #: The log topics this backend adds to a run's (names of
     #: :data:`hopper_rt.mcaplog.topics.BACKEND_TOPICS`: ``/sim/truth``, ``/loop/link``).
     topics: ClassVar[tuple[str, ...]] = ()
+    #: The backend's own config table, ``[backends.NAME]`` (a frozen dataclass declared
+    #: with :mod:`hopper_rt.config.fields`, each field with its ``default=``), or None.
+    #: ``open_backend`` builds it from the table with ``--driver-option``'s of its fields
+    #: on top, validated as any config table is, and passes it as ``settings=``.
+    settings_type: ClassVar[type | None] = None
     #: After ``close()``: whether the hardware confirmed the valves null and disarmed
     #: (None: this backend cannot tell; the serial board answers a last HELLO).
     disarm_confirmed: bool | None = None

@@ -19,6 +19,7 @@ capability doing what its protocol says.
 
 from __future__ import annotations
 
+import dataclasses
 import inspect
 import json
 import math
@@ -93,9 +94,27 @@ def declarations(make: Factory) -> None:
             except TypeError as err:
                 raise ContractViolation(f"{rule}: lockstep_options() {lockstep} are not "
                                         f"constructor options: {err}") from None
+        _settings_declared(cls, rule)
         _require(backend.state is State.CREATED, rule, "a new backend must be 'created'")
     finally:
         backend.close()
+
+
+def _settings_declared(cls: type[Backend], rule: str) -> None:
+    """A backend's own table: a frozen dataclass whose every field says its kind, range
+    and unit (:mod:`hopper_rt.config.fields`) and has its default."""
+    settings = cls.settings_type
+    if settings is None:
+        return
+    _require(dataclasses.is_dataclass(settings) and settings.__dataclass_params__.frozen,
+             rule, "settings_type must be a frozen dataclass")
+    for f in dataclasses.fields(settings):
+        _require("check" in f.metadata, rule, f"settings field {f.name}: declare it with "
+                 "hopper_rt.config.fields (its kind, range and unit)")
+        _require(f.default is not dataclasses.MISSING, rule,
+                 f"settings field {f.name}: give it its default= (no config file has it)")
+    _require("settings" in inspect.signature(cls).parameters, rule,
+             "a backend with settings_type takes settings= in its constructor")
 
 
 def lifecycle(make: Factory) -> None:

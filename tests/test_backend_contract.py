@@ -12,6 +12,7 @@ from drivers.capabilities import CAPABILITY_TOPICS, LinkHealth
 from drivers.mock import MockBackend
 from drivers.testing import CONTRACT, ContractViolation, check_all, check_contract
 from hopper_rt.config import load_config
+from hopper_rt.config.fields import number
 from hopper_rt.mcaplog.topics import BACKEND_TOPICS
 
 CONFIG = load_config()
@@ -102,12 +103,23 @@ class _Unnamed(MockBackend):
     name = "base"
 
 
+@dataclasses.dataclass(frozen=True)
+class _NoDefault:
+    gain: float = number("a gain", gt=0)
+
+
+class _TableWithoutDefault(MockBackend):
+    name = "table"
+    settings_type = _NoDefault
+
+
 @pytest.mark.parametrize(("cls", "message"), [
     (_Unsafe, "safe close: after close() the last command is ValveCommand(hip_v=0.5"),
     (_FrozenClock, "ticks: board_time_us 7 -> 7: must increase"),
     (_ClaimsALink, "declarations: declares LinkHealth but lacks one of its methods"),
     (_StrayTopic, "declarations: topic '/sim/truth': only a declared capability's topic"),
     (_Unnamed, "declarations: name 'base'"),
+    (_TableWithoutDefault, "declarations: settings field gain: give it its default="),
 ])
 def test_the_kit_names_the_rule_a_backend_breaks(cls, message):
     with pytest.raises(ContractViolation) as caught:

@@ -35,14 +35,18 @@ def replay_rig():
         sys.path.remove(str(SKELETON))
 
 
+def _rig(module, **settings):
+    return module.ReplayRig(CONFIG, settings=module.ReplayRigSettings(**settings))
+
+
 @pytest.mark.parametrize("rule", list(CONTRACT))
 def test_the_skeleton_keeps_the_contract(rule, replay_rig):
-    check_contract(lambda: replay_rig.ReplayRig(CONFIG, log=str(SAMPLE)), rule)
+    check_contract(lambda: _rig(replay_rig, log=str(SAMPLE)), rule)
 
 
 def test_it_plays_the_recorded_samples_back_bit_for_bit(replay_rig):
     recorded = [m for _, _, m in read_messages(SAMPLE, topics=("/sensors/raw",))][:50]
-    with replay_rig.ReplayRig(CONFIG, log=str(SAMPLE)) as rig:
+    with _rig(replay_rig, log=str(SAMPLE)) as rig:
         played = [rig.read() for _ in recorded]
     assert [(s.board_time_us, s.seq, s.hip_counts, s.knee_counts, s.stringpot_counts,
              s.accel_counts) for s in played] == [
@@ -51,13 +55,13 @@ def test_it_plays_the_recorded_samples_back_bit_for_bit(replay_rig):
 
 
 def test_the_end_of_the_log_is_a_fault_unless_it_repeats(replay_rig):
-    with replay_rig.ReplayRig(CONFIG, log=str(SAMPLE)) as rig:
+    with _rig(replay_rig, log=str(SAMPLE)) as rig:
         count = len(rig._samples)
         for _ in range(count):
             rig.read()
         with pytest.raises(DriverError, match=f"the log's {count} samples ended"):
             rig.read()
-    with replay_rig.ReplayRig(CONFIG, log=str(SAMPLE), repeat=True) as rig:
+    with _rig(replay_rig, log=str(SAMPLE), repeat=True) as rig:
         last = [rig.read() for _ in range(count)][-1]
         again = rig.read()
     assert again.board_time_us > last.board_time_us and again.seq == last.seq + 1
@@ -66,12 +70,12 @@ def test_the_end_of_the_log_is_a_fault_unless_it_repeats(replay_rig):
 
 def test_no_log_or_a_log_without_samples_is_one_line(replay_rig, tmp_path):
     with pytest.raises(DriverError, match=r"^replay-rig: name the recorded log: "
-                                          r"--driver-option log=RUN\.mcap$"):
-        replay_rig.ReplayRig(CONFIG)
+                                          r"--driver-option log=RUN\.mcap or log in "):
+        _rig(replay_rig)
     text = tmp_path / "notes.txt"
     text.write_text("not a log\n")
     with pytest.raises(DriverError, match="not an MCAP file"):
-        replay_rig.ReplayRig(CONFIG, log=str(text)).__enter__()
+        _rig(replay_rig, log=str(text)).__enter__()
 
 
 def _installed(tmp_path: Path) -> dict:
@@ -119,3 +123,39 @@ def test_without_the_dry_run_overlay_the_safety_net_stops_it(tmp_path):
     from hopper_rt.mcaplog import log_info
 
     assert log_info(log).complete
+
+
+def _run(tmp_path, *args):
+    return subprocess.run(
+        [sys.executable, "-m", "hopper_rt", "run", "--driver", "replay-rig", "--fast", *args],
+        env=_installed(tmp_path), capture_output=True, text=True, timeout=300, cwd=tmp_path)
+
+
+def test_its_own_table_in_the_config_sets_what_driver_options_can(tmp_path):
+    """[backends.replay-rig] in a --config file, validated by the backend's dataclass:
+    here the log played twice over (the sample's 6 s, in an 8 s run)."""
+    overlay = tmp_path / "rig.toml"
+    overlay.write_text((SKELETON / "dry-run.toml").read_text()
+                       + f'\n[backends.replay-rig]\nlog = "{SAMPLE}"\nrepeat = true\n')
+    done = _run(tmp_path, "--duration", "8", "--json", "--config", str(overlay),
+                "--log", str(tmp_path / "twice.mcap"))
+    assert done.returncode == 0, done.stderr
+    assert json.loads(done.stdout)["ticks"] == 8000
+
+
+@pytest.mark.parametrize(("args", "table", "message"), [
+    (["--driver-option", "repeat=3"], "",
+     "--driver-option repeat: backends.replay-rig.repeat = 3: must be true or false"),
+    ([], "[backends.replay-rig]\nlogg = 'x.mcap'\n",
+     "unknown key backends.replay-rig.logg; allowed in [backends.replay-rig]: log, repeat"),
+    (["--driver-option", "speed=2"], "",
+     "driver 'replay-rig' takes no option 'speed'; its options: log, repeat"),
+])
+def test_a_bad_setting_is_one_line(tmp_path, args, table, message):
+    overlay = tmp_path / "bad.toml"
+    overlay.write_text(table)
+    done = _run(tmp_path, "--duration", "1", "--config", str(overlay), *args,
+                "--log", str(tmp_path / "bad.mcap"))
+    lines = done.stderr.strip().splitlines()
+    assert done.returncode == 2 and message in lines[-1], done.stderr
+    assert not (tmp_path / "bad.mcap").exists()

@@ -66,7 +66,7 @@ def test_dump_round_trips(tmp_path):
          "unknown key paper.massless.omega; allowed in [paper.massless]: "
          "h0_m, omega_n_rad_s, zeta"),
         ("[robot]\nmass_kg = 18.0\n",
-         "unknown table [robot]; allowed: controller, estimator, log, loop, paper, rig, "
+         "unknown table [robot]; allowed: backends, controller, estimator, log, loop, paper, rig, "
          "run, safety, serial, sim"),
         ("[paper]\nmassless = 3\n", "paper.massless = 3: must be a table [paper.massless]"),
         ("[paper]\ndemand_min_m = 0.2\n",
@@ -193,3 +193,18 @@ def test_a_log_whose_config_metadata_nests_too_deep_is_one_line():
 
     with pytest.raises(LogError, match="nested more than 32 levels"):
         config_from_toml("a = " + "{b = " * 5000 + "1" + "}" * 5000, where="x.mcap")
+
+
+def test_a_backends_table_is_kept_as_read_and_must_hold_tables(tmp_path):
+    """[backends.NAME] tables belong to the backends that declare them (their own
+    dataclass checks them when opened); the default config has none and dumps as before."""
+    path = tmp_path / "b.toml"
+    path.write_text("[backends.daq]\ninterface = 'eth1'\ncycle_us = 500\n")
+    cfg = load_config(path)
+    assert cfg.backends == {"daq": {"interface": "eth1", "cycle_us": 500}}
+    assert "[backends.daq]" in dump_config(cfg)
+    assert "backends" not in dump_config(load_config())
+    path.write_text("[backends]\ndaq = 3\n")
+    with pytest.raises(ConfigError, match=r"b\.toml: backends\.daq = 3: must be a table "
+                                          r"\[backends\.daq\]$"):
+        load_config(path)

@@ -13,14 +13,27 @@ one entry point in ``pyproject.toml``, and the contract kit's checks in its test
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 from drivers.base import Backend, RawSample, ValveCommand
 from drivers.errors import DriverError
+from hopper_rt.config.fields import flag, text
 
 #: Longest recording this backend holds in memory: one sample is ~120 bytes here.
 MAX_SAMPLES = 3_600_000  # an hour at 1 kHz
 _SEQ_WRAP = 1 << 32
+
+
+@dataclass(frozen=True)
+class ReplayRigSettings:
+    """The ``[backends.replay-rig]`` table; ``--driver-option KEY=VALUE`` sets a key too.
+    Validated as every config table is: a wrong type or an unknown key is one line."""
+
+    log: str = text("the recorded MCAP log to play back", default="")
+    repeat: bool = flag("start again from the first sample when the log ends (time and "
+                        "sequence go on counting); false: the end is a fault",
+                        default=False)
 
 
 class ReplayRig(Backend):
@@ -31,29 +44,29 @@ class ReplayRig(Backend):
     config : Config
         The resolved configuration (unused: the log's samples are already raw codes in
         the rig's scaling; a backend that converts units takes ``config.rig.scaling``).
-    log : str
-        The recorded MCAP log (``hopper-rt run`` writes one per run).
-    repeat : bool
-        Start again from the log's first sample when it ends (its time and sequence go
-        on counting); default False: the end of the log is a fault, and the run ends in
-        the safe state as on a rig whose board went quiet.
+    settings : ReplayRigSettings
+        Its own table: the log (``hopper-rt run`` writes one per run), and whether to
+        play it again at its end (default: the end of the log is a fault, and the run
+        ends in the safe state as on a rig whose board went quiet).
     """
 
     name = "replay-rig"
     # Played back, not a plant moving on its own: a late tick only pauses it, and a
     # lockstep (--fast) run needs nothing more than its samples.
     plant_on_wall_clock = False
+    settings_type = ReplayRigSettings
 
     @classmethod
     def lockstep_options(cls) -> dict:
         return {}
 
-    def __init__(self, config, *, log: str = "", repeat: bool = False) -> None:
+    def __init__(self, config, *, settings: ReplayRigSettings) -> None:
         super().__init__()
-        if not log:
-            raise DriverError("replay-rig: name the recorded log: --driver-option log=RUN.mcap")
-        self.log_path = Path(log)
-        self.repeat = bool(repeat)
+        if not settings.log:
+            raise DriverError("replay-rig: name the recorded log: --driver-option log=RUN.mcap "
+                              "or log in [backends.replay-rig]")
+        self.log_path = Path(settings.log)
+        self.repeat = settings.repeat
         self.commands = 0  # commands written, the safe ones at the end included
         self._samples: list[RawSample] = []
         self._next = 0

@@ -2,13 +2,15 @@
 
 A config dataclass declares each field with one of the helpers below; the loader reads
 the metadata to check every value it loads and to say, in one line, what is allowed.
-Defaults are *not* declared here: they live in the TOML files of ``configs/``.
+This package's tables take no default here: they live in the TOML files of
+``configs/``. A backend's own table (``[backends.NAME]``, another package's) has no file
+there, so its settings dataclass gives each field its ``default=``: its one place.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import MISSING, dataclass, field
 from typing import Any
 
 
@@ -97,33 +99,35 @@ class Check:
         return value
 
 
-def _declare(check: Check, doc: str) -> Any:
-    return field(metadata={"check": check, "doc": doc})
+def _declare(check: Check, doc: str, default: Any = MISSING) -> Any:
+    return field(default=default, metadata={"check": check, "doc": doc})
 
 
-def number(doc: str, *, unit: str = "", gt=None, ge=None, lt=None, le=None) -> Any:
+def number(doc: str, *, unit: str = "", gt=None, ge=None, lt=None, le=None,
+           default: Any = MISSING) -> Any:
     """A finite float field."""
-    return _declare(Check("float", gt=gt, ge=ge, lt=lt, le=le, unit=unit), doc)
+    return _declare(Check("float", gt=gt, ge=ge, lt=lt, le=le, unit=unit), doc, default)
 
 
-def integer(doc: str, *, unit: str = "", gt=None, ge=None, lt=None, le=None) -> Any:
+def integer(doc: str, *, unit: str = "", gt=None, ge=None, lt=None, le=None,
+            default: Any = MISSING) -> Any:
     """A whole-number field."""
-    return _declare(Check("int", gt=gt, ge=ge, lt=lt, le=le, unit=unit), doc)
+    return _declare(Check("int", gt=gt, ge=ge, lt=lt, le=le, unit=unit), doc, default)
 
 
-def flag(doc: str) -> Any:
+def flag(doc: str, *, default: Any = MISSING) -> Any:
     """A boolean field."""
-    return _declare(Check("bool"), doc)
+    return _declare(Check("bool"), doc, default)
 
 
-def choice(doc: str, *choices: str) -> Any:
+def choice(doc: str, *choices: str, default: Any = MISSING) -> Any:
     """A string field restricted to ``choices``."""
-    return _declare(Check("str", choices=choices), doc)
+    return _declare(Check("str", choices=choices), doc, default)
 
 
-def text(doc: str) -> Any:
+def text(doc: str, *, default: Any = MISSING) -> Any:
     """A free string field."""
-    return _declare(Check("str"), doc)
+    return _declare(Check("str"), doc, default)
 
 
 def numbers(doc: str, *, unit: str = "", min_items: int = 1, gt=None, ge=None, lt=None,

@@ -112,6 +112,9 @@ def _build(cls: type, table: Any, key: str, sources: Sources) -> Any:
     for f in fields(cls):
         dotted = f"{key}.{f.name}"
         if f.name not in table:
+            if f.default is not dataclasses.MISSING:  # a backend's own table's default
+                values[f.name] = f.default
+                continue
             raise ConfigError(f"{where}: missing key {dotted}")
         raw = table[f.name]
         if is_dataclass(hints[f.name]):
@@ -129,6 +132,46 @@ def _build(cls: type, table: Any, key: str, sources: Sources) -> Any:
         shown = _show(table[name])
         raise ConfigError(f"{sources.get(dotted, where)}: {dotted} = {shown}: {message}")
     return obj
+
+
+def build_table(cls: type, table: dict[str, Any], key: str, sources: Sources) -> Any:
+    """The dataclass ``cls`` from one table, validated as a config file's is (a backend's
+    own ``[backends.NAME]``): unknown keys, values out of range and missing keys without a
+    default are one line naming ``sources[dotted key]`` (or ``sources[key]``).
+
+    Raises
+    ------
+    ConfigError
+    """
+    return _build(cls, table, key, sources)
+
+
+def _backend_tables(data: Any, sources: Sources) -> dict[str, dict[str, Any]]:
+    """``[backends]``: a table of tables, one per backend, kept as read (each backend's
+    settings dataclass checks its own when the backend is opened)."""
+    where = sources.get("backends", "defaults")
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: backends = {_show(data)}: must be a table of "
+                          "[backends.NAME] tables")
+    for name, table in data.items():
+        if not isinstance(table, dict):
+            raise ConfigError(f"{sources.get(f'backends.{name}', where)}: backends.{name} = "
+                              f"{_show(table)}: must be a table [backends.{name}]")
+    return {name: dict(table) for name, table in data.items()}
+
+
+def _tables(merged: dict[str, Any], sources: Sources) -> Config:
+    """The Config of merged data: each table validated, ``[backends]`` kept as read."""
+    backends = _backend_tables(merged.pop("backends", {}), sources)
+    hints = typing.get_type_hints(Config)
+    values = {}
+    for f in fields(Config):
+        if f.name == "backends":
+            continue
+        if f.name not in merged:
+            raise ConfigError(f"defaults: missing table [{f.name}]")
+        values[f.name] = _build(hints[f.name], merged[f.name], f.name, sources)
+    return Config(**values, backends=backends)
 
 
 def load_config(override: Path | str | tuple | list | None = None) -> Config:
@@ -184,13 +227,7 @@ def _resolve(layers: list[tuple[dict[str, Any], str]]) -> Config:
             raise ConfigError(
                 f"{sources[name]}: unknown table [{name}]; allowed: {', '.join(sorted(names))}"
             )
-    hints = typing.get_type_hints(Config)
-    values = {}
-    for f in fields(Config):
-        if f.name not in merged:
-            raise ConfigError(f"defaults: missing table [{f.name}]")
-        values[f.name] = _build(hints[f.name], merged[f.name], f.name, sources)
-    return Config(**values)
+    return _tables(merged, sources)
 
 
 def with_overrides(config: Config, overrides: dict[str, Any],
@@ -216,9 +253,7 @@ def with_overrides(config: Config, overrides: dict[str, Any],
             raise ConfigError(f"{source}: unknown key {dotted}")
         table[name] = value
         sources[dotted] = source
-    hints = typing.get_type_hints(Config)
-    return Config(**{f.name: _build(hints[f.name], merged[f.name], f.name, sources)
-                     for f in fields(Config)})
+    return _tables(merged, sources)
 
 
 def _plain(value: Any) -> Any:
@@ -230,8 +265,12 @@ def _plain(value: Any) -> Any:
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:
-    """The config as plain TOML-ready data (tuples become lists)."""
-    return _plain(dataclasses.asdict(config))
+    """The config as plain TOML-ready data (tuples become lists); a Config without any
+    ``[backends.NAME]`` table has no ``backends`` key (its dump is as it always was)."""
+    data = _plain(dataclasses.asdict(config))
+    if isinstance(config, Config) and not data.get("backends"):
+        data.pop("backends", None)
+    return data
 
 
 def dump_config(config: Any) -> str:

@@ -13,7 +13,8 @@ from here).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from typing import Any
 
 from hopper_rt.config.schema_control import (
     ControllerConfig,
@@ -126,3 +127,7 @@ class Config:
     serial: SerialConfig
     run: RunConfig
     log: LogConfig
+    #: ``[backends.NAME]``: the tables of backends that declare their own
+    #: (:attr:`drivers.base.Backend.settings_type`), as read; each backend's dataclass
+    #: validates its table when the backend is opened (``drivers.open_backend``).
+    backends: dict[str, dict[str, Any]] = field(default_factory=dict)
