@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import itertools
 import multiprocessing
+import os
 import threading
 import time
 
@@ -223,3 +224,43 @@ def test_bad_emulator_options_are_one_line(args, message):
     result = CliRunner().invoke(cli, ["emulate", "--duration", "0.1", *args])
     assert result.exit_code == 2, result.output
     assert message in result.output and "Traceback" not in result.output
+
+
+def test_driver_options_set_the_rig_behind_the_board_for_every_session(monkeypatch):
+    """Before: emulate had no --driver-option; the sim behind the board was always the
+    config's. Now its options reach the sim, and a new session's rig gets them too."""
+    import drivers.serial.serve as serve_module
+    from drivers.serial.emulator import BoardEmulator
+    from drivers.serial.pty_port import open_pty
+
+    seen = {}
+
+    def fake_serve(cfg, **kwargs):
+        seen.update(kwargs["sim_options"])
+        return {"board_time_s": 0.0, "samples_sent": 0, "commands": {"received": 0},
+                "watchdog_tripped": False}
+
+    monkeypatch.setattr(serve_module, "serve", fake_serve)
+    result = CliRunner().invoke(cli, ["emulate", "--duration", "0.1", "--driver-option",
+                                      "ground='soft'", "--driver-option", "seed=7"])
+    assert result.exit_code == 0, result.output
+    assert seen == {"ground": "soft", "seed": 7}
+    master, _, slave_fd = open_pty()
+    try:
+        board = BoardEmulator(load_config(), master, sim_options=seen)
+        assert (board.sim.ground_name, board.sim.seed) == ("soft", 7)
+        board._new_rig()  # the next session's rig
+        assert (board.sim.ground_name, board.sim.seed) == ("soft", 7)
+        board.sim.close()
+    finally:
+        master.close()
+        os.close(slave_fd)
+
+
+def test_a_driver_option_the_sim_does_not_take_is_one_line():
+    result = CliRunner().invoke(cli, ["emulate", "--duration", "0.1", "--driver-option",
+                                      "port=/dev/ttyX"])
+    errors = [line for line in result.output.splitlines() if line.startswith("Error:")]
+    assert result.exit_code == 2 and errors == [
+        "Error: --driver-option: driver 'sim' takes no option 'port'; its options: seed, "
+        "ground, belt_speed_m_s, drop_height_m"]

@@ -111,7 +111,7 @@ class BoardEmulator:
                  protocol_version: int = PROTOCOL_VERSION, board_id: int = 0xB0A2D001,
                  firmware_version: int = 0x0100, sim: SimBackend | None = None,
                  faults: Sequence[FaultSpec] | FaultInjector = (),
-                 dac: DacScaling = BOARD_DAC) -> None:
+                 dac: DacScaling = BOARD_DAC, sim_options: dict | None = None) -> None:
         _check_dac(dac)
         self.port = port
         self.lockstep = lockstep
@@ -124,7 +124,8 @@ class BoardEmulator:
         board_scaling = replace(config.rig.scaling, dac=dac)
         self._board_config = replace(config, rig=replace(config.rig, scaling=board_scaling))
         self._own_sim = sim is None
-        self.sim = SimBackend(self._board_config) if sim is None else sim
+        self._sim_options = dict(sim_options or {})  # the rig's own, every session's
+        self.sim = self._new_sim() if sim is None else sim
         self.sim.configure()
         self.sim.activate()
         self._streamed = False  # a session has ticked: the next HELLO starts afresh
@@ -327,12 +328,15 @@ class BoardEmulator:
         self.sample_period_us = period
         self._hello_ack()
 
+    def _new_sim(self) -> SimBackend:
+        return SimBackend(self._board_config, **self._sim_options)
+
     def _new_rig(self) -> None:
         """A session after one that ran starts from the rig's initial state: the leg
         re-homed and dropped as at power-up, board time from 0 (the emulated board powers
         its rig anew; a real board's clock runs on, which the host allows for)."""
         self.sim.close()
-        self.sim = SimBackend(self._board_config)
+        self.sim = self._new_sim()
         self.sim.configure()
         self.sim.activate()
         self._streamed = False

@@ -47,7 +47,8 @@ class _Event(Protocol):
 def serve(config: Config, *, port_link: Path | None = None, faults: Sequence[FaultSpec] = (),
           lockstep: bool = False, duration_s: float | None = None,
           report_path: Path | None = None, on_ready: Callable[[str], None] | None = None,
-          stop: _Event | None = None, dac: DacScaling = BOARD_DAC) -> dict:
+          stop: _Event | None = None, dac: DacScaling = BOARD_DAC,
+          sim_options: dict | None = None) -> dict:
     """Emulate the board on a new pseudo-terminal until ``duration_s``, ``stop``, SIGTERM
     or SIGINT; return (and write) the board's report.
 
@@ -73,6 +74,9 @@ def serve(config: Config, *, port_link: Path | None = None, faults: Sequence[Fau
         Stop when it is set (checked every 5 ms).
     dac : DacScaling
         The board's valve DACs (its own hardware, not ``config.rig.scaling.dac``).
+    sim_options : dict, optional
+        Options of the simulated rig behind the board (``--driver-option``: ``seed``,
+        ``ground``, ``drop_height_m``, ...).
 
     Returns
     -------
@@ -96,7 +100,8 @@ def serve(config: Config, *, port_link: Path | None = None, faults: Sequence[Fau
     t0 = time.monotonic()
     try:
         # The board first, then the link: a host that sees the link finds a board listening.
-        board = BoardEmulator(config, master, lockstep=lockstep, faults=faults, dac=dac)
+        board = BoardEmulator(config, master, lockstep=lockstep, faults=faults, dac=dac,
+                              sim_options=sim_options)
         if port_link is not None:
             _link(port_link, name)
             linked = True

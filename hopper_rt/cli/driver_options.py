@@ -1,5 +1,6 @@
 """``--driver-option KEY=VALUE``: a backend's own options from the command line (run,
-calibrate), as ``open_backend(name, config, KEY=VALUE, ...)`` takes them.
+calibrate, and emulate for the sim behind the board), as ``open_backend(name, config,
+KEY=VALUE, ...)`` takes them.
 
 A VALUE is read as a TOML value when it is one (``20``, ``0.25``, ``true``, ``"x"``), else
 as the text itself (``/dev/ttyUSB0``): ``--driver-option link_timeout_s=0.05`` is a number.
@@ -34,15 +35,19 @@ def _parse(ctx, param, values: tuple[str, ...]) -> dict:
     return options
 
 
-def driver_option(command):
-    """The ``--driver-option`` option (repeatable) as ``driver_options``, a dict."""
-    return click.option(
-        "--driver-option", "driver_options", multiple=True, callback=_parse,
-        metavar=_KEY_HELP,
-        help="An option of the backend itself, repeatable (serial: any [serial] key, "
-             "e.g. link_timeout_s=0.05; sim: drop_height_m; another package's backend: "
-             "its own). VALUE as TOML when it is a number, true/false or a quoted string.")(
-        command)
+_HELP = ("An option of the backend itself, repeatable (serial: any [serial] key, e.g. "
+         "link_timeout_s=0.05; sim: drop_height_m; another package's backend: its own). "
+         "VALUE as TOML when it is a number, true/false or a quoted string.")
+
+
+def driver_option(command=None, *, help_text: str = _HELP):
+    """The ``--driver-option`` option (repeatable) as ``driver_options``, a dict; as
+    ``@driver_option`` or ``@driver_option(help_text=...)``."""
+    def decorate(cmd):
+        return click.option("--driver-option", "driver_options", multiple=True,
+                            callback=_parse, metavar=_KEY_HELP, help=help_text)(cmd)
+
+    return decorate if command is None else decorate(command)
 
 
 def check_backend(driver: str, options: dict, *, fast: bool = False) -> None:

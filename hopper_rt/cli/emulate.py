@@ -15,6 +15,7 @@ from drivers.serial.protocol import (
     REFERENCE_DAC_FULL_SCALE_V,
 )
 from hopper_rt.cli.config_cmd import config_option
+from hopper_rt.cli.driver_options import check_backend, driver_option
 from hopper_rt.config import load_config
 from hopper_rt.config.schema import DacScaling
 
@@ -65,11 +66,15 @@ class _Window(click.ParamType):
               show_default=True, help="The board's valve DAC resolution, bits.")
 @click.option("--report", "report_path", type=click.Path(dir_okay=False, path_type=Path),
               default=None, help="Write the board's record of the run here (JSON).")
+@driver_option(help_text="An option of the simulated rig behind the board, repeatable "
+               "(seed, ground, belt_speed_m_s, drop_height_m), e.g. ground='soft'. VALUE "
+               "as TOML when it is a number, true/false or a quoted string.")
 @config_option
 def emulate(port_link: Path | None, fault_texts: tuple[str, ...], seed: int | None,
             fault_window: tuple[float, float] | None, lockstep: bool,
             duration_s: float | None, dac_range_v: float, dac_bits: int,
-            report_path: Path | None, config_path: Path | None) -> None:
+            report_path: Path | None, driver_options: dict,
+            config_path: Path | None) -> None:
     """Speak the board protocol (docs/protocol.md) on a pseudo-terminal, with the simulated
     rig behind it. Free running by default: the board streams one SAMPLE per sample period
     by the wall clock, as the real one does, and applies the host's latest COMMAND;
@@ -96,6 +101,7 @@ def emulate(port_link: Path | None, fault_texts: tuple[str, ...], seed: int | No
     if port_link is not None and not port_link.parent.is_dir():
         raise click.BadParameter(f"{port_link}: no folder {port_link.parent} to make the "
                                  "link in", param_hint="'--port-link'")
+    check_backend("sim", driver_options)  # the rig behind the board is the sim
     cfg = load_config(config_path)
     for spec in specs:
         click.echo(f"fault {spec.text}: {spec.describe()}")
@@ -108,7 +114,8 @@ def emulate(port_link: Path | None, fault_texts: tuple[str, ...], seed: int | No
 
     dac = DacScaling(range_v=dac_range_v, bits=dac_bits)
     report = serve(cfg, port_link=port_link, faults=specs, lockstep=lockstep,
-                   duration_s=duration_s, report_path=report_path, on_ready=ready, dac=dac)
+                   duration_s=duration_s, report_path=report_path, on_ready=ready, dac=dac,
+                   sim_options=driver_options)
     click.echo(f"stopped at board time {report['board_time_s']:.3f} s: "
                f"{report['samples_sent']} samples sent, "
                f"{report['commands']['received']} commands received, "
