@@ -32,7 +32,12 @@ from collections.abc import Callable, Iterable, Iterator
 from typing import Any
 
 from hopper_rt.errors import HopperError
-from hopper_rt.held_signals import STOP_SIGNALS, release_stop_signals, stop_signals_held
+from hopper_rt.held_signals import (
+    STOP_SIGNALS,
+    Stopped,
+    release_stop_signals,
+    stop_signals_held,
+)
 
 #: How long to wait for a Dask scheduler to answer, s.
 CONNECT_TIMEOUT_S = 10.0
@@ -279,15 +284,22 @@ def _exit_when_orphaned(parent: int) -> None:
 def _stop_in_task(signum, frame) -> None:
     global _stopped_by
     _stopped_by = signum
-    if _task_running:  # the pool hands the exception back as the task's result
-        raise KeyboardInterrupt(f"stopped by {signal.Signals(signum).name}")
+    if _task_running:  # the pool hands it back, signal and all, as the task's result
+        raise Stopped(signum)
+
+
+def note_stopped(signum: int) -> None:
+    """In a local worker: a task that caught a stop signal itself (a control loop's own
+    handlers) says so, so the tasks the worker is still handed end too, as after a signal
+    this module caught."""
+    global _stopped_by
+    _stopped_by = signum
 
 
 def _run_task(fn: Callable, args: tuple) -> Any:
     global _task_running
     if _stopped_by is not None:  # stopped while idle: the tasks it is still handed end
-        raise KeyboardInterrupt(f"stopped by {signal.Signals(_stopped_by).name} before "
-                                "this task began")
+        raise Stopped(_stopped_by)
     _task_running = True
     try:
         return fn(*args)

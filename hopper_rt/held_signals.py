@@ -69,6 +69,9 @@ class Stopped(KeyboardInterrupt):
     def exit_status(self) -> int:
         return 128 + self.signum
 
+    def __reduce__(self):  # a worker's stop travels to its parent with its signal
+        return type(self), (self.signum,)
+
 
 def stop_like_ctrl_c() -> None:
     """In this process, SIGTERM and SIGHUP raise :class:`Stopped` as SIGINT raises

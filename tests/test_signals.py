@@ -144,3 +144,27 @@ def test_a_calibration_stopped_as_its_workers_start_is_one_line(tmp_path, sig, s
     assert re.fullmatch(rf"hopper-rt: calibration (stopped: )?{words}( inside a backend "
                         r"call)?; valves nulled and disarmed", line), line
     assert not (tmp_path / "cal.toml").exists()
+
+
+def _stop_myself(signum: int) -> None:
+    """A task a stop signal reaches while it runs (sent by itself: no timing)."""
+    os.kill(os.getpid(), signum)
+    time.sleep(10.0)  # the handler ends the task long before
+
+
+def test_a_worker_s_stop_reaches_its_parent_with_its_signal():
+    """Before: a worker's task stopped by SIGTERM came back as a bare KeyboardInterrupt
+    (exit status 130, "interrupted"), and calibration kept handlers of its own to carry
+    the signal; now every command's workers hand back Stopped with its signal."""
+    import pickle
+
+    from hopper_rt.held_signals import Stopped, interrupted_status
+
+    assert pickle.loads(pickle.dumps(Stopped(signal.SIGTERM))).exit_status == 143
+    pool = LocalExecutor(2)  # spawned workers (one job would run in this process)
+    try:
+        with pytest.raises(Stopped) as caught:
+            pool.submit(_stop_myself, signal.SIGTERM).result(timeout=60)
+    finally:
+        pool.close()
+    assert interrupted_status(caught.value) == (143, "stopped by SIGTERM")

@@ -97,8 +97,7 @@ from hopper_rt.calibration.transient import TransientResult, measure_transient
 from hopper_rt.config.schema import Config
 from hopper_rt.control.controller import make_lookup
 from hopper_rt.control.lookup import SteadyStateLookup
-from hopper_rt.executor import open_executor, task_running, worker_died
-from hopper_rt.loop import STOP_SIGNALS
+from hopper_rt.executor import note_stopped, open_executor, worker_died
 from hopper_rt.records import HopRecord
 
 # --- the points ---------------------------------------------------------------------------
@@ -205,32 +204,10 @@ def measure_speed_point(cfg: Config, settings: CalibrationSettings, speed_m_s: f
 # --- running points, here or in workers -------------------------------------------------
 
 
-#: In a worker process: the stop signal that ended one of its points (then every point
-#: it is handed afterwards ends at once, so an interrupted pool drains quickly).
-_worker_stopped: int | None = None
-
-
-def _worker_signal(signum, frame) -> None:
-    """A worker's stop signal outside the loop (the loop has its own handlers): the
-    point it runs ends; an idle worker only notes it (raised there, it was a traceback
-    from the pool's worker code)."""
-    global _worker_stopped
-    _worker_stopped = signum
-    if task_running():
-        raise CalibrationInterrupted(
-            f"calibration stopped by {signal.Signals(signum).name}", signum)
-
-
-def _worker_init() -> None:
-    for sig in STOP_SIGNALS:
-        signal.signal(sig, _worker_signal)
-
-
 def _task(job: tuple) -> SteadyPoint | SpeedPoint:
-    """Worker entry point (module level, so it pickles)."""
-    global _worker_stopped
-    if _worker_stopped is not None:
-        raise CalibrationInterrupted("calibration stopped", _worker_stopped)
+    """Worker entry point (module level, so it pickles). A stop signal outside the
+    point's loop ends the task by the executor's rule (:class:`~hopper_rt.held_signals.Stopped`,
+    its signal kept); one the loop caught ends the point, and the worker's later tasks."""
     kind, cfg, settings, args = job
     if settings.log_dir is not None and multiprocessing.current_process().daemon:
         raise CalibrationError("--log-dir on a cluster needs workers that may start the "
@@ -240,7 +217,7 @@ def _task(job: tuple) -> SteadyPoint | SpeedPoint:
     try:
         return fn(cfg, settings, *args)
     except CalibrationInterrupted as err:
-        _worker_stopped = err.signal or signal.SIGINT
+        note_stopped(err.signal or signal.SIGINT)
         raise
 
 
@@ -267,8 +244,7 @@ def _run_jobs(kind: str, jobs: list[tuple], settings: CalibrationSettings,
         return results
     # Spawned workers (or a cluster's): no inherited MuJoCo or writer state, nothing forked
     # mid-thread.
-    with open_executor(None if settings.scheduler else workers, settings.scheduler,
-                       initializer=_worker_init) as pool:
+    with open_executor(None if settings.scheduler else workers, settings.scheduler) as pool:
         futures = {pool.submit(_task, job): i for i, job in enumerate(jobs)}
         try:
             for fut in pool.as_completed(futures):
