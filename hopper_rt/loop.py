@@ -258,6 +258,8 @@ class ControlLoop:
             raise BackendStuck(f"tick stuck in a backend call for more than "
                                f"{self.cfg.stuck_tick_s * 1e3:g} ms")
 
+    # One long function on purpose: the 1 kHz path is written out, its names bound to
+    # locals once, with no helper call a tick (each costs ~0.1 us and they add up).
     def _ticks(self, result: LoopResult, max_ticks: int | None, max_hops: int | None) -> None:
         clock, period, spin = self._clock, self.period_ns, self.spin_ns
         backend, controller, sink = self.backend, self.controller, self.sink

@@ -271,6 +271,8 @@ class HydraulicActuator:
             - self._fv * v_m_s
         )
 
+    # Long on purpose: it runs for both cylinders every physics step (every 0.5 ms of sim
+    # time), so it is written out on plain floats and locals, with no helper calls.
     def step(self, u: float, x_m: float, v_m_s: float) -> float:
         """Advance the spool and both chamber pressures by ``dt_s``; returns the rod force
         at the new pressures, :meth:`force` of ``v_m_s`` (the multibody step needs it at

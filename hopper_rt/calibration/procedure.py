@@ -337,7 +337,21 @@ def run_calibration(cfg: Config, settings: CalibrationSettings,
     t0 = time.perf_counter()
     rig = not is_simulated(settings.driver)
     warnings: list[str] = []
+    steady, good = _steady_stage(cfg, settings, progress, warn, prompt, rig, warnings)
+    fit = _fit_stage(good, settings, warnings)
+    result = CalibrationResult(settings, steady, fit, warnings=warnings)
+    if settings.transient:
+        result.transient = _transient(cfg, settings, fit, warnings, progress)
+    if settings.speeds():
+        _speed_stage(cfg, settings, result, good, progress, prompt, rig)
+    result.wall_s = time.perf_counter() - t0
+    return result
 
+
+def _steady_stage(cfg: Config, settings: CalibrationSettings, progress: Progress | None,
+                  warn: Callable[[str], None] | None, prompt: Callable[[str], None] | None,
+                  rig: bool, warnings: list[str]) -> tuple[list[SteadyPoint], list[SteadyPoint]]:
+    """The steady points, each open loop at its V_c; ``(all, the settled ones)``."""
     jobs = [("steady", cfg, settings, (float(v),)) for v in settings.points_v]
     prompts: list[str | None] = [None] * len(jobs)
     if rig and prompt is not None:
@@ -354,6 +368,13 @@ def run_calibration(cfg: Config, settings: CalibrationSettings,
     if not good:
         raise CalibrationError("no steady-state point settled: nothing to fit (see the "
                                "points above; raise --max-hops or check the leg)")
+    return steady, good
+
+
+def _fit_stage(good: list[SteadyPoint], settings: CalibrationSettings,
+               warnings: list[str]) -> LookupFit | None:
+    """The lookup fitted to the settled points (those near the demanded range unless
+    ``fit_all``), with what its fit says; None when it cannot be fitted."""
     order = np.argsort([p.v_c_v for p in good])
     periods = [good[i].period_s for i in order]
     if any(b <= a for a, b in itertools.pairwise(periods)):
@@ -379,37 +400,38 @@ def run_calibration(cfg: Config, settings: CalibrationSettings,
         if worst > PERIOD_RESIDUAL_LIMIT_S:
             warnings.append(f"the fitted lookup misses a measured period by "
                             f"{worst * 1e3:.1f} ms (> {PERIOD_RESIDUAL_LIMIT_S * 1e3:.0f} ms)")
-    result = CalibrationResult(settings, steady, fit, warnings=warnings)
-    if settings.transient:
-        result.transient = _transient(cfg, settings, fit, warnings, progress)
+    return fit
 
-    speeds = settings.speeds()
-    if speeds:
-        ff = _feedforward(fit, good, settings.reference_period_s)
-        jobs = [("speed", cfg, settings, (v, ff)) for v in speeds]
-        prompts = [f"set the treadmill to {v:.2f} m/s" if rig else None for v in speeds]
-        result.speed = _run_jobs("speed", jobs, settings, progress, None, prompt, prompts)
-        base = result.speed[0]
-        for p in result.speed:
-            if p.fault is not None:
-                warnings.append(f"speed {p.speed_m_s:.2f} m/s: {p.fault}")
-            elif not p.settled:
-                warnings.append(
-                    f"speed {p.speed_m_s:.2f} m/s: the offset search did not settle within "
-                    f"{p.hops} hops (mean period {p.period_s:.4f} s); left out of the line")
-        ok = base.settled
-        result.offsets_v = [p.v_c_v - base.v_c_v if ok and p.settled else math.nan
-                            for p in result.speed]
-        xs = [p.speed_m_s for p, o in zip(result.speed, result.offsets_v, strict=True)
-              if math.isfinite(o)]
-        ys = [o for o in result.offsets_v if math.isfinite(o)]
-        if len(xs) >= 2:
-            result.offset_fit = fit_line(xs, ys)
-        else:
-            warnings.append("fewer than two settled speeds (0 included): no speed offset "
-                            "line; the file keeps offset 0")
-        result.foot_sweep_s = foot_sweep_s(cfg)
-        if len(speeds) > 1 and not result.foot_sweep_s:
-            warnings.append(FOOT_SWEEP_CAVEAT)
-    result.wall_s = time.perf_counter() - t0
-    return result
+
+def _speed_stage(cfg: Config, settings: CalibrationSettings, result: CalibrationResult,
+                 good: list[SteadyPoint], progress: Progress | None,
+                 prompt: Callable[[str], None] | None, rig: bool) -> None:
+    """The speed points (the offset search at each belt speed) and the offset line, into
+    ``result``."""
+    warnings, speeds = result.warnings, settings.speeds()
+    ff = _feedforward(result.fit, good, settings.reference_period_s)
+    jobs = [("speed", cfg, settings, (v, ff)) for v in speeds]
+    prompts = [f"set the treadmill to {v:.2f} m/s" if rig else None for v in speeds]
+    result.speed = _run_jobs("speed", jobs, settings, progress, None, prompt, prompts)
+    base = result.speed[0]
+    for p in result.speed:
+        if p.fault is not None:
+            warnings.append(f"speed {p.speed_m_s:.2f} m/s: {p.fault}")
+        elif not p.settled:
+            warnings.append(
+                f"speed {p.speed_m_s:.2f} m/s: the offset search did not settle within "
+                f"{p.hops} hops (mean period {p.period_s:.4f} s); left out of the line")
+    ok = base.settled
+    result.offsets_v = [p.v_c_v - base.v_c_v if ok and p.settled else math.nan
+                        for p in result.speed]
+    xs = [p.speed_m_s for p, o in zip(result.speed, result.offsets_v, strict=True)
+          if math.isfinite(o)]
+    ys = [o for o in result.offsets_v if math.isfinite(o)]
+    if len(xs) >= 2:
+        result.offset_fit = fit_line(xs, ys)
+    else:
+        warnings.append("fewer than two settled speeds (0 included): no speed offset "
+                        "line; the file keeps offset 0")
+    result.foot_sweep_s = foot_sweep_s(cfg)
+    if len(speeds) > 1 and not result.foot_sweep_s:
+        warnings.append(FOOT_SWEEP_CAVEAT)
