@@ -11,8 +11,9 @@ factory that makes a fresh backend in the ``created`` state (each check makes it
         check_contract(lambda: MyBackend(config, path="rig.mcap"), rule)
 
 Each rule raises :class:`ContractViolation` (an ``AssertionError``) naming what broke.
-The rules: the declarations (name, capabilities, topics, lockstep options), the
-lifecycle and its refusals, ticks whose sequence and time move forward, the safe state
+The rules: the declarations (name, capabilities, topics, lockstep options, its own
+table), the lifecycle and its refusals, ticks whose sequence and time move forward, one
+interface per device kind (encoders, string pot, accelerometer, valve DAC), the safe state
 on every way out (close, deactivate, an error in a ``with`` block), and each declared
 capability doing what its protocol says.
 """
@@ -166,6 +167,24 @@ def ticks(make: Factory) -> None:
             last = sample
 
 
+def devices(make: Factory) -> None:
+    """One interface per device kind: the encoders, the string pot and the accelerometer
+    read this tick's sample; the valve DAC commands both channels and the arm output."""
+    rule = "devices"
+    with make() as backend:
+        s = backend.read()
+        _require(backend.encoders.counts() == (s.hip_counts, s.knee_counts), rule,
+                 "encoders.counts() must be the sample's hip and knee counts")
+        _require(backend.string_pot.counts() == s.stringpot_counts, rule,
+                 "string_pot.counts() must be the sample's")
+        _require(backend.accelerometer.counts() == s.accel_counts, rule,
+                 "accelerometer.counts() must be the sample's")
+        backend.valves.set(MOVING.hip_v, MOVING.knee_v, armed=True)
+        _require(backend.last_command == MOVING, rule, "valves.set() must be written")
+        backend.valves.null()
+        _require(_safe(backend), rule, "valves.null() must null and disarm")
+
+
 def safe_close(make: Factory) -> None:
     """close() after a moving command leaves the valves nulled and disarmed, and says so."""
     rule = "safe close"
@@ -252,7 +271,7 @@ def capabilities(make: Factory) -> None:
 #: Every rule, by name: parametrize a test over it (see the module docstring).
 CONTRACT: dict[str, Callable[[Factory], None]] = {
     "declarations": declarations, "lifecycle": lifecycle, "ticks": ticks,
-    "safe close": safe_close, "safe deactivate": safe_deactivate,
+    "devices": devices, "safe close": safe_close, "safe deactivate": safe_deactivate,
     "safe on error": safe_on_error, "capabilities": capabilities,
 }
 
