@@ -125,6 +125,8 @@ LAYERS: dict[str, int] = {
     "hopper_rt.stdout": 0, "hopper_rt.held_signals": 0, "hopper_rt.kinematics": 0,
     "hopper_rt.config": 0, "hopper_rt.records": 0, "hopper_rt.environment": 0,
     "hopper_rt.provenance": 0, "hopper_rt.derived": 0, "hopper_rt.realtime": 0,
+    # ... and the backends' own config tables, leaves of declarations (Config holds them)
+    "drivers.sim.settings": 0, "drivers.serial.settings": 0,
     # 1 the device interface: one Backend, its records, capabilities, the registry
     "drivers": 1,
     # 2 the controller and what it is judged by, free of I/O

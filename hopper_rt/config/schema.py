@@ -5,7 +5,8 @@ values, defaults included, come from the TOML files in ``configs/``. A dataclass
 cross-field rules in ``problems()``, which yields ``(field_name, message)`` pairs.
 
 The tables are declared by subject in :mod:`~hopper_rt.config.schema_paper`,
-:mod:`~hopper_rt.config.schema_rig`, :mod:`~hopper_rt.config.schema_sim`,
+:mod:`~hopper_rt.config.schema_rig`, the backends' own :mod:`drivers.sim.settings` and
+:mod:`drivers.serial.settings`,
 :mod:`~hopper_rt.config.schema_control` and :mod:`~hopper_rt.config.schema_run`; this
 module holds the root, :class:`Config`, and re-exports every table's class (import them
 from here).
@@ -16,6 +17,20 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
+from drivers.serial.settings import SerialConfig
+from drivers.sim.settings import (
+    MAX_PHYSICS_DT_S,
+    CylinderConfig,
+    CylinderMountConfig,
+    GroundPresetConfig,
+    HydraulicsConfig,
+    SimBeamConfig,
+    SimConfig,
+    SimFootConfig,
+    SimGroundConfig,
+    SimNoiseConfig,
+    ValveConfig,
+)
 from hopper_rt.config.schema_control import (
     ControllerConfig,
     EstimatorConfig,
@@ -50,20 +65,7 @@ from hopper_rt.config.schema_rig import (
     ScalingConfig,
     StringPotScaling,
 )
-from hopper_rt.config.schema_run import LogConfig, LoopConfig, RunConfig, SerialConfig
-from hopper_rt.config.schema_sim import (
-    MAX_PHYSICS_DT_S,
-    CylinderConfig,
-    CylinderMountConfig,
-    GroundPresetConfig,
-    HydraulicsConfig,
-    SimBeamConfig,
-    SimConfig,
-    SimFootConfig,
-    SimGroundConfig,
-    SimNoiseConfig,
-    ValveConfig,
-)
+from hopper_rt.config.schema_run import LogConfig, LoopConfig, RunConfig
 
 __all__ = [
     "MAX_PHYSICS_DT_S",

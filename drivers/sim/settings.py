@@ -1,7 +1,9 @@
 """The ``[sim]`` tables: the simulated rig's physics step, hydraulics, ground, sensor
-noise, beam and foot.
+noise, beam and foot, owned by the sim backend (defaults in ``configs/sim.toml``).
 
-Part of the configuration tree (:mod:`hopper_rt.config.schema`, which re-exports it).
+Part of the configuration tree (:mod:`hopper_rt.config.schema`, which holds it as
+``Config.sim`` and re-exports it): a leaf of declarations that imports only the config's
+field helpers.
 """
 
 from __future__ import annotations
