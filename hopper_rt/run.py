@@ -255,8 +255,8 @@ def _live_note(opts: RunOptions) -> Callable[[Sink], None] | None:
 
 def _report_end(session: Session, controller: HopperController, result: LoopResult,
                 run_time_s: float, warn: Callable[[str], None] | None) -> str | None:
-    """The run's warnings after its last tick (each in the summary, the log and on the
-    terminal); the no-hop text, if the run made no hop."""
+    """The run's warnings after its last tick, each in the summary and on the terminal
+    (the no-hop one in the log too); the no-hop text, if the run made no hop."""
     def say(text: str, log: bool = False) -> None:
         result.warnings.append(text)
         if log:
