@@ -71,7 +71,9 @@ def test_backend_class_imports_its_module_only_when_asked():
         assert "drivers.mock" not in sys.modules
         cls = drivers.backend_class("mock")
         assert cls.__name__ == "MockBackend" and "drivers.mock" in sys.modules
-        assert not any(m.startswith("drivers.sim") for m in sys.modules)
+        # The sim's own config table (declarations) comes with the config; its backend
+        # and MuJoCo only when the sim is asked for.
+        assert "drivers.sim.backend" not in sys.modules and "mujoco" not in sys.modules
         """
     )
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
