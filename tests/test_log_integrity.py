@@ -147,6 +147,13 @@ def test_recover_of_a_complete_log_whose_first_chunk_length_is_broken_keeps_the_
     everything = [t for _, t, _ in read_messages(good, ["/events"])]
     assert kept == [t for t in everything if t > first.message_end_time]
     assert 2000 < len(kept) < 3000
+    # The copy keeps the original's header (before: a plain "hopper-rt recover" one).
+    from mcap.reader import make_reader
+
+    with open(good, "rb") as f1, open(fixed, "rb") as f2:
+        original, copy = make_reader(f1).get_header(), make_reader(f2).get_header()
+    assert (copy.profile, copy.library) == (original.profile, original.library)
+    assert original.library.startswith("hopper-rt")
 
 
 def test_recover_of_a_file_it_can_take_nothing_from_exits_non_zero(tmp_path):

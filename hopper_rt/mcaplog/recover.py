@@ -12,15 +12,20 @@ way (and reported as complete).
 
 from __future__ import annotations
 
+import io
 import os
+import struct
 from dataclasses import dataclass, field
 
+from mcap.data_stream import ReadDataStream
+from mcap.exceptions import McapError
+from mcap.opcode import Opcode
 from mcap.records import Attachment, Channel, Header, Message, Metadata, Schema
 
 from hopper_rt.atomic import atomic_output
 from hopper_rt.mcaplog.chunks import data_records, indexed_chunk_data, verify_chunks
 from hopper_rt.mcaplog.errors import LogError, one_line
-from hopper_rt.mcaplog.format import resolve_compression
+from hopper_rt.mcaplog.format import MAGIC, resolve_compression
 from hopper_rt.mcaplog.mcapfile import GroupedWriter
 from hopper_rt.mcaplog.scan import DamagedChunk, Scan, open_log, read_summary
 from hopper_rt.mcaplog.topics import DEFAULT_CHUNK_SIZE
@@ -139,7 +144,7 @@ class _Indexed:
             return cls(src, summary, metadata, damaged, os.fstat(f.fileno()).st_size)
 
     def records(self):
-        yield Header(profile="", library="hopper-rt recover")
+        yield _original_header(self.src)
         yield from self.summary.schemas.values()
         yield from self.summary.channels.values()
         skip = {d.offset for d in self.damaged}
@@ -148,6 +153,25 @@ class _Indexed:
                                                      skip_offsets=skip):
                 yield from (r for r in data_records(data, where) if isinstance(r, Message))
         yield from self.metadata
+
+
+#: The longest header record read back from a file's start (profile and library), bytes.
+_MAX_HEADER_BYTES = 1 << 16
+
+
+def _original_header(src: str) -> Header:
+    """The file's own header (its profile and the library that wrote it), read from its
+    start; a plain one when that is not a readable header."""
+    try:
+        with open_log(src) as f:
+            f.seek(len(MAGIC))
+            head = f.read(9)
+            length = int.from_bytes(head[1:], "little")
+            if len(head) == 9 and head[0] == Opcode.HEADER and length <= _MAX_HEADER_BYTES:
+                return Header.read(ReadDataStream(io.BytesIO(f.read(length))))
+    except (OSError, ValueError, EOFError, LogError, McapError, struct.error):
+        pass
+    return Header(profile="", library="hopper-rt recover")
 
 
 def _length(index) -> int:
