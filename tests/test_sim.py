@@ -661,5 +661,9 @@ def test_a_sim_that_goes_unstable_is_a_fault_and_writes_no_mujoco_log(tmp_path, 
                                 print_hops=False))
     assert s.exit_code == 1 and s.fault is not None
     assert "the physics went unstable" in s.fault and "QACC" in s.fault
+    # Said once: the safe command that follows has no plant to step, and is taken (before:
+    # "(and the safe command failed: sim: the physics went unstable ...)" repeated it).
+    assert s.fault.count("went unstable") == 1 and "safe command failed" not in s.fault
+    assert s.safe_state == "valves nulled and disarmed"
     assert s.loop.ticks < 10
     assert not (tmp_path / "MUJOCO_LOG.TXT").exists()

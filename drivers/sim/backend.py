@@ -205,6 +205,7 @@ class SimBackend(Backend):
         self._initial_ground = config.sim.ground.initial if ground is None else ground
         self._belt = config.sim.belt_speed_m_s if belt_speed_m_s is None else belt_speed_m_s
         self._drop = config.sim.drop_height_m if drop_height_m is None else drop_height_m
+        self._unstable: str | None = None  # why the physics is gone, once it is
         period = 1.0 / config.loop.rate_hz
         steps = period / config.sim.physics_dt_s
         self.steps_per_tick = round(steps)
@@ -295,6 +296,10 @@ class SimBackend(Backend):
         return sample
 
     def _write(self, command: ValveCommand) -> None:
+        if self._unstable is not None:  # no plant left to step: only the safe command
+            if command != ValveCommand.safe():  # is taken, and has nothing to move
+                raise DriverError(self._unstable)
+            return
         s = self.scaling
         if command.armed:
             # The DAC quantises and clamps; the valve amplifier maps +/-range_v to +/-1.
@@ -334,10 +339,11 @@ class SimBackend(Backend):
         # on by the period is the cheap sign (reading its warning counters costs 7 us).
         if not d.time > started + 0.5 * self._period_s:
             said, _last_mujoco_warning[0] = _last_mujoco_warning[0] or "its time stopped", ""
-            raise DriverError(
+            self._unstable = (
                 f"sim: the physics went unstable (MuJoCo: {said}) and reset itself: a "
                 "stiffness, damping or step in the config is beyond what sim.physics_dt_s "
                 f"= {m.opt.timestep:g} s integrates")
+            raise DriverError(self._unstable)
         if self._mount is not None:
             self._mount.step(self._true_accel())
 
