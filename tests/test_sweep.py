@@ -195,6 +195,7 @@ def test_a_failed_point_is_a_row_with_its_error_and_resume_runs_only_what_is_lef
     assert res.stderr.strip().splitlines()[-1] == (
         f"Error: {out}: already holds results.jsonl: --resume to go on with it, or -o "
         "another folder")
+    assert "points on" not in res.stderr  # before: "3 points on ...", then the refusal
 
     # --resume: only the failed point runs again (now it works); a line cut by a kill
     # is skipped with a warning and its point runs again too.

@@ -40,9 +40,9 @@ def sweep(spec_path: Path, output: Path | None, resume: bool, jobs: int | None,
         f"sweep {spec_path}: checked {done} of {total} override sets"))
     folder = output or Path(f"sweep-{spec_path.stem}")
     with open_executor(jobs, scheduler, max_useful=len(spec.points)) as executor:
-        say(f"sweep {spec_path}: {len(spec.points)} points on {executor.description}; "
-            f"results in {folder}")
-        outcome = run_sweep(spec, folder, executor, resume=resume, say=say)
+        outcome = run_sweep(spec, folder, executor, resume=resume, say=say, started=lambda: say(
+            f"sweep {spec_path}: {len(spec.points)} points on {executor.description}; "
+            f"results in {folder}"))
     for warning in outcome.warnings:
         click.echo(f"hopper-rt: warning: {warning}", err=True)
     if outcome.resumed:

@@ -71,8 +71,10 @@ def _result(future) -> dict:
 
 
 def run_sweep(spec: SweepSpec, folder: Path, executor: Executor, *, resume: bool = False,
-              say: Callable[[str], None] | None = None) -> SweepOutcome:
-    """Run every point of ``spec`` not already done in ``folder`` (see the module docs).
+              say: Callable[[str], None] | None = None,
+              started: Callable[[], None] | None = None) -> SweepOutcome:
+    """Run every point of ``spec`` not already done in ``folder`` (see the module docs);
+    ``started`` is called once the folder is taken, before the first point.
 
     Raises
     ------
@@ -81,6 +83,8 @@ def run_sweep(spec: SweepSpec, folder: Path, executor: Executor, *, resume: bool
     """
     start = time.monotonic()
     results = ResultsFolder(folder, resume)
+    if started is not None:  # said only for a sweep that will run
+        started()
     warnings = []
     if results.skipped_lines:
         warnings.append(f"{results.path}: {results.skipped_lines} unreadable line(s) "
