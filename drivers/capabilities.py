@@ -22,7 +22,7 @@ from __future__ import annotations
 
 from typing import Any, Protocol, runtime_checkable
 
-__all__ = ["CAPABILITY_TOPICS", "LinkHealth", "SimulatedPlant", "capability_names", "provides"]
+__all__ = ["CAPABILITY_TOPICS", "LinkHealth", "SimulatedPlant", "provides"]
 
 
 @runtime_checkable
@@ -64,9 +64,3 @@ def provides(backend: Any, capability: type) -> bool:
     """Whether ``backend`` (a backend or its class) declares ``capability``."""
     cls = backend if isinstance(backend, type) else type(backend)
     return capability in getattr(cls, "provides", ())
-
-
-def capability_names(backend: Any) -> list[str]:
-    """The names of the capabilities ``backend`` (or its class) declares."""
-    cls = backend if isinstance(backend, type) else type(backend)
-    return [c.__name__ for c in getattr(cls, "provides", ())]

@@ -254,11 +254,6 @@ _stopped_by: int | None = None
 ORPHAN_CHECK_S = 1.0
 
 
-def task_running() -> bool:
-    """In a local worker process: whether a task is running now."""
-    return _task_running
-
-
 def _worker_start(initializer: Callable[[], None] | None) -> None:
     """A local worker's first code: a stop signal during a task ends the task, one while
     it is idle the tasks it is handed afterwards (the pool's queue holds a few more than

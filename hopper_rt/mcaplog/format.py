@@ -8,7 +8,7 @@ from collections.abc import Callable
 
 from hopper_rt.mcaplog.errors import LogError
 
-__all__ = ["COMPRESSIONS", "MAGIC", "chunk_compression", "compressor", "known_compressions",
+__all__ = ["COMPRESSIONS", "MAGIC", "compressor", "known_compressions",
            "resolve_compression"]
 
 #: The 8 bytes that open and close every MCAP file (format version 0).
@@ -22,21 +22,6 @@ COMPRESSIONS: dict[str, str] = {"zstd": "zstd", "lz4": "lz4", "none": ""}
 def known_compressions() -> str:
     """The names, for a message: ``zstd, lz4, none``."""
     return ", ".join(COMPRESSIONS)
-
-
-def chunk_compression(name: str) -> str:
-    """The Chunk record's compression for the user's ``name``.
-
-    Raises
-    ------
-    ValueError
-        An unknown name (the message lists the known ones).
-    """
-    try:
-        return COMPRESSIONS[name]
-    except KeyError:
-        raise ValueError(f"unknown compression {name!r} (known: "
-                         f"{known_compressions()})") from None
 
 
 def resolve_compression(name: str) -> str:
