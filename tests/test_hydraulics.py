@@ -290,3 +290,24 @@ def test_the_force_step_returns_is_force_at_the_new_pressures_bit_for_bit():
     for k in range(200):
         u, v = math.sin(k / 7.0), 0.05 * math.cos(k / 5.0)
         assert act.step(u, 0.04 + 0.01 * math.sin(k / 11.0), v) == act.force(v)
+
+
+# --- Null bias ---------------------------------------------------------------------------
+def test_a_null_bias_offsets_the_spool_so_a_zero_command_moves_the_rod():
+    """The spool follows ``u + null_bias``: at a zero command it settles at the bias, and
+    an unloaded rod then creeps out at the bias's share of the no-load speed (+); without
+    a bias the same zero command holds it (the valve's null shift that identify fits)."""
+    biased = actuator(cyl=NO_FRICTION, valve=dataclasses.replace(VALVE, null_bias=0.02))
+    still = actuator(cyl=NO_FRICTION)
+    x_biased = drive_mass(biased, 0.0, 1.0, 0.04, 400)
+    x_still = drive_mass(still, 0.0, 1.0, 0.04, 400)
+    assert biased.spool == pytest.approx(0.02, rel=1e-3)
+    assert still.spool == 0.0
+    speed = (x_biased[-1] - x_biased[-101]) / (100 * DT)
+    assert speed > 1e-3  # 2 % of a ~0.2 m/s no-load speed: a few mm/s, extending
+    assert abs(x_still[-1] - 0.04) < 1e-6
+
+
+def test_a_null_bias_outside_the_spool_travel_is_refused():
+    with pytest.raises(ModelError, match="null bias"):
+        actuator(valve=dataclasses.replace(VALVE, null_bias=1.0))

@@ -164,7 +164,7 @@ def _actuator(cfg: Config, dt: float, x0: float) -> HydraulicActuator:
     v, c = h.valve, h.cylinder
     return HydraulicActuator(
         valve=ValveParams(v.rated_flow_m3_s, v.rated_drop_pa, v.spool_freq_hz,
-                          v.spool_damping, v.null_leak_m3_s_pa),
+                          v.spool_damping, v.null_leak_m3_s_pa, v.null_bias),
         cylinder=CylinderParams(c.bore_m, c.rod_m, c.stroke_m, c.dead_volume_m3,
                                 c.coulomb_n, c.viscous_n_s_m, c.cross_leak_m3_s_pa),
         supply=SupplyParams(h.supply_pa, h.tank_pa, h.bulk_modulus_pa, h.relief_pa),

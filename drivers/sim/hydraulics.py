@@ -9,7 +9,8 @@ stroke, 160 bar supply and a valve rated at 2.5 L/min; the rest (rated drop, spo
 bandwidth, leakage, dead volume, friction) are parameters, see ``configs/sim.toml``.
 
 * Spool: normalised position ``x_v`` in [-1, 1] follows the normalised command ``u`` as a
-  second-order system, ``ẍ_v = ω² (u - x_v) - 2 ζ ω ẋ_v``, ω = 2π f_spool.
+  second-order system, ``ẍ_v = ω² (u + b - x_v) - 2 ζ ω ẋ_v``, ω = 2π f_spool, with
+  ``b`` the valve's null bias (the spool's offset at a zero command; 0 by default).
 * Metering edges: a sharp-edged orifice, ``Q = K_v |x_v| sqrtsgn(Δp)``. The rated flow is
   at the rated *total* valve drop, which a symmetric valve splits over its two edges, so
   ``K_v = Q_rated / sqrt(Δp_rated / 2)``. ``x_v > 0``: supply→A and B→tank; ``x_v < 0``:
@@ -61,7 +62,9 @@ class ValveParams:
 
     ``rated_flow_m3_s`` at full opening and ``rated_drop_pa`` total drop (both edges);
     ``spool_freq_hz`` and ``spool_damping`` the spool's natural frequency and damping
-    ratio; ``null_leak_m3_s_pa`` the centre leakage conductance of each edge pair.
+    ratio; ``null_leak_m3_s_pa`` the centre leakage conductance of each edge pair;
+    ``null_bias`` the spool's offset at a zero command, a fraction of full travel (a
+    valve's null shift: the spool follows ``u + null_bias``).
     """
 
     rated_flow_m3_s: float
@@ -69,6 +72,7 @@ class ValveParams:
     spool_freq_hz: float
     spool_damping: float
     null_leak_m3_s_pa: float
+    null_bias: float = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -119,6 +123,8 @@ def _check(params: ValveParams, cyl: CylinderParams, sup: SupplyParams, dt_s: fl
         bad.append("valve rated flow and drop must be > 0")
     if not params.spool_freq_hz > 0 or not params.spool_damping > 0:
         bad.append("spool frequency and damping must be > 0")
+    if not -1.0 < params.null_bias < 1.0:
+        bad.append("null bias must be within (-1, 1)")
     if params.null_leak_m3_s_pa < 0 or cyl.cross_leak_m3_s_pa < 0:
         bad.append("leakage coefficients must be >= 0")
     if not cyl.bore_m > cyl.rod_m >= 0 or not cyl.stroke_m > 0 or not cyl.dead_volume_m3 > 0:
@@ -155,7 +161,7 @@ class HydraulicActuator:
     """
 
     __slots__ = (
-        "_a2", "_aa", "_ab", "_dead", "_dtb", "_fc", "_fv", "_g0", "_g1", "_inv_vs", "_kv",
+        "_a2", "_aa", "_ab", "_bias", "_dead", "_dtb", "_fc", "_fv", "_g0", "_g1", "_inv_vs", "_kv",
         "_leak", "_p00", "_p01", "_p10", "_p11", "_p_max", "_pa", "_pb", "_ps", "_pt", "_qa", "_qb",
         "_stroke", "_vb_full", "_vs", "_x", "_xc", "_xs", "cylinder", "dt_s", "supply", "valve",
     )
@@ -186,6 +192,7 @@ class HydraulicActuator:
         self._kv = valve.rated_flow_m3_s / math.sqrt(valve.rated_drop_pa / 2.0)
         self._a2 = laminar_pa * laminar_pa
         self._leak = valve.null_leak_m3_s_pa
+        self._bias = valve.null_bias
         self._xc = cylinder.cross_leak_m3_s_pa
         self._aa = aa = cylinder.area_a_m2
         self._ab = ab = cylinder.area_b_m2
@@ -281,12 +288,15 @@ class HydraulicActuator:
         Parameters
         ----------
         u : float
-            Normalised valve command, clamped to [-1, 1]; held over the step.
+            Normalised valve command; held over the step. The spool follows it plus the
+            valve's null bias, clamped to [-1, 1].
         x_m : float
             Rod extension from fully retracted, m (clamped to 0..stroke for the volumes).
         v_m_s : float
             Rod velocity, m/s, + extending; taken as constant over the step.
         """
+        if self._bias:  # skipped at zero: u + 0.0 is u, but a -0.0 would become +0.0
+            u += self._bias
         if u > 1.0:
             u = 1.0
         elif u < -1.0:

@@ -27,6 +27,8 @@ class ValveConfig:
     spool_damping: float = number("spool damping ratio", gt=0)
     null_leak_m3_s_pa: float = number("leakage flow per pascal at null", unit="m^3/(s Pa)",
                                       ge=0)
+    null_bias: float = number("spool offset at a zero command, as a fraction of full "
+                              "travel (the valve's null shift)", ge=-0.2, le=0.2)
 
 
 @dataclass(frozen=True)
