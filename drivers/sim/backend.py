@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 from scipy.linalg import expm
 
-from drivers.base import Backend, RawSample, ValveCommand
+from drivers.base import Backend, RawSample, State, ValveCommand
 from drivers.capabilities import SimulatedPlant
 from drivers.errors import DriverError
 from drivers.scaling import Scaling
@@ -119,6 +119,21 @@ class SimTruth:
     ground_damping_n_s_m: float
     ground: str
     belt_speed_m_s: float
+
+
+@dataclass(frozen=True)
+class LegState:
+    """A state of the rig to restart the sim from (:meth:`SimBackend.restart`): what the
+    rig's sensors measure (angles in rad, rates in rad/s) and the recent valve commands
+    (one a tick, oldest first), which set the spools."""
+
+    beam_rad: float
+    beam_rate_rad_s: float
+    hip_rad: float
+    hip_rate_rad_s: float
+    knee_rad: float
+    knee_rate_rad_s: float
+    recent_commands: tuple[ValveCommand, ...]
 
 
 class AccelMount:
@@ -347,6 +362,60 @@ class SimBackend(Backend):
         if self._mount is not None:
             self._mount.step(self._true_accel())
 
+
+    # restarts mid-run (hopper-rt identify) -----------------------------------------------
+    def restart(self, state: LegState) -> None:
+        """Put the rig in ``state``, as if it had run to there: the beam and leg joints at
+        the measured angles and rates (the hip kept level by the parallelogram, the beam's
+        flex at rest), the foot pad and the ground plate at rest under their weight, each
+        valve's spool where its command history leaves it, and the chamber pressures as a
+        fresh actuator starts them (zero net force on the rod, about mid-supply: a flight's
+        loads on the rods are small against the 3 kN the supply can make)."""
+        self._require(State.ACTIVE, "restart")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        level = m.joint("hip_level")
+        held = any(m.eq(i).name == "parallelogram" for i in range(m.neq))
+        for joint, q, rate in (("beam", state.beam_rad, state.beam_rate_rad_s),
+                               ("hip", state.hip_rad, state.hip_rate_rad_s),
+                               ("knee", state.knee_rad, state.knee_rate_rad_s)):
+            j = m.joint(joint)
+            d.qpos[j.qposadr[0]], d.qvel[j.dofadr[0]] = q, rate
+        if held:
+            d.qpos[level.qposadr[0]] = -state.beam_rad
+            d.qvel[level.dofadr[0]] = -state.beam_rate_rad_s
+        mujoco.mj_forward(m, d)
+        for name in ("foot_spring", "ground"):  # springs at rest under their loads
+            j = m.joint(name)
+            k = float(m.jnt_stiffness[j.id])
+            if k > 0.0:
+                d.qpos[j.qposadr[0]] = (float(m.qpos_spring[j.qposadr[0]])
+                                        - float(d.qfrc_bias[j.dofadr[0]]) / k)
+        mujoco.mj_forward(m, d)
+        dt = m.opt.timestep
+        self.hydraulics = (_actuator(self.config, dt, self._extension(0)),
+                           _actuator(self.config, dt, self._extension(1)))
+        inputs = [self._valve_inputs(c) for c in state.recent_commands]
+        for i, act in enumerate(self.hydraulics):
+            act.settle_spool([u[i] for u in inputs for _ in range(self.steps_per_tick)])
+        if self._mount is not None:
+            self._mount.settle(self._true_accel())
+        self._unstable = None
+
+    def _valve_inputs(self, command: ValveCommand) -> tuple[float, float]:
+        """The normalised valve inputs of a command, as :meth:`_write` makes them."""
+        if not command.armed:
+            return (0.0, 0.0)
+        s = self.scaling
+        return (s.dac_volts(s.dac_code(command.hip_v)) * self._per_volt,
+                s.dac_volts(s.dac_code(command.knee_v)) * self._per_volt)
+
+    def readings(self) -> tuple[float, float, float, float]:
+        """What the sensors would read without noise or quantisation: hip and knee angles
+        (rad), beam angle (rad) and the accelerometer (m/s^2, its mount included)."""
+        q = self.data.qpos
+        accel = self._true_accel() if self._mount is None else self._mount.output()
+        return (float(q[self._q_hip]), float(q[self._q_knee]), float(q[self._q_beam]), accel)
 
     # sim controls --------------------------------------------------------------------
     def set_ground(self, ground: str | GroundPresetConfig) -> None:

@@ -255,6 +255,19 @@ class HydraulicActuator:
         vb = self._vb_full - self._ab * x
         return beta * (self._aa**2 / va + self._ab**2 / vb)
 
+    def settle_spool(self, commands: list[float]) -> None:
+        """Set the spool's state to where it would be after these normalised commands,
+        oldest first, each held for one ``dt_s``, from rest at the bias (the spool is a
+        linear filter of the command alone, so its state follows from the command history
+        exactly: ``hopper-rt identify`` restarts the sim mid-run this way)."""
+        xs, vs = self._bias, 0.0
+        for u in commands:
+            u = min(1.0, max(-1.0, u + self._bias))
+            xs, vs = (self._p00 * xs + self._p01 * vs + self._g0 * u,
+                      self._p10 * xs + self._p11 * vs + self._g1 * u)
+            xs = min(1.0, max(-1.0, xs))
+        self._xs, self._vs = xs, vs
+
     # --- the hot path -------------------------------------------------------------------
 
     def force(self, v_m_s: float) -> float:
