@@ -42,3 +42,32 @@ def atomic_output(path: str | os.PathLike) -> Iterator[BinaryIO]:
         with contextlib.suppress(OSError):
             os.remove(tmp)
         raise
+
+
+class OutputBusy(OSError):
+    """Another command holds the output's lock (:func:`output_lock`)."""
+
+
+@contextlib.contextmanager
+def output_lock(path: str | os.PathLike) -> Iterator[None]:
+    """Hold an exclusive lock on ``path``'s output for the block: ``.NAME.lock`` beside
+    it, taken without waiting (:class:`OutputBusy` if another command holds it) and never
+    through a symlink, so two commands writing the same file take turns instead of
+    interleaving their work."""
+    import errno
+    import fcntl
+
+    target = os.path.abspath(os.fspath(path))
+    folder, name = os.path.split(target)
+    lock_path = os.path.join(folder, f".{name}.lock")
+    fd = os.open(lock_path, os.O_RDWR | os.O_CREAT | getattr(os, "O_NOFOLLOW", 0), 0o666)
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError as err:
+            if err.errno in (errno.EWOULDBLOCK, errno.EACCES):
+                raise OutputBusy(err.errno, "another command is writing it now") from err
+            raise
+        yield
+    finally:
+        os.close(fd)

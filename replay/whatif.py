@@ -31,6 +31,8 @@ class WhatIfReport:
     rerun: TrackingStats
     rerun_log: str | None
     fault: str | None
+    periods: HopByHop | None = None
+    sim_name: str = "the sim"
 
     def lines(self) -> list[str]:
         def ms(x: float) -> str:
@@ -38,7 +40,8 @@ class WhatIfReport:
 
         r, n = self.recorded, self.rerun
         out = [
-            f"{self.log}: closed-loop what-if on the sim (same demands, seed and scenario)",
+            f"{self.log}: closed-loop what-if on {self.sim_name} (same demands, seed and "
+            "scenario)",
             f"  {'':<22}{'recorded':>12}{'on the sim':>12}",
             f"  {'hops scored':<22}{r.hops:>12}{n.hops:>12}",
             f"  {'RMS period error':<22}{ms(r.rms_error_s):>12}{ms(n.rms_error_s):>12}",
@@ -47,6 +50,11 @@ class WhatIfReport:
             f"  {'max period error':<22}{ms(r.max_error_s):>12}{ms(n.max_error_s):>12}",
             f"  {'saturated hops':<22}{r.saturated_hops:>12}{n.saturated_hops:>12}",
         ]
+        p = self.periods
+        if p is not None and p.hops:
+            out.append(f"  hop by hop, the re-run's periods against the recorded ones over "
+                       f"{p.hops} hops: RMS {ms(p.rms_s)}, max {ms(p.max_s)}, mean "
+                       f"{p.mean_s * 1e3:+.1f} ms")
         if self.fault:
             out.append(f"  the re-run ended in a fault: {self.fault}")
         return out
@@ -57,8 +65,52 @@ class WhatIfReport:
                     "rms_error_unsaturated_s": _num(t.rms_error_unsaturated_s),
                     "max_error_s": _num(t.max_error_s), "saturated_hops": t.saturated_hops}
 
+        p = self.periods
         return {"log": self.log, "recorded": d(self.recorded), "sim": d(self.rerun),
-                "sim_log": self.rerun_log, "fault": self.fault}
+                "sim_name": self.sim_name, "sim_log": self.rerun_log, "fault": self.fault,
+                "hop_by_hop": None if p is None else {
+                    "hops": p.hops, "rms_period_difference_s": _num(p.rms_s),
+                    "max_period_difference_s": _num(p.max_s),
+                    "mean_period_difference_s": _num(p.mean_s)}}
+
+
+@dataclass(frozen=True)
+class HopByHop:
+    """The re-run's hop periods against the recorded ones, hop for hop (the same hop
+    index), over the hops the scorecard scores (s)."""
+
+    hops: int
+    rms_s: float
+    max_s: float
+    mean_s: float
+
+
+def hop_by_hop(recorded: list[HopRecord], rerun: list[HopRecord],
+               skip: int = 5) -> HopByHop:
+    """Pair the records by hop index; the periods from hop ``skip`` on (the scorecard's
+    start), wherever both runs closed that hop."""
+    theirs = {h.hop: h.period_s for h in rerun if math.isfinite(h.period_s)}
+    diffs = [theirs[h.hop] - h.period_s for h in recorded
+             if h.hop >= skip and h.hop in theirs and math.isfinite(h.period_s)]
+    if not diffs:
+        return HopByHop(0, math.nan, math.nan, math.nan)
+    rms = math.sqrt(math.fsum(d * d for d in diffs) / len(diffs))
+    return HopByHop(len(diffs), rms, max(abs(d) for d in diffs),
+                    math.fsum(diffs) / len(diffs))
+
+
+def sim_name(config_override) -> str:
+    """How the report names the sim it re-ran on: a twin by what its header says."""
+    if config_override is None:
+        return "the sim"
+    try:
+        with open(config_override, encoding="utf-8") as fh:
+            first = fh.readline(400).strip()
+    except (OSError, UnicodeDecodeError):
+        first = ""
+    if first.startswith("# A sim twin of the rig that recorded"):
+        return f"the twin {os.fspath(config_override)} ({first[2:]})"
+    return f"the sim with {os.fspath(config_override)}"
 
 
 def _num(x: float) -> float | None:
@@ -77,7 +129,8 @@ def whatif_on_sim(path: str | os.PathLike, config_override=None, calibration=Non
 
     log = open_run_log(path, config_override, calibration)
     meta = log.run
-    recorded = tracking(_recorded_hops(log.path))
+    recorded_hops = _recorded_hops(log.path)
+    recorded = tracking(recorded_hops)
     with tempfile.TemporaryDirectory() as tmp:
         target = Path(out_log) if out_log is not None else Path(tmp) / "whatif.mcap"
         # Every value as open_run_log checked it; the demand is the schedule the log
@@ -90,5 +143,7 @@ def whatif_on_sim(path: str | os.PathLike, config_override=None, calibration=Non
             seed=run_value(meta, "seed", log.config.run.seed), events=log.events,
         )
         summary = execute(log.config, opts)
+        periods = hop_by_hop(recorded_hops, _recorded_hops(str(target)))
     return WhatIfReport(log.path, recorded, summary.tracking,
-                        str(out_log) if out_log is not None else None, summary.fault)
+                        str(out_log) if out_log is not None else None, summary.fault,
+                        periods, sim_name(config_override))

@@ -140,7 +140,7 @@ LAYERS: dict[str, int] = {
     "hopper_rt.session": 5,
     # 6 the commands' work
     "hopper_rt.run": 6, "hopper_rt.calibration": 6, "hopper_rt.sweep": 6, "replay": 6,
-    "hopper_rt.executor": 6,
+    "hopper_rt.executor": 6, "hopper_rt.identify": 6,
     # 7 the command line and the benchmarks
     "hopper_rt.cli": 7, "hopper_rt.__main__": 7, "hopper_rt.bench": 7,
 }

@@ -29,6 +29,7 @@ COMMANDS = {
     "config": "hopper_rt.cli.config_cmd:config_group",
     "emulate": "hopper_rt.cli.emulate:emulate",
     "log": "hopper_rt.cli.log_cmd:log_group",
+    "identify": "hopper_rt.cli.identify:identify",
 }
 
 

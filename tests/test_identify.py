@@ -1,0 +1,222 @@
+"""``hopper-rt identify``: the sim restarted mid-run, the fit that recovers hidden plant
+parameters from a log, the twin it writes, and the logs it refuses (one line each).
+
+The logs are recorded on the sim with a parameter changed that the fit is not told: its
+base config is the defaults, and every candidate starts at the defaults' value.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from click.testing import CliRunner
+
+from hopper_rt.cli import cli
+from hopper_rt.config import load_config, with_overrides
+from hopper_rt.executor import LocalExecutor
+from hopper_rt.identify import procedure
+from hopper_rt.identify.parameters import CANDIDATES, parse_names
+from hopper_rt.identify.recording import load_recording, segments
+from hopper_rt.identify.simulate import simulate_segments
+from hopper_rt.mcaplog.errors import LogError
+from hopper_rt.run import RunOptions, execute
+
+SOFT_FOOT_N_M = 10400.0  # the hidden rig: the defaults' 13000 N/m x 0.8
+
+
+def _record(path: Path, cfg, duration_s: float = 9.0, seed: int = 5) -> Path:
+    s = execute(cfg, RunOptions(driver="sim", fast=True, print_hops=False,
+                                duration_s=duration_s, demand="random:0.40:0.55", seed=seed,
+                                log_path=path))
+    assert s.fault is None
+    return path
+
+
+@pytest.fixture(scope="module")
+def soft_foot_log(tmp_path_factory) -> Path:
+    cfg = with_overrides(load_config(), {"rig.foot.stiffness_n_m": SOFT_FOOT_N_M})
+    return _record(tmp_path_factory.mktemp("identify") / "soft.mcap", cfg)
+
+
+def _cli(*args):
+    return CliRunner().invoke(cli, ["identify", *map(str, args)], catch_exceptions=False)
+
+
+# --- the sim restarted at a recorded state --------------------------------------------
+
+
+def test_the_sim_restarted_at_a_recorded_hop_and_driven_by_its_commands_rereads_it(
+        soft_foot_log):
+    """With the rig's own parameters, each segment restarted from the state the log
+    measures (and the spools from the commands before it) and driven open loop by the
+    recorded commands lands within 1 ms of the recorded stance timing and follows the
+    string pot within 0.5 mrad RMS (its noise: 0.12 mrad) for the whole 0.6 s."""
+    rec = load_recording(soft_foot_log)
+    threshold = rec.config.controller.phase.touchdown_accel_m_s2
+    segs = segments(rec, 0, threshold)
+    assert len(segs) >= 8
+    sims = simulate_segments(rec.config, rec.ground, 0.0, segs, threshold)
+    for seg, sim in zip(segs, sims, strict=True):
+        assert sim.fault is None
+        assert abs(sim.stances_s[1] - seg.stances_s[1]) < 1e-3
+        beam = sim.traces[:, 2] - seg.measured[:, 2]
+        assert math.sqrt(float(np.mean(beam * beam))) < 0.5e-3
+
+
+def test_the_prior_sim_misses_the_soft_foot_by_more_than_the_twin_may(soft_foot_log):
+    """The recovery test below means something: on the defaults' foot the same segments
+    miss the recorded period by milliseconds."""
+    rec = load_recording(soft_foot_log)
+    threshold = rec.config.controller.phase.touchdown_accel_m_s2
+    segs = segments(rec, 0, threshold)
+    sims = simulate_segments(load_config(), rec.ground, 0.0, segs, threshold)
+    misses = [abs((s.stances_s[1] - s.stances_s[0]) - seg.period_s)
+              for seg, s in zip(segs, sims, strict=True)]
+    assert float(np.mean(misses)) > 2e-3
+
+
+# --- the fit --------------------------------------------------------------------------
+
+
+def test_identify_recovers_a_hidden_foot_stiffness_from_a_short_log(soft_foot_log):
+    """Recovery on a small known case: one parameter, a 9 s log, six hops. The fit is told
+    nothing of the rig (the defaults' 13000 N/m is its prior) and finds 10400 N/m within
+    3 %, and the residuals fell; every other candidate stays at its prior."""
+    with LocalExecutor(1) as pool:
+        result = procedure.identify([soft_foot_log], load_config(), CANDIDATES,
+                                    parse_names("foot_stiffness"), pool, jobs=1,
+                                    segments_per_log=6, start_count=1)
+    p, *others = result.params
+    assert p.parameter.name == "foot_stiffness" and p.fixed is None
+    assert all(o.fixed == procedure.NOT_ASKED and o.value == o.prior for o in others)
+    assert p.prior == 13000.0
+    assert p.value == pytest.approx(SOFT_FOOT_N_M, rel=0.03)
+    assert result.after.rms["period_s"] < 0.5 * result.before.rms["period_s"]
+    assert result.after.rms["beam_rad"] < 0.5 * result.before.rms["beam_rad"]
+    assert result.cost_after < 0.2 * result.cost_before
+
+
+def test_a_parameter_the_log_cannot_see_is_fixed_at_its_prior_and_said_so(soft_foot_log):
+    """The cylinders' seal friction barely moves a hop: asked for with the foot, it is
+    found not identified, fixed at the prior (20 N) with the reason, and the foot is
+    still recovered."""
+    with LocalExecutor(1) as pool:
+        result = procedure.identify([soft_foot_log], load_config(), CANDIDATES,
+                                    parse_names("foot_stiffness,cylinder_friction"), pool,
+                                    jobs=1, segments_per_log=6, start_count=1)
+    foot, friction = (p for p in result.params if p.fixed != procedure.NOT_ASKED)
+    assert friction.fixed is not None and "not identified" in friction.fixed
+    assert friction.value == 20.0
+    assert foot.fixed is None and foot.value == pytest.approx(SOFT_FOOT_N_M, rel=0.03)
+
+
+def test_the_cli_writes_a_twin_that_config_takes_and_replay_names(soft_foot_log, tmp_path):
+    """identify -o twin.toml: the overlay holds every candidate's key (the fixed ones at
+    the prior, so a log's own config cannot leak into the twin), loads with --config, and
+    `replay --sim --config twin.toml` names the twin and compares periods hop by hop."""
+    twin = tmp_path / "twin.toml"
+    res = _cli(soft_foot_log, "-o", twin, "--params", "foot_stiffness", "--segments", 4,
+               "--starts", 1, "--jobs", 1, "--no-plot", "--json")
+    assert res.exit_code == 0, res.output
+    report = json.loads(res.stdout)
+    (p,) = [q for q in report["parameters"] if q["name"] == "foot_stiffness"]
+    assert p["value"] == pytest.approx(SOFT_FOOT_N_M, rel=0.05)
+    assert "identify: 4 hop segments" in res.stderr  # the progress, on stderr
+    doc = tomllib.loads(twin.read_text())
+    assert doc["rig"]["foot"]["stiffness_n_m"] == pytest.approx(p["value"])
+    assert doc["sim"]["hydraulics"]["supply_pa"] == 16.0e6
+    assert set(_keys(doc)) == {c.config_key("hard") for c in CANDIDATES}
+    cfg = load_config(twin)
+    assert cfg.rig.foot.stiffness_n_m == pytest.approx(p["value"])
+    run = CliRunner().invoke(cli, ["replay", "--sim", "--config", str(twin), "--json",
+                                   str(soft_foot_log)], catch_exceptions=False)
+    assert run.exit_code == 0, run.output
+    what = json.loads(run.stdout)
+    assert what["sim_name"].startswith(f"the twin {twin} (A sim twin of the rig that recorded")
+    assert what["hop_by_hop"]["hops"] > 5
+
+
+def _keys(doc: dict, prefix: str = "") -> list[str]:
+    out = []
+    for k, v in doc.items():
+        out += _keys(v, f"{prefix}{k}.") if isinstance(v, dict) else [f"{prefix}{k}"]
+    return out
+
+
+# --- bad input ------------------------------------------------------------------------
+
+
+def _one_line_error(res, *needles: str) -> None:
+    assert res.exit_code == 2, res.output
+    err = res.stderr.strip()
+    assert err.startswith("Error:") and "\n" not in err and "Traceback" not in res.output
+    for n in needles:
+        assert n in err, err
+
+
+def test_a_log_without_hops_is_one_line(tmp_path):
+    """1.5 s: the drop and a landing, no hop past the skipped start-up ones."""
+    log = _record(tmp_path / "short.mcap", load_config(), duration_s=1.5)
+    _one_line_error(_cli(log, "-o", tmp_path / "t.toml", "--jobs", 1, "--no-plot"),
+                    "no hop to fit")
+
+
+def test_a_log_whose_valves_were_never_armed_is_one_line(tmp_path, soft_foot_log):
+    """A log whose /command says disarmed throughout (a dry run of a rig) has no commands
+    to drive the sim."""
+    from tests.logcraft import copy_log, on_topic
+
+    def disarm(data: bytes) -> bytes:
+        return json.dumps({**json.loads(data), "armed": False}).encode()
+
+    log = copy_log(soft_foot_log, tmp_path / "disarmed.mcap",
+                   payload=on_topic("/command", disarm))
+    _one_line_error(_cli(log, "-o", tmp_path / "t.toml", "--jobs", 1, "--no-plot"),
+                    "never armed")
+
+
+@pytest.mark.damaged_logs
+def test_a_damaged_log_is_one_line(tmp_path, soft_foot_log):
+    cut = tmp_path / "cut.mcap"
+    data = soft_foot_log.read_bytes()
+    cut.write_bytes(data[: len(data) // 2])
+    _one_line_error(_cli(cut, "-o", tmp_path / "t.toml", "--jobs", 1, "--no-plot"),
+                    str(cut), "damaged")
+
+
+def test_not_a_log_and_a_folder_are_one_line(tmp_path):
+    text = tmp_path / "notes.mcap"
+    text.write_text("hello\n")
+    _one_line_error(_cli(text, "-o", tmp_path / "t.toml", "--no-plot"), str(text))
+    _one_line_error(_cli(tmp_path, "-o", tmp_path / "t.toml", "--no-plot"), str(tmp_path))
+
+
+def test_an_unknown_parameter_is_one_line_naming_the_allowed(tmp_path, soft_foot_log):
+    res = _cli(soft_foot_log, "--params", "foot_stiffness,spring", "-o", tmp_path / "t.toml")
+    assert res.exit_code == 2
+    assert "unknown parameter spring" in res.output and "bulk_modulus" in res.output
+    assert not (tmp_path / "t.toml").exists()
+
+
+def test_a_twin_another_command_is_writing_is_refused(tmp_path, soft_foot_log):
+    """Two identify runs never write one twin at once: the second is refused before any
+    work, in one line."""
+    from hopper_rt.atomic import output_lock
+
+    twin = tmp_path / "twin.toml"
+    with output_lock(twin):
+        res = _cli(soft_foot_log, "-o", twin, "--params", "foot_stiffness", "--jobs", 1,
+                   "--no-plot")
+    assert res.exit_code == 2
+    assert "another command is writing it now" in res.output
+    assert not twin.exists()
+
+
+def test_load_recording_refuses_a_log_it_cannot_use_with_a_log_error(tmp_path):
+    with pytest.raises(LogError, match=r"missing\.mcap: cannot read: No such file"):
+        load_recording(tmp_path / "missing.mcap")
