@@ -392,9 +392,8 @@ class SimBackend(Backend):
                 d.qpos[j.qposadr[0]] = (float(m.qpos_spring[j.qposadr[0]])
                                         - float(d.qfrc_bias[j.dofadr[0]]) / k)
         mujoco.mj_forward(m, d)
-        dt = m.opt.timestep
-        self.hydraulics = (_actuator(self.config, dt, self._extension(0)),
-                           _actuator(self.config, dt, self._extension(1)))
+        for i, act in enumerate(self.hydraulics):
+            act.reset(min(max(self._extension(i), 0.0), act.cylinder.stroke_m))
         inputs = [self._valve_inputs(c) for c in state.recent_commands]
         for i, act in enumerate(self.hydraulics):
             act.settle_spool([u[i] for u in inputs for _ in range(self.steps_per_tick)])

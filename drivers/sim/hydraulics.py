@@ -204,6 +204,16 @@ class HydraulicActuator:
         self._p_max = supply.supply_pa if supply.relief_pa is None else supply.relief_pa
         self._fc, self._fv = cylinder.coulomb_n, cylinder.viscous_n_s_m
         self._inv_vs = 1.0 / FRICTION_V_M_S
+        self.reset(x0_m)
+
+    def reset(self, x0_m: float) -> None:
+        """Back to the initial state (see the class's Notes) at rod extension ``x0_m``,
+        m: spool centred at rest, pressures at zero net force about mid-supply. Cheaper
+        than a new actuator (no matrix exponential): identify restarts the sim this way
+        at every segment."""
+        if not 0.0 <= x0_m <= self._stroke:
+            raise ModelError(f"hydraulic actuator: x0 = {x0_m} m outside the stroke")
+        supply, aa, ab = self.supply, self._aa, self._ab
         self._xs = self._vs = 0.0
         self._qa = self._qb = 0.0
         self._x = x0_m
