@@ -57,10 +57,9 @@ def test_the_sim_restarted_at_a_recorded_hop_and_driven_by_its_commands_rereads_
     recorded commands lands within 1 ms of the recorded stance timing and follows the
     string pot within 0.5 mrad RMS (its noise: 0.12 mrad) for the whole 0.6 s."""
     rec = load_recording(soft_foot_log)
-    threshold = rec.config.controller.phase.touchdown_accel_m_s2
-    segs = segments(rec, 0, threshold)
+    segs = segments(rec, 0)
     assert len(segs) >= 8
-    sims = simulate_segments(rec.config, rec.ground, 0.0, segs, threshold)
+    sims = simulate_segments(rec.config, rec.ground, 0.0, segs)
     for seg, sim in zip(segs, sims, strict=True):
         assert sim.fault is None
         assert abs(sim.stances_s[1] - seg.stances_s[1]) < 1e-3
@@ -72,9 +71,8 @@ def test_the_prior_sim_misses_the_soft_foot_by_more_than_the_twin_may(soft_foot_
     """The recovery test below means something: on the defaults' foot the same segments
     miss the recorded period by milliseconds."""
     rec = load_recording(soft_foot_log)
-    threshold = rec.config.controller.phase.touchdown_accel_m_s2
-    segs = segments(rec, 0, threshold)
-    sims = simulate_segments(load_config(), rec.ground, 0.0, segs, threshold)
+    segs = segments(rec, 0)
+    sims = simulate_segments(load_config(), rec.ground, 0.0, segs)
     misses = [abs((s.stances_s[1] - s.stances_s[0]) - seg.period_s)
               for seg, s in zip(segs, sims, strict=True)]
     assert float(np.mean(misses)) > 2e-3

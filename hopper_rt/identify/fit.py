@@ -41,6 +41,13 @@ SEEN_MIN = 10.0
 #: Beyond this correlation with a fitted parameter, one not identified is said to be not
 #: told apart from it.
 CORRELATED = 0.9
+#: The optimiser's scale of ``z``: its first trust region is this wide (a 10 % change), so a
+#: parameter the prior's Jacobian barely sees cannot leap across its range in the first
+#: step and leave the others to fit round it (seen: the seal friction x2.5, a local
+#: minimum worse than the truth's).
+X_SCALE = 0.1
+#: How much tighter the priors are in the first phase of the first start (see fit_free).
+PRIOR_TIGHTNESS = 10.0
 #: Function evaluations per start (each iteration costs one, plus a Jacobian).
 MAX_NFEV = 25
 
@@ -61,7 +68,6 @@ class Problem:
     groups: list[Group]
     params: tuple[Parameter, ...]
     priors: np.ndarray
-    threshold_m_s2: float
     jobs: int = 1
     evaluations: int = 0
 
@@ -114,8 +120,7 @@ def simulate(problem: Problem, executor, zs: list[np.ndarray]) -> list[list[Simu
             size = max(1, math.ceil(len(g.segments) / per))
             for k in range(0, len(g.segments), size):
                 future = executor.submit(simulate_segments, cfg, g.recording.ground,
-                                         g.recording.belt_speed_m_s, g.segments[k:k + size],
-                                         problem.threshold_m_s2)
+                                         g.recording.belt_speed_m_s, g.segments[k:k + size])
                 tasks.append((zi, future))
     out: list[list[Simulated]] = [[] for _ in zs]
     for zi, future in tasks:
@@ -129,11 +134,12 @@ class _Objective:
     optimiser asks for the Jacobian at the point it has just evaluated)."""
 
     def __init__(self, problem: Problem, executor, free: np.ndarray, z_fixed: np.ndarray,
-                 progress: Callable[[str], None], label: str) -> None:
+                 progress: Callable[[str], None], label: str,
+                 prior_tightness: float = 1.0) -> None:
         self.problem, self.executor = problem, executor
         self.free, self.z_fixed = free, z_fixed
         self.progress, self.label = progress, label
-        self.sd = np.array([p.prior_sd for p in problem.params])[free]
+        self.sd = np.array([p.prior_sd for p in problem.params])[free] / prior_tightness
         self.last: tuple[bytes, np.ndarray] | None = None
         self.best = math.inf
         self.started = time.monotonic()
@@ -190,20 +196,35 @@ def starts(problem: Problem, free: np.ndarray, count: int) -> list[np.ndarray]:
     return out
 
 
+def _solve(objective: _Objective, x0: np.ndarray):
+    lows, highs = objective.bounds()
+    return least_squares(objective, np.clip(x0, lows + 1e-9, highs - 1e-9),
+                         jac=objective.jacobian, bounds=(lows, highs), method="trf",
+                         x_scale=X_SCALE, max_nfev=MAX_NFEV, xtol=1e-4, ftol=1e-6)
+
+
 def fit_free(problem: Problem, executor, free: np.ndarray, z_fixed: np.ndarray,
              starting: list[np.ndarray], progress: Callable[[str], None],
-             round_label: str) -> Fitted:
+             round_label: str, tight_first: bool = False) -> Fitted:
     """Least squares over the ``free`` parameters from each start; the best kept, with its
-    intervals and correlations."""
+    intervals and correlations.
+
+    ``tight_first``: the first start goes in two phases, the priors ``PRIOR_TIGHTNESS``
+    times tighter and then as they are, from where the first phase ended. The parameters
+    the logs see clearly move in the first phase as if the priors were not there; the
+    weakly seen ones are held near their priors until the clear ones have found their
+    place, instead of moving first to fit round the others' errors (seen without it: the
+    seal friction x2.5, a local minimum worse than the truth's)."""
     trials, best, best_z = [], None, None
     for k, x0 in enumerate(starting):
         label = f"{round_label}, start {k + 1}/{len(starting)}"
-        objective = _Objective(problem, executor, free, z_fixed, progress, label)
-        lows, highs = objective.bounds()
         before = problem.evaluations
-        result = least_squares(objective, np.clip(x0, lows + 1e-9, highs - 1e-9),
-                               jac=objective.jacobian, bounds=(lows, highs), method="trf",
-                               x_scale=1.0, max_nfev=MAX_NFEV, xtol=1e-4, ftol=1e-6)
+        if k == 0 and tight_first:
+            held = _Objective(problem, executor, free, z_fixed, progress,
+                              f"{label} (priors held tight)", PRIOR_TIGHTNESS)
+            x0 = _solve(held, x0).x
+        objective = _Objective(problem, executor, free, z_fixed, progress, label)
+        result = _solve(objective, x0)
         trials.append(Trial(x0, objective.full(result.x), float(result.cost),
                             problem.evaluations - before, str(result.message)))
         if best is None or result.cost < best.cost:

@@ -127,11 +127,10 @@ def build_problem(paths: Sequence[str | os.PathLike], prior: Config,
         raise LogError("identify: the logs ran on different grounds ("
                        + ", ".join(sorted(grounds)) + "): fit one ground at a time")
     ground = grounds.pop()
-    threshold = prior.controller.phase.touchdown_accel_m_s2
     groups = []
     for i, rec in enumerate(recordings):
         _check(rec)
-        segs = segments(rec, i, threshold)
+        segs = segments(rec, i)
         if not segs:
             raise LogError(f"{rec.path}: no hop to fit ({len(rec.touchdowns_s)} touchdowns "
                            f"in {rec.duration_s:.1f} s; identify needs at least "
@@ -139,7 +138,7 @@ def build_problem(paths: Sequence[str | os.PathLike], prior: Config,
         groups.append(Group(rec, _base(rec.config, prior, candidates, ground),
                             _spread(segs, segments_per_log)))
     priors = np.array([p.prior(prior, ground) for p in params])
-    return Problem(groups, tuple(params), priors, threshold, jobs)
+    return Problem(groups, tuple(params), priors, jobs)
 
 
 def identify(paths: Sequence[str | os.PathLike], prior: Config,
@@ -162,8 +161,8 @@ def identify(paths: Sequence[str | os.PathLike], prior: Config,
     for round_no in range(1, n + 1):
         first = round_no == 1
         x0s = starts(problem, free, start_count) if first else [z[free]]
-        fitted = fit_free(problem, executor, free, np.where(free, 0.0, zero), x0s, progress,
-                          f"round {round_no}")
+        fitted = fit_free(problem, executor, free, zero, x0s, progress, f"round {round_no}",
+                          tight_first=first)
         z = np.where(free, fitted.z, 0.0)
         trials += [(f"round {round_no}", t.cost, t.evaluations) for t in fitted.trials]
         names = [p for p, f in zip(params, free, strict=True) if f]

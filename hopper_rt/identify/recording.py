@@ -178,21 +178,21 @@ def _quadratic_at(y: np.ndarray, dt_s: float) -> tuple[float, float]:
     return value, float(np.dot(t, y)) / s2
 
 
-def stance_centre_s(t_s: np.ndarray, accel: np.ndarray, threshold: float,
-                    window: tuple[float, float]) -> float:
-    """Where in time the accelerometer's excess over ``threshold`` is centred, within
-    ``window`` (s): ``Σ t w / Σ w``, ``w = max(0, a - threshold)``; NaN if it never rises
-    above the threshold there.
+def stance_centre_s(t_s: np.ndarray, accel: np.ndarray, window: tuple[float, float]) -> float:
+    """The centre in time of the specific force the accelerometer reads within ``window``
+    (s): ``Σ t a / Σ a``, the stance's impulse-weighted time; NaN without a stance there.
 
     A stance's timing in one number that moves smoothly with the plant's parameters,
-    where the touchdown's threshold crossing does not: in a flight the accelerometer
-    ripples a few m/s^2 under the threshold (the leg's retraction), so a small change of a
-    parameter can make a ripple cross it and move the "touchdown" by milliseconds at once.
+    where the touchdown's threshold crossing does not (in a flight the accelerometer
+    ripples a few m/s^2 under the threshold, so a small change of a parameter can make a
+    ripple cross it and move the "touchdown" by milliseconds at once); and linear in the
+    reading, so the rig's sensor noise does not bias it (a weight clipped at a threshold
+    would rectify the noise at the stance's edges).
     """
     inside = (t_s >= window[0]) & (t_s <= window[1])
-    w = np.clip(accel[inside] - threshold, 0.0, None)
-    total = float(w.sum())
-    return float(np.dot(t_s[inside], w)) / total if total > 0.0 else math.nan
+    a = accel[inside]
+    total = float(a.sum())
+    return float(np.dot(t_s[inside], a)) / total if total > 0.0 else math.nan
 
 
 #: The stance window about a recorded touchdown: from a little before it (the sim may land
@@ -201,7 +201,7 @@ def stance_centre_s(t_s: np.ndarray, accel: np.ndarray, threshold: float,
 STANCE_WINDOW_S = (-0.04, 0.17)
 
 
-def segments(rec: Recording, index: int, threshold_m_s2: float) -> list[Segment]:
+def segments(rec: Recording, index: int) -> list[Segment]:
     """The recording's hop segments (see the module docstring): one per pair of
     consecutive touchdowns after the first ``SKIPPED_HOPS``, with the valves armed
     throughout and the history and fit windows inside the run."""
@@ -219,7 +219,7 @@ def segments(rec: Recording, index: int, threshold_m_s2: float) -> list[Segment]
         t0 = rec.t_s[first]
         windows = tuple((td - t0 + STANCE_WINDOW_S[0], td - t0 + STANCE_WINDOW_S[1])
                         for td in (tds[k], tds[k + 1]))
-        centres = tuple(stance_centre_s(rec.t_s - t0, rec.accel_m_s2, threshold_m_s2, w)
+        centres = tuple(stance_centre_s(rec.t_s - t0, rec.accel_m_s2, w)
                         for w in windows)
         if not all(math.isfinite(c) for c in centres):
             continue

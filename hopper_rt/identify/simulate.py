@@ -37,7 +37,7 @@ def _backend(config, ground: str, belt_m_s: float):
     return backend
 
 
-def run_segment(backend, segment: Segment, threshold_m_s2: float) -> Simulated:
+def run_segment(backend, segment: Segment) -> Simulated:
     """Restart ``backend`` at the segment's start and drive it with its commands."""
     from drivers.base import ValveCommand
     from drivers.errors import DriverError
@@ -56,16 +56,16 @@ def run_segment(backend, segment: Segment, threshold_m_s2: float) -> Simulated:
     except DriverError as err:
         return Simulated(traces, (math.nan, math.nan), str(err))
     t = (np.arange(n) + 1) * backend._period_s
-    found = tuple(stance_centre_s(t, traces[:, 3], threshold_m_s2, w)
+    found = tuple(stance_centre_s(t, traces[:, 3], w)
                   for w in segment.windows_s)
     return Simulated(traces, found)
 
 
 def simulate_segments(config, ground: str, belt_m_s: float,
-                      segments: list[Segment], threshold_m_s2: float) -> list[Simulated]:
+                      segments: list[Segment]) -> list[Simulated]:
     """The executor's task: each segment on a sim built from ``config`` (a Config)."""
     backend = _backend(config, ground, belt_m_s)
     try:
-        return [run_segment(backend, s, threshold_m_s2) for s in segments]
+        return [run_segment(backend, s) for s in segments]
     finally:
         backend.close()
