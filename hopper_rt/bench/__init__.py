@@ -19,6 +19,7 @@ from hopper_rt.errors import HopperError
 REGISTRY: dict[str, str] = {
     "calibration": "hopper_rt.bench.calibration:bench_calibration",
     "faults": "hopper_rt.bench.faults:bench_faults",
+    "identify": "hopper_rt.bench.identify:bench_identify",
     "kill": "hopper_rt.bench.kill:bench_kill",
     "loop": "hopper_rt.bench.loop:bench_loop",
     "paper": "hopper_rt.bench.paper:bench_paper",
@@ -36,6 +37,7 @@ REGISTRY: dict[str, str] = {
 SUMMARIES: dict[str, str] = {
     "calibration": "calibrate --driver sim: its time, the fit's residual, what it buys",
     "faults": "the fault campaign against the board emulator: every fault ends safe",
+    "identify": "the sim made a twin of four hidden rigs, checked on held-out logs",
     "kill": "how much a SIGKILLed run loses, and that its log recovers",
     "loop": "the real-time loop's timing against a bare loop",
     "paper": "how long the Section 3 studies of `hopper-rt paper` take",

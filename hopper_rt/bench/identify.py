@@ -1,0 +1,185 @@
+"""``hopper-rt bench identify``: the sim made a twin of rigs whose parameters the fit is not
+told, and checked on logs it was not fitted to.
+
+Each rig of :data:`RIGS` is the nominal sim with some plant parameters changed. On it:
+
+1. Three logs, each ``run --fast --duration 60``: the one identified (the model law,
+   ``random:0.38:0.57``, seed 11), and two held out (seed 12, ``random:0.40:0.55``): one
+   with the paper law's lookup alone (P and I gains 0), whose periods are the plant's
+   answer to the lookup's ``V_c`` and so show a plant's difference undimmed; one with the
+   model law, as a user runs it.
+2. ``identify`` on the first log (two local workers), timed, against the time the sim took
+   to record that log (the baseline of the same run).
+3. ``replay --sim`` of each held-out log on the twin and on the nominal sim (every
+   candidate at its prior): the re-run's periods against the recording's, hop by hop.
+4. ``calibrate --driver sim --speeds none`` on the twin and on the rig itself; the model
+   law with each calibration (its lookup and its prior) on the rig, ``random:0.38:0.57``,
+   60 hops, seeds 21-23: RMS period error over all hops against the demand asked.
+"""
+
+from __future__ import annotations
+
+import math
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from hopper_rt.bench import BenchResult
+
+#: The hidden rigs: name, what changed, and the config overrides that make it.
+RIGS: tuple[tuple[str, str, dict[str, float]], ...] = (
+    ("foot-soft", "foot stiffness x0.75", {"rig.foot.stiffness_n_m": 9750.0}),
+    ("supply-135", "supply 135 bar", {"sim.hydraulics.supply_pa": 13.5e6}),
+    ("oil-valve", "bulk modulus x0.6, valve gain x0.9",
+     {"sim.hydraulics.bulk_modulus_pa": 0.6e9,
+      "sim.hydraulics.valve.rated_flow_m3_s": 4.1667e-5 * 0.9}),
+    ("combo", "foot stiffness x0.85, foot damping x1.2, supply 145 bar",
+     {"rig.foot.stiffness_n_m": 11050.0, "rig.foot.damping_n_s_m": 92.4,
+      "sim.hydraulics.supply_pa": 14.5e6}),
+)
+ID_DEMAND, ID_SEED = "random:0.38:0.57", 11
+HELD_DEMAND, HELD_SEED = "random:0.40:0.55", 12
+TRACK_SEEDS = (21, 22, 23)
+#: The paper law's lookup alone: the held-out log whose periods are the plant's.
+FEED_FORWARD = {"controller.hop.law": "paper", "controller.hop.kp_v_per_s": 0.0,
+                "controller.hop.kp_min_v_per_s": 0.0,
+                "controller.hop.ki_v_per_s": 0.0}
+
+
+def _toml(overrides: dict, path: Path) -> Path:
+    import tomli_w
+
+    doc: dict = {}
+    for key, value in overrides.items():
+        *tables, name = key.split(".")
+        table = doc
+        for t in tables:
+            table = table.setdefault(t, {})
+        table[name] = value
+    path.write_text(tomli_w.dumps(doc), encoding="utf-8")
+    return path
+
+
+def _record(cfg, log: Path, demand: str, seed: int) -> float:
+    from hopper_rt.run import RunOptions, execute
+
+    began = time.perf_counter()
+    summary = execute(cfg, RunOptions(driver="sim", fast=True, print_hops=False,
+                                      duration_s=60.0, demand=demand, seed=seed,
+                                      log_path=log))
+    if summary.fault:
+        raise RuntimeError(f"recording {log.name}: {summary.fault}")
+    return time.perf_counter() - began
+
+
+def _calibrate(config: Path, out: Path) -> Path:
+    subprocess.run([sys.executable, "-m", "hopper_rt", "calibrate", "--driver", "sim",
+                    "--config", str(config), "--speeds", "none", "--jobs", "2",
+                    "-o", str(out)], check=True, capture_output=True)
+    return out
+
+
+def _tracking_ms(cfg, calibration: Path, tmp: Path, name: str) -> float:
+    from hopper_rt.calibration.file import apply_calibration
+    from hopper_rt.run import RunOptions, execute
+
+    cal = apply_calibration(cfg, calibration)
+    errors = []
+    for seed in TRACK_SEEDS:
+        s = execute(cal, RunOptions(driver="sim", fast=True, print_hops=False, hops=60,
+                                    demand=ID_DEMAND, seed=seed,
+                                    log_path=tmp / f"{name}-{seed}.mcap"))
+        errors.append(s.tracking.rms_error_s)
+    return 1e3 * math.sqrt(math.fsum(e * e for e in errors) / len(errors))
+
+
+def _one_rig(name: str, changes: dict, tmp: Path, figures: dict, table: list) -> None:
+    from hopper_rt.config import load_config, with_overrides
+    from hopper_rt.executor import open_executor
+    from hopper_rt.identify import procedure, report
+    from hopper_rt.identify.parameters import CANDIDATES
+    from replay.whatif import whatif_on_sim
+
+    nominal = load_config()
+    rig = with_overrides(nominal, changes, source=f"bench rig {name}")
+    logs = {k: tmp / f"{name}-{k}.mcap" for k in ("id", "ff", "model")}
+    record_s = _record(rig, logs["id"], ID_DEMAND, ID_SEED)
+    _record(with_overrides(rig, FEED_FORWARD), logs["ff"], HELD_DEMAND, HELD_SEED)
+    _record(rig, logs["model"], HELD_DEMAND, HELD_SEED)
+    began = time.perf_counter()
+    with open_executor(jobs=2) as pool:
+        result = procedure.identify([logs["id"]], nominal, CANDIDATES, CANDIDATES, pool,
+                                    jobs=2)
+    identify_s = time.perf_counter() - began
+    twin = tmp / f"{name}-twin.toml"
+    report.write_twin(result, twin)
+    prior = _toml({p.key: p.prior for p in result.params}, tmp / f"{name}-nominal.toml")
+    key = name.replace("-", "_")
+    figures[f"{key}_identify_s"] = identify_s
+    figures[f"{key}_identify_over_recording"] = identify_s / record_s
+    worst = 0.0
+    for p in result.params:
+        truth = changes.get(p.key, p.prior)
+        err = p.value / truth - 1.0 if p.parameter.log_scale else p.value - truth
+        figures[f"{key}_{p.parameter.name}_error"] = err
+        if p.fixed is None:
+            worst = max(worst, abs(err))
+    figures[f"{key}_worst_identified_error"] = worst
+    for held in ("ff", "model"):
+        for sim, overlay in (("twin", twin), ("nominal", prior)):
+            w = whatif_on_sim(logs[held], overlay)
+            figures[f"{key}_{held}_{sim}_period_rms_ms"] = 1e3 * w.periods.rms_s
+    cal_twin = _calibrate(twin, tmp / f"{name}-cal-twin.toml")
+    cal_rig = _calibrate(_toml(changes, tmp / f"{name}-rig.toml"), tmp / f"{name}-cal-rig.toml")
+    figures[f"{key}_track_twin_prior_ms"] = _tracking_ms(rig, cal_twin, tmp, f"{name}-tt")
+    figures[f"{key}_track_rig_prior_ms"] = _tracking_ms(rig, cal_rig, tmp, f"{name}-tr")
+    table.append(_row(name, changes, result, figures, key))
+
+
+def _row(name: str, changes: dict, result, figures: dict, key: str) -> dict[str, str]:
+    found = []
+    for p in result.params:
+        truth = changes.get(p.key, p.prior)
+        mark = " (fixed)" if p.fixed else ""
+        if p.key in changes or p.fixed is None:
+            found.append(f"{p.parameter.name} {p.parameter.relative(p.value, p.prior)} "
+                         f"(truth {p.parameter.relative(truth, p.prior)}){mark}")
+    return {
+        "rig": name,
+        "identified (against the prior; fixed: left at it)": "; ".join(found),
+        "worst identified error": f"{100 * figures[f'{key}_worst_identified_error']:.1f} %",
+        "held-out periods, feed-forward: twin / nominal, ms RMS":
+            f"{figures[f'{key}_ff_twin_period_rms_ms']:.1f} / "
+            f"{figures[f'{key}_ff_nominal_period_rms_ms']:.1f}",
+        "held-out periods, model law: twin / nominal, ms RMS":
+            f"{figures[f'{key}_model_twin_period_rms_ms']:.1f} / "
+            f"{figures[f'{key}_model_nominal_period_rms_ms']:.1f}",
+        "tracking with the prior from twin / rig, ms RMS":
+            f"{figures[f'{key}_track_twin_prior_ms']:.2f} / "
+            f"{figures[f'{key}_track_rig_prior_ms']:.2f}",
+        "identify, s": f"{figures[f'{key}_identify_s']:.0f}",
+    }
+
+
+def bench_identify(repeat: int) -> BenchResult:
+    """See the module docstring (deterministic: ``repeat`` is not used)."""
+    figures: dict[str, float] = {}
+    table: list[dict[str, str]] = []
+    with tempfile.TemporaryDirectory(prefix="hopper-rt-bench-identify-") as tmp:
+        for name, _what, changes in RIGS:
+            _one_rig(name, changes, Path(tmp), figures, table)
+    return BenchResult(
+        name="identify", figures=figures, table=table,
+        notes=[f"{name}: {what}" for name, what, _ in RIGS] + [
+            f"identify: 60 s log, model law, {ID_DEMAND}, seed {ID_SEED}; all 8 candidates "
+            "asked for, 2 local workers; *_identify_over_recording: its wall time over "
+            "the time the sim took to record that log (the baseline)",
+            f"held out: seed {HELD_SEED}, {HELD_DEMAND}, 60 s; ff = the paper law's lookup "
+            "alone (P, I = 0), model = the model law; period RMS = replay --sim on the twin "
+            "or the nominal sim, hop by hop against the recording, hops 5..",
+            f"tracking: calibrate --speeds none on the twin and on the rig; the model law "
+            f"with each on the rig, {ID_DEMAND}, 60 hops, seeds "
+            + ", ".join(map(str, TRACK_SEEDS)) + ", RMS over all hops",
+        ])
