@@ -194,7 +194,7 @@ class HydraulicActuator:
         self._leak = valve.null_leak_m3_s_pa
         self._bias = valve.null_bias
         self._xc = cylinder.cross_leak_m3_s_pa
-        self._aa = aa = cylinder.area_a_m2
+        self._aa = cylinder.area_a_m2
         self._ab = ab = cylinder.area_b_m2
         self._dead = cylinder.dead_volume_m3
         self._stroke = cylinder.stroke_m
