@@ -81,6 +81,7 @@ def test_the_prior_sim_misses_the_soft_foot_by_more_than_the_twin_may(soft_foot_
 # --- the fit --------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_identify_recovers_a_hidden_foot_stiffness_from_a_short_log(soft_foot_log):
     """Recovery on a small known case: one parameter, a 9 s log, six hops. The fit is told
     nothing of the rig (the defaults' 13000 N/m is its prior) and finds 10400 N/m within
@@ -99,6 +100,7 @@ def test_identify_recovers_a_hidden_foot_stiffness_from_a_short_log(soft_foot_lo
     assert result.cost_after < 0.2 * result.cost_before
 
 
+@pytest.mark.slow
 def test_a_parameter_the_log_cannot_see_is_fixed_at_its_prior_and_said_so(soft_foot_log):
     """The cylinders' seal friction barely moves a hop: asked for with the foot, it is
     found not identified, fixed at the prior (20 N) with the reason, and the foot is
@@ -113,6 +115,7 @@ def test_a_parameter_the_log_cannot_see_is_fixed_at_its_prior_and_said_so(soft_f
     assert foot.fixed is None and foot.value == pytest.approx(SOFT_FOOT_N_M, rel=0.03)
 
 
+@pytest.mark.slow
 def test_the_cli_writes_a_twin_that_config_takes_and_replay_names(soft_foot_log, tmp_path):
     """identify -o twin.toml: the overlay holds every candidate's key (the fixed ones at
     the prior, so a log's own config cannot leak into the twin), loads with --config, and
@@ -137,6 +140,19 @@ def test_the_cli_writes_a_twin_that_config_takes_and_replay_names(soft_foot_log,
     what = json.loads(run.stdout)
     assert what["sim_name"].startswith(f"the twin {twin} (A sim twin of the rig that recorded")
     assert what["hop_by_hop"]["hops"] > 5
+
+
+@pytest.mark.slow
+def test_the_figure_is_drawn_beside_the_twin(soft_foot_log, tmp_path):
+    """Without --plot the figure goes beside the twin, as a PNG (its steady maps are
+    lockstep runs of the prior sim and the twin)."""
+    twin = tmp_path / "twin.toml"
+    res = _cli(soft_foot_log, "-o", twin, "--params", "foot_stiffness", "--segments", 3,
+               "--starts", 1, "--jobs", 1)
+    assert res.exit_code == 0, res.output
+    png = tmp_path / "twin.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert f"figure: {png}" in res.stdout
 
 
 def _keys(doc: dict, prefix: str = "") -> list[str]:
@@ -218,3 +234,25 @@ def test_a_twin_another_command_is_writing_is_refused(tmp_path, soft_foot_log):
 def test_load_recording_refuses_a_log_it_cannot_use_with_a_log_error(tmp_path):
     with pytest.raises(LogError, match=r"missing\.mcap: cannot read: No such file"):
         load_recording(tmp_path / "missing.mcap")
+
+
+def test_hop_by_hop_pairs_the_hops_by_index_from_the_scored_hop_on():
+    """replay --sim's hop-by-hop figure: each re-run hop against the recorded hop of the
+    same index, from hop 5 (the scorecard's start), where both closed it."""
+    from hopper_rt.records import HopRecord
+    from replay.whatif import hop_by_hop
+
+    def hops(periods):
+        fields = {f: 0.0 for f in HopRecord.__dataclass_fields__}
+        return [HopRecord(**{**fields, "hop": i, "period_s": p, "law": "model",
+                             "saturated": False, "demand_clipped": False,
+                             "reachable": True, "prepared": False})
+                for i, p in enumerate(periods)]
+
+    recorded = hops([0.40] * 5 + [0.45, 0.46, 0.47])
+    rerun = hops([0.30] * 5 + [0.46, 0.44])  # hops 0-4 are not scored; hop 7 not closed
+    figure = hop_by_hop(recorded, rerun)
+    assert figure.hops == 2
+    assert figure.rms_s == pytest.approx(math.sqrt((0.01**2 + 0.02**2) / 2))
+    assert figure.max_s == pytest.approx(0.02)
+    assert figure.mean_s == pytest.approx(-0.005)

@@ -42,6 +42,10 @@ RIGS: tuple[tuple[str, str, dict[str, float]], ...] = (
 ID_DEMAND, ID_SEED = "random:0.38:0.57", 11
 HELD_DEMAND, HELD_SEED = "random:0.40:0.55", 12
 TRACK_SEEDS = (21, 22, 23)
+#: The floor of the closed-loop comparison: the rig itself with its foot this much
+#: stiffer, re-run on the held-out log (a hopping leg's periods drift apart hop by hop
+#: from any difference at all).
+NEAR_RIG = 1.0e-3
 #: The paper law's lookup alone: the held-out log whose periods are the plant's.
 FEED_FORWARD = {"controller.hop.law": "paper", "controller.hop.kp_v_per_s": 0.0,
                 "controller.hop.kp_min_v_per_s": 0.0,
@@ -72,6 +76,23 @@ def _record(cfg, log: Path, demand: str, seed: int) -> float:
     if summary.fault:
         raise RuntimeError(f"recording {log.name}: {summary.fault}")
     return time.perf_counter() - began
+
+
+def _open_loop_periods(log: Path, nominal, result, pool) -> dict[str, float]:
+    """The held-out log's hops each restarted from the recording and driven by its
+    commands (identify's segments), on the twin and on the nominal sim: RMS period error,
+    s. No closed loop, so no drift: the plant alone."""
+    import numpy as np
+
+    from hopper_rt.identify import fit, procedure
+    from hopper_rt.identify.parameters import CANDIDATES
+
+    problem = procedure.build_problem([log], nominal, CANDIDATES, CANDIDATES,
+                                      procedure.SEGMENTS_PER_LOG, 2)
+    twin = np.array([p.parameter.z_of(p.value, p.prior) for p in result.params
+                     if p.parameter in CANDIDATES])
+    return {name: fit.errors_at(problem, pool, z)[0].rms["period_s"]
+            for name, z in (("twin", twin), ("nominal", np.zeros(len(CANDIDATES))))}
 
 
 def _calibrate(config: Path, out: Path) -> Path:
@@ -112,7 +133,8 @@ def _one_rig(name: str, changes: dict, tmp: Path, figures: dict, table: list) ->
     with open_executor(jobs=2) as pool:
         result = procedure.identify([logs["id"]], nominal, CANDIDATES, CANDIDATES, pool,
                                     jobs=2)
-    identify_s = time.perf_counter() - began
+        identify_s = time.perf_counter() - began
+        open_loop = _open_loop_periods(logs["ff"], nominal, result, pool)
     twin = tmp / f"{name}-twin.toml"
     report.write_twin(result, twin)
     prior = _toml({p.key: p.prior for p in result.params}, tmp / f"{name}-nominal.toml")
@@ -127,6 +149,11 @@ def _one_rig(name: str, changes: dict, tmp: Path, figures: dict, table: list) ->
         if p.fixed is None:
             worst = max(worst, abs(err))
     figures[f"{key}_worst_identified_error"] = worst
+    figures[f"{key}_ff_open_loop_twin_period_rms_ms"] = 1e3 * open_loop["twin"]
+    figures[f"{key}_ff_open_loop_nominal_period_rms_ms"] = 1e3 * open_loop["nominal"]
+    near = _toml({**changes, "rig.foot.stiffness_n_m":
+                  rig.rig.foot.stiffness_n_m * (1.0 + NEAR_RIG)}, tmp / f"{name}-near.toml")
+    figures[f"{key}_ff_floor_period_rms_ms"] = 1e3 * whatif_on_sim(logs["ff"], near).periods.rms_s
     for held in ("ff", "model"):
         for sim, overlay in (("twin", twin), ("nominal", prior)):
             w = whatif_on_sim(logs[held], overlay)
@@ -150,9 +177,13 @@ def _row(name: str, changes: dict, result, figures: dict, key: str) -> dict[str,
         "rig": name,
         "identified (against the prior; fixed: left at it)": "; ".join(found),
         "worst identified error": f"{100 * figures[f'{key}_worst_identified_error']:.1f} %",
-        "held-out periods, feed-forward: twin / nominal, ms RMS":
+        "held-out periods, feed-forward: twin / nominal (floor), ms RMS":
             f"{figures[f'{key}_ff_twin_period_rms_ms']:.1f} / "
-            f"{figures[f'{key}_ff_nominal_period_rms_ms']:.1f}",
+            f"{figures[f'{key}_ff_nominal_period_rms_ms']:.1f} "
+            f"({figures[f'{key}_ff_floor_period_rms_ms']:.1f})",
+        "held-out hops open loop: twin / nominal, ms RMS":
+            f"{figures[f'{key}_ff_open_loop_twin_period_rms_ms']:.2f} / "
+            f"{figures[f'{key}_ff_open_loop_nominal_period_rms_ms']:.1f}",
         "held-out periods, model law: twin / nominal, ms RMS":
             f"{figures[f'{key}_model_twin_period_rms_ms']:.1f} / "
             f"{figures[f'{key}_model_nominal_period_rms_ms']:.1f}",
@@ -178,7 +209,10 @@ def bench_identify(repeat: int) -> BenchResult:
             "the time the sim took to record that log (the baseline)",
             f"held out: seed {HELD_SEED}, {HELD_DEMAND}, 60 s; ff = the paper law's lookup "
             "alone (P, I = 0), model = the model law; period RMS = replay --sim on the twin "
-            "or the nominal sim, hop by hop against the recording, hops 5..",
+            "or the nominal sim, hop by hop against the recording, hops 5..; floor: the same "
+            "on the rig itself with its foot 0.1 % stiffer (how far any difference drifts); "
+            "open loop: the ff log's hops each restarted from the recording and driven by "
+            "its commands (identify's segments, 16), period RMS",
             f"tracking: calibrate --speeds none on the twin and on the rig; the model law "
             f"with each on the rig, {ID_DEMAND}, 60 hops, seeds "
             + ", ".join(map(str, TRACK_SEEDS)) + ", RMS over all hops",

@@ -12,13 +12,15 @@ from hopper_rt.identify.procedure import Identification
 
 #: Stance commands of the steady maps, V.
 MAP_COMMANDS_V = (2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 6.0)
+#: Hops at each command, and those left out while the period settles.
+MAP_HOPS, MAP_SETTLE_HOPS = 20, 12
 
 
 def _steady_point(cfg: Config, v_c: float, ground: str) -> float:
     """The executor's task: the steady period at a constant ``v_c`` (s)."""
     from drivers.sim.fidelity import hop_at
 
-    return hop_at(cfg, v_c, ground).period_s
+    return hop_at(cfg, v_c, ground, hops=MAP_HOPS, settle_hops=MAP_SETTLE_HOPS).period_s
 
 
 def steady_maps(result: Identification, prior: Config, executor) -> dict[str, list[float]]:

@@ -103,10 +103,7 @@ def _base(log_cfg: Config, prior: Config, params: Sequence[Parameter],
 
 
 def _check(rec: Recording) -> None:
-    from replay.log import open_run_log
-
-    events = open_run_log(rec.path).events
-    if events:
+    if rec.events:
         raise LogError(f"{rec.path}: the run changes its ground or belt mid-run (--at): "
                        "identify needs a log on one ground and belt speed")
 

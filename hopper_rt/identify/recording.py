@@ -59,6 +59,8 @@ class Recording:
     armed : ndarray of bool
     touchdowns_s : ndarray
         The controller's touchdowns (its phase events), s.
+    events : tuple
+        The run's scenario events (``--at``): ground or belt changes mid-run.
     """
 
     path: str
@@ -74,6 +76,7 @@ class Recording:
     knee_v: np.ndarray
     armed: np.ndarray
     touchdowns_s: np.ndarray
+    events: tuple = ()
 
     @property
     def duration_s(self) -> float:
@@ -164,7 +167,7 @@ def load_recording(path: str | os.PathLike) -> Recording:
     return Recording(name, log.config, ground, float(run_value(log.run, "treadmill_speed_m_s",
                                                                 0.0)),
                      data[:, 0], data[:, 1], data[:, 2], data[:, 3], data[:, 4],
-                     cmd[:, 0], cmd[:, 1], armed, touchdowns)
+                     cmd[:, 0], cmd[:, 1], armed, touchdowns, tuple(log.events))
 
 
 def _quadratic_at(y: np.ndarray, dt_s: float) -> tuple[float, float]:

@@ -11,7 +11,7 @@ import tomli_w
 
 from hopper_rt import __version__
 from hopper_rt.atomic import atomic_output
-from hopper_rt.identify.procedure import Identification, ParameterResult
+from hopper_rt.identify.procedure import NOT_ASKED, Identification, ParameterResult
 from hopper_rt.identify.residuals import NAMES
 
 #: How the report says each residual, with its unit conversion.
@@ -28,6 +28,8 @@ def _value(p: ParameterResult) -> str:
 
 
 def _interval(p: ParameterResult) -> str:
+    if p.fixed == NOT_ASKED:
+        return "not asked for (--params): your config's value"
     if p.fixed is not None:
         return "fixed at the prior"
     low, high = p.interval
@@ -45,8 +47,8 @@ def lines(result: Identification, twin_path: str | None) -> list[str]:
     for p in result.params:
         out.append(f"  {p.parameter.name:<18}{p.prior:>12.5g}{p.value:>14.6g}  "
                    f"{p.parameter.relative(p.value, p.prior):<9} {_interval(p)}")
-        if p.fixed:
-            out.append(f"  {'':<18}{p.fixed}")
+        if p.fixed and p.fixed != NOT_ASKED:
+            out.append(f"  {'':<20}{p.fixed}")
     strong = [(a, b, c) for (a, b), c in result.correlations.items() if abs(c) > 0.7]
     if strong:
         out.append("  correlated (|r| > 0.7) among the fitted: "
