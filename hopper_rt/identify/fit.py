@@ -75,10 +75,6 @@ class Problem:
     def segments(self) -> list[Segment]:
         return [s for g in self.groups for s in g.segments]
 
-    def values(self, z: np.ndarray) -> dict[str, float]:
-        return {p.name: p.value(float(zi), float(prior))
-                for p, zi, prior in zip(self.params, z, self.priors, strict=True)}
-
     def config(self, group: Group, z: np.ndarray) -> Config:
         ground = group.recording.ground
         overrides = {p.config_key(ground): p.value(float(zi), float(prior))

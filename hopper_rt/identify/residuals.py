@@ -41,10 +41,6 @@ class SignalErrors:
 
     rms: dict[str, float]
 
-    def scaled(self, name: str) -> float:
-        scale = EVENT_SCALE_S if name in EVENTS else TRACE_SCALES[SIGNALS.index(name)]
-        return self.rms[name] / float(scale)
-
 
 def segment_block(segment: Segment, sim: Simulated) -> np.ndarray:
     """One segment's residuals: its four traces, then its three events (scaled)."""
