@@ -33,7 +33,7 @@ from hopper_rt.identify.fit import (
 )
 from hopper_rt.identify.parameters import Parameter
 from hopper_rt.identify.recording import Recording, load_recording, segments
-from hopper_rt.identify.residuals import SignalErrors
+from hopper_rt.identify.residuals import SignalErrors, data_residuals
 from hopper_rt.mcaplog.errors import LogError
 
 #: Segments kept per log by default: enough hops to span the run's stance commands, few
@@ -150,7 +150,7 @@ def identify(paths: Sequence[str | os.PathLike], prior: Config,
              f"{n} parameters: " + ", ".join(p.name for p in params))
     zero = np.zeros(n)
     before, prior_sims = errors_at(problem, executor, zero)
-    cost_before = _cost(problem, prior_sims, zero)
+    cost_before = _cost(problem, prior_sims)
     free = np.ones(n, dtype=bool)
     z = zero.copy()
     fixed: dict[str, str] = {}
@@ -179,15 +179,15 @@ def identify(paths: Sequence[str | os.PathLike], prior: Config,
         params=_results(problem, z, free, fitted, fixed) + _unasked(candidates, params, prior,
                                                                     problem),
         correlations=_pairs(problem, free, fitted), before=before, after=after,
-        cost_before=cost_before, cost_after=_cost(problem, twin_sims, z),
+        cost_before=cost_before, cost_after=_cost(problem, twin_sims),
         segments=len(problem.segments), evaluations=problem.evaluations,
         elapsed_s=time.monotonic() - began, rounds=rounds, trials=trials,
+        # Four segments, spread over the run, for the figure.
         sample=list(zip(problem.segments, prior_sims, twin_sims, strict=True))[::4][:4])
 
 
-def _cost(problem: Problem, sims, z: np.ndarray) -> float:
-    from hopper_rt.identify.residuals import data_residuals
-
+def _cost(problem: Problem, sims) -> float:
+    """The data's share of the cost (the priors' left out), to compare prior and twin."""
     r = data_residuals(problem.segments, sims)
     return 0.5 * float(np.dot(r, r))
 
