@@ -185,3 +185,18 @@ def test_the_layer_rule_sees_an_upward_import(monkeypatch):
     monkeypatch.setattr(f"{__name__}._imports", with_one_more)
     assert _upward_imports() == [
         "hopper_rt.loop (layer 4) imports hopper_rt.session (layer 5)"]
+
+
+def test_every_package_of_the_tree_is_in_the_wheel():
+    """pyproject lists its packages by name: a new package left off the list is missing
+    from a plain (non-editable) install, as hopper_rt.identify was from CI's first run
+    (ModuleNotFoundError), while an editable install hid it."""
+    import tomllib
+
+    root = Path(__file__).resolve().parents[1]
+    listed = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]
+                 ["packages"])
+    found = {".".join(p.parent.relative_to(root).parts)
+             for top in ("hopper_rt", "drivers", "replay")
+             for p in (root / top).rglob("__init__.py")}
+    assert found - listed == set()
