@@ -5,10 +5,10 @@ Each evaluation runs every segment on a sim built with the candidate parameters,
 segments fanned out over the executor (one task per candidate and group of segments, so a
 Jacobian's eight candidates keep every worker busy). :func:`scipy.optimize.least_squares`
 (trust-region reflective, bounded) is given that Jacobian by forward differences computed
-in one parallel round. After the best start converges, the covariance
-``s² (JᵀJ)⁻¹`` of the data's Jacobian at the optimum gives each parameter's interval and the
-correlations; a parameter the data does not pin down (:func:`to_fix`) is fixed at its
-prior and the rest fitted again, until none is left to fix.
+in one parallel round. After the best start converges, the cluster-robust covariance of
+the data's Jacobian at the optimum (one cluster per segment: :func:`_covariance`) gives
+each parameter's interval and the correlations; a parameter the data does not pin down
+(:func:`to_fix`) is fixed at its prior and the rest fitted again, until none is left.
 """
 
 from __future__ import annotations
