@@ -44,7 +44,7 @@ def identify(logs, output, names, config_path, segments, starts, plot_path, no_p
     """Make the sim a twin of the rig that recorded LOG...: fit its foot, ground,
     supply, valve, friction and oil parameters so that the sim, restarted at each recorded
     hop and driven by the recorded valve commands, reads what the rig read (encoders,
-    string pot, accelerometer, touchdowns and periods).
+    string pot, accelerometer, stance timing and periods).
 
     Writes the twin (-o) and prints a report: each parameter against its prior with a 95 %
     interval, the parameters the logs cannot tell apart (fixed at your config's value),
