@@ -183,7 +183,7 @@ def test_a_log_without_hops_is_one_line(tmp_path):
 def test_a_log_whose_valves_were_never_armed_is_one_line(tmp_path, soft_foot_log):
     """A log whose /command says disarmed throughout (a dry run of a rig) has no commands
     to drive the sim."""
-    from tests.logcraft import copy_log, on_topic
+    from logcraft import copy_log, on_topic
 
     def disarm(data: bytes) -> bytes:
         return json.dumps({**json.loads(data), "armed": False}).encode()
