@@ -212,7 +212,7 @@ def bench_identify(repeat: int) -> BenchResult:
             "or the nominal sim, hop by hop against the recording, hops 5..; floor: the same "
             "on the rig itself with its foot 0.1 % stiffer (how far any difference drifts); "
             "open loop: the ff log's hops each restarted from the recording and driven by "
-            "its commands (identify's segments, 16), period RMS",
+            "its commands (identify's segments, 24), period RMS",
             f"tracking: calibrate --speeds none on the twin and on the rig; the model law "
             f"with each on the rig, {ID_DEMAND}, 60 hops, seeds "
             + ", ".join(map(str, TRACK_SEEDS)) + ", RMS over all hops",

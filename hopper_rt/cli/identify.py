@@ -29,7 +29,7 @@ def _progress(line: str) -> None:
 @click.option("--config", "config_path", type=click.Path(path_type=Path), default=None,
               help="Your sim config: the priors (the fit starts from its values).")
 @click.option("--segments", type=click.IntRange(2, 500), default=None,
-              help="Hop segments per log (default 16, spread over the run).")
+              help="Hop segments per log (default 24, spread over the run).")
 @click.option("--starts", type=click.IntRange(1, 10), default=None,
               help="Starts of the first round (default 2).")
 @click.option("--plot", "plot_path", type=click.Path(dir_okay=False, path_type=Path),

@@ -36,9 +36,11 @@ from hopper_rt.identify.recording import Recording, load_recording, segments
 from hopper_rt.identify.residuals import SignalErrors, data_residuals
 from hopper_rt.mcaplog.errors import LogError
 
-#: Segments kept per log by default: enough hops to span the run's stance commands, few
-#: enough that a fit of eight parameters takes minutes on two cores.
-SEGMENTS_PER_LOG = 16
+#: Segments kept per log by default: enough hops to span the run's stance commands and pin
+#: the parameters to a few tenths of a percent (16 left the supply 0.1 % and the friction
+#: 5 % off, and the twin's held-out closed loop 0.8 ms above its floor), few enough that
+#: a fit of eight parameters takes under 3 minutes on two cores.
+SEGMENTS_PER_LOG = 24
 #: Starts of the first round.
 STARTS = 2
 
