@@ -315,14 +315,7 @@ class SimBackend(Backend):
             if command != ValveCommand.safe():  # is taken, and has nothing to move
                 raise DriverError(self._unstable)
             return
-        s = self.scaling
-        if command.armed:
-            # The DAC quantises and clamps; the valve amplifier maps +/-range_v to +/-1.
-            u = (s.dac_volts(s.dac_code(command.hip_v)) * self._per_volt,
-                 s.dac_volts(s.dac_code(command.knee_v)) * self._per_volt)
-        else:
-            u = (0.0, 0.0)
-        self._advance(u)
+        self._advance(self._valve_inputs(command))
 
     def _advance(self, u: tuple[float, float]) -> None:
         """One control period: ``steps_per_tick`` physics steps with the command held.
@@ -361,7 +354,6 @@ class SimBackend(Backend):
             raise DriverError(self._unstable)
         if self._mount is not None:
             self._mount.step(self._true_accel())
-
 
     # restarts mid-run (hopper-rt identify) -----------------------------------------------
     def restart(self, state: LegState) -> None:
@@ -402,7 +394,9 @@ class SimBackend(Backend):
         self._unstable = None
 
     def _valve_inputs(self, command: ValveCommand) -> tuple[float, float]:
-        """The normalised valve inputs of a command, as :meth:`_write` makes them."""
+        """The normalised valve inputs of a command (each tick's, and a restart's spool
+        history): the DAC quantises and clamps; the valve amplifier maps +/-range_v to
+        +/-1; disarmed, the valves are at null."""
         if not command.armed:
             return (0.0, 0.0)
         s = self.scaling
