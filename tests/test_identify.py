@@ -256,3 +256,12 @@ def test_hop_by_hop_pairs_the_hops_by_index_from_the_scored_hop_on():
     assert figure.rms_s == pytest.approx(math.sqrt((0.01**2 + 0.02**2) / 2))
     assert figure.max_s == pytest.approx(0.02)
     assert figure.mean_s == pytest.approx(-0.005)
+
+
+def test_the_help_states_the_defaults_identify_uses():
+    """The CLI keeps its imports lazy, so its help spells the defaults out; they must be
+    the procedure's own."""
+    res = CliRunner().invoke(cli, ["identify", "--help"], terminal_width=200)
+    text = " ".join(res.output.split())
+    assert f"default {procedure.SEGMENTS_PER_LOG}, spread" in text
+    assert f"(default {procedure.STARTS})" in text

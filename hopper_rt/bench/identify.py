@@ -3,11 +3,13 @@ told, and checked on logs it was not fitted to.
 
 Each rig of :data:`RIGS` is the nominal sim with some plant parameters changed. On it:
 
-1. Three logs, each ``run --fast --duration 60``: the one identified (the model law,
+1. Four logs, each ``run --fast --duration 60``: the one identified (the model law,
    ``random:0.38:0.57``, seed 11), and two held out (seed 12, ``random:0.40:0.55``): one
    with the paper law's lookup alone (P and I gains 0), whose periods are the plant's
    answer to the lookup's ``V_c`` and so show a plant's difference undimmed; one with the
-   model law, as a user runs it.
+   model law, as a user runs it. A third held-out log is the first with the touchdown
+   threshold at 5 m/s² (:data:`LOW_TOUCHDOWN`): the default's touchdown flips by ±5 ms
+   with any plant difference, and this one shows what is left without that.
 2. ``identify`` on the first log (two local workers), timed, against the time the sim took
    to record that log (the baseline of the same run).
 3. ``replay --sim`` of each held-out log on the twin and on the nominal sim (every
@@ -50,6 +52,13 @@ NEAR_RIG = 1.0e-3
 FEED_FORWARD = {"controller.hop.law": "paper", "controller.hop.kp_v_per_s": 0.0,
                 "controller.hop.kp_min_v_per_s": 0.0,
                 "controller.hop.ki_v_per_s": 0.0}
+#: The same with the touchdown seen below the impact's first peak. The default threshold
+#: (15 m/s²) sits at that peak's height: a touchdown is declared on the first peak or about
+#: 5 ms later on the second rise as the peak tops it or not, so any plant difference at all
+#: flips some hops' periods by ±5 ms. This log shows the plant's difference without them.
+LOW_TOUCHDOWN = {**FEED_FORWARD, "controller.phase.touchdown_accel_m_s2": 5.0}
+#: The held-out logs: name, the overrides they are recorded with.
+HELD_OUT = (("ff", FEED_FORWARD), ("model", {}), ("ff5", LOW_TOUCHDOWN))
 
 
 def _toml(overrides: dict, path: Path) -> Path:
@@ -125,10 +134,10 @@ def _one_rig(name: str, changes: dict, tmp: Path, figures: dict, table: list) ->
 
     nominal = load_config()
     rig = with_overrides(nominal, changes, source=f"bench rig {name}")
-    logs = {k: tmp / f"{name}-{k}.mcap" for k in ("id", "ff", "model")}
+    logs = {k: tmp / f"{name}-{k}.mcap" for k in ("id", *(h for h, _ in HELD_OUT))}
     record_s = _record(rig, logs["id"], ID_DEMAND, ID_SEED)
-    _record(with_overrides(rig, FEED_FORWARD), logs["ff"], HELD_DEMAND, HELD_SEED)
-    _record(rig, logs["model"], HELD_DEMAND, HELD_SEED)
+    for held, overrides in HELD_OUT:
+        _record(with_overrides(rig, overrides), logs[held], HELD_DEMAND, HELD_SEED)
     began = time.perf_counter()
     with open_executor(jobs=2) as pool:
         result = procedure.identify([logs["id"]], nominal, CANDIDATES, CANDIDATES, pool,
@@ -153,8 +162,10 @@ def _one_rig(name: str, changes: dict, tmp: Path, figures: dict, table: list) ->
     figures[f"{key}_ff_open_loop_nominal_period_rms_ms"] = 1e3 * open_loop["nominal"]
     near = _toml({**changes, "rig.foot.stiffness_n_m":
                   rig.rig.foot.stiffness_n_m * (1.0 + NEAR_RIG)}, tmp / f"{name}-near.toml")
-    figures[f"{key}_ff_floor_period_rms_ms"] = 1e3 * whatif_on_sim(logs["ff"], near).periods.rms_s
-    for held in ("ff", "model"):
+    for held in ("ff", "ff5"):
+        figures[f"{key}_{held}_floor_period_rms_ms"] = (
+            1e3 * whatif_on_sim(logs[held], near).periods.rms_s)
+    for held, _ in HELD_OUT:
         for sim, overlay in (("twin", twin), ("nominal", prior)):
             w = whatif_on_sim(logs[held], overlay)
             figures[f"{key}_{held}_{sim}_period_rms_ms"] = 1e3 * w.periods.rms_s
@@ -181,6 +192,10 @@ def _row(name: str, changes: dict, result, figures: dict, key: str) -> dict[str,
             f"{figures[f'{key}_ff_twin_period_rms_ms']:.1f} / "
             f"{figures[f'{key}_ff_nominal_period_rms_ms']:.1f} "
             f"({figures[f'{key}_ff_floor_period_rms_ms']:.1f})",
+        "the same, touchdown at 5 m/s²: twin / nominal (floor), ms RMS":
+            f"{figures[f'{key}_ff5_twin_period_rms_ms']:.1f} / "
+            f"{figures[f'{key}_ff5_nominal_period_rms_ms']:.1f} "
+            f"({figures[f'{key}_ff5_floor_period_rms_ms']:.1f})",
         "held-out hops open loop: twin / nominal, ms RMS":
             f"{figures[f'{key}_ff_open_loop_twin_period_rms_ms']:.2f} / "
             f"{figures[f'{key}_ff_open_loop_nominal_period_rms_ms']:.1f}",
@@ -196,6 +211,8 @@ def _row(name: str, changes: dict, result, figures: dict, key: str) -> dict[str,
 
 def bench_identify(repeat: int) -> BenchResult:
     """See the module docstring (deterministic: ``repeat`` is not used)."""
+    from hopper_rt.identify import procedure
+
     figures: dict[str, float] = {}
     table: list[dict[str, str]] = []
     with tempfile.TemporaryDirectory(prefix="hopper-rt-bench-identify-") as tmp:
@@ -211,8 +228,10 @@ def bench_identify(repeat: int) -> BenchResult:
             "alone (P, I = 0), model = the model law; period RMS = replay --sim on the twin "
             "or the nominal sim, hop by hop against the recording, hops 5..; floor: the same "
             "on the rig itself with its foot 0.1 % stiffer (how far any difference drifts); "
+            "ff5 = ff with the touchdown threshold at 5 m/s² (below the impact's first "
+            "peak, so no hop's touchdown flips to the second rise); "
             "open loop: the ff log's hops each restarted from the recording and driven by "
-            "its commands (identify's segments, 24), period RMS",
+            f"its commands (identify's segments, {procedure.SEGMENTS_PER_LOG}), period RMS",
             f"tracking: calibrate --speeds none on the twin and on the rig; the model law "
             f"with each on the rig, {ID_DEMAND}, 60 hops, seeds "
             + ", ".join(map(str, TRACK_SEEDS)) + ", RMS over all hops",

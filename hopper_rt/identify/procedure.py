@@ -38,8 +38,9 @@ from hopper_rt.mcaplog.errors import LogError
 
 #: Segments kept per log by default: enough hops to span the run's stance commands and pin
 #: the parameters to a few tenths of a percent (16 left the supply 0.1 % and the friction
-#: 5 % off, and the twin's held-out closed loop 0.8 ms above its floor), few enough that
-#: a fit of eight parameters takes under 3 minutes on two cores.
+#: 5 % off, and the twin's held-out closed loop 0.8 ms above its floor; 32 did no better
+#: than 24 on any figure of ``bench identify``), few enough that a fit of eight parameters
+#: takes about 3 minutes on two cores.
 SEGMENTS_PER_LOG = 24
 #: Starts of the first round.
 STARTS = 2
