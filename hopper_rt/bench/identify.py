@@ -4,12 +4,12 @@ told, and checked on logs it was not fitted to.
 Each rig of :data:`RIGS` is the nominal sim with some plant parameters changed. On it:
 
 1. Four logs, each ``run --fast --duration 60``: the one identified (the model law,
-   ``random:0.38:0.57``, seed 11), and two held out (seed 12, ``random:0.40:0.55``): one
+   ``random:0.38:0.57``, seed 11), and three held out (seed 12, ``random:0.40:0.55``): one
    with the paper law's lookup alone (P and I gains 0), whose periods are the plant's
-   answer to the lookup's ``V_c`` and so show a plant's difference undimmed; one with the
-   model law, as a user runs it. A third held-out log is the first with the touchdown
-   threshold at 5 m/s² (:data:`LOW_TOUCHDOWN`): the default's touchdown flips by ±5 ms
-   with any plant difference, and this one shows what is left without that.
+   answer to the lookup's ``V_c`` and so show a plant's difference undimmed; the same with
+   the touchdown threshold at 5 m/s² (:data:`LOW_TOUCHDOWN`: the default's touchdowns
+   flip by about 5 ms between any two plants, and this one shows what is left without
+   them); one with the model law, as a user runs it.
 2. ``identify`` on the first log (two local workers), timed, against the time the sim took
    to record that log (the baseline of the same run).
 3. ``replay --sim`` of each held-out log on the twin and on the nominal sim (every
@@ -45,8 +45,8 @@ ID_DEMAND, ID_SEED = "random:0.38:0.57", 11
 HELD_DEMAND, HELD_SEED = "random:0.40:0.55", 12
 TRACK_SEEDS = (21, 22, 23)
 #: The floor of the closed-loop comparison: the rig itself with its foot this much
-#: stiffer, re-run on the held-out log (a hopping leg's periods drift apart hop by hop
-#: from any difference at all).
+#: stiffer, re-run on the held-out log (any difference at all flips some touchdowns, see
+#: :data:`LOW_TOUCHDOWN`).
 NEAR_RIG = 1.0e-3
 #: The paper law's lookup alone: the held-out log whose periods are the plant's.
 FEED_FORWARD = {"controller.hop.law": "paper", "controller.hop.kp_v_per_s": 0.0,
