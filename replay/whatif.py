@@ -54,7 +54,8 @@ class WhatIfReport:
         if p is not None and p.hops:
             out.append(f"  hop by hop, the re-run's periods against the recorded ones over "
                        f"{p.hops} hops: RMS {ms(p.rms_s)}, max {ms(p.max_s)}, mean "
-                       f"{p.mean_s * 1e3:+.1f} ms")
+                       f"{p.mean_s * 1e3:+.1f} ms, {p.large} off by more than "
+                       f"{LARGE_DIFFERENCE_S * 1e3:.1f} ms")
         if self.fault:
             out.append(f"  the re-run ended in a fault: {self.fault}")
         return out
@@ -71,7 +72,8 @@ class WhatIfReport:
                 "hop_by_hop": None if p is None else {
                     "hops": p.hops, "rms_period_difference_s": _num(p.rms_s),
                     "max_period_difference_s": _num(p.max_s),
-                    "mean_period_difference_s": _num(p.mean_s)}}
+                    "mean_period_difference_s": _num(p.mean_s),
+                    "hops_off_by_more_than_3_5_ms": p.large}}
 
 
 @dataclass(frozen=True)
@@ -83,6 +85,15 @@ class HopByHop:
     rms_s: float
     max_s: float
     mean_s: float
+    #: Hops whose periods differ by more than :data:`LARGE_DIFFERENCE_S`. A touchdown the
+    #: detector saw on the impact's second rise in one run and its first peak in the other
+    #: is such a hop (4-6 ms, undone by the next: docs/identify.md, "How well it works").
+    large: int = 0
+
+
+#: A hop-by-hop difference counted apart in :attr:`HopByHop.large`, s: more than 3 ticks of
+#: the 1 kHz loop (half a tick above, as the periods are whole ticks up to float noise).
+LARGE_DIFFERENCE_S = 3.5e-3
 
 
 def hop_by_hop(recorded: list[HopRecord], rerun: list[HopRecord],
@@ -96,7 +107,8 @@ def hop_by_hop(recorded: list[HopRecord], rerun: list[HopRecord],
         return HopByHop(0, math.nan, math.nan, math.nan)
     rms = math.sqrt(math.fsum(d * d for d in diffs) / len(diffs))
     return HopByHop(len(diffs), rms, max(abs(d) for d in diffs),
-                    math.fsum(diffs) / len(diffs))
+                    math.fsum(diffs) / len(diffs),
+                    sum(1 for d in diffs if abs(d) > LARGE_DIFFERENCE_S))
 
 
 def sim_name(config_override) -> str:

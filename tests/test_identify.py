@@ -249,13 +249,15 @@ def test_hop_by_hop_pairs_the_hops_by_index_from_the_scored_hop_on():
                              "reachable": True, "prepared": False})
                 for i, p in enumerate(periods)]
 
-    recorded = hops([0.40] * 5 + [0.45, 0.46, 0.47])
-    rerun = hops([0.30] * 5 + [0.46, 0.44])  # hops 0-4 are not scored; hop 7 not closed
+    recorded = hops([0.40] * 5 + [0.45, 0.46, 0.47, 0.50])
+    # Hops 0-4 are not scored; hop 8 is not closed; hop 7 is 3 ms off, not more.
+    rerun = hops([0.30] * 5 + [0.46, 0.44, 0.473])
     figure = hop_by_hop(recorded, rerun)
-    assert figure.hops == 2
-    assert figure.rms_s == pytest.approx(math.sqrt((0.01**2 + 0.02**2) / 2))
+    assert figure.hops == 3
+    assert figure.rms_s == pytest.approx(math.sqrt((0.01**2 + 0.02**2 + 0.003**2) / 3))
     assert figure.max_s == pytest.approx(0.02)
-    assert figure.mean_s == pytest.approx(-0.005)
+    assert figure.mean_s == pytest.approx(-0.007 / 3)
+    assert figure.large == 2
 
 
 def test_the_help_states_the_defaults_identify_uses():
