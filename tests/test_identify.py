@@ -267,3 +267,28 @@ def test_the_help_states_the_defaults_identify_uses():
     text = " ".join(res.output.split())
     assert f"default {procedure.SEGMENTS_PER_LOG}, spread" in text
     assert f"(default {procedure.STARTS})" in text
+
+
+# --- the check log ---------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("check_log, flips", [(True, False), (False, True)])
+def test_a_check_log_does_not_flip_touchdowns_between_close_plants(tmp_path, check_log,
+                                                                   flips):
+    """docs/identify.md, step 3: recorded with the touchdown threshold at 5 m/s² (below
+    the impact's first peak), a log re-run on the same rig 0.1 % away has no hop off by
+    more than 3.5 ms; at the default 15 m/s² some touchdowns flip to the second rise."""
+    from hopper_rt.bench.identify import CHECK_TOUCHDOWN, FEED_FORWARD
+    from replay.whatif import whatif_on_sim
+
+    overrides = {**FEED_FORWARD, **(CHECK_TOUCHDOWN if check_log else {})}
+    log = _record(tmp_path / "check.mcap", with_overrides(load_config(), overrides),
+                  duration_s=20.0, seed=12)
+    near = tmp_path / "near.toml"
+    stiffer = load_config().rig.foot.stiffness_n_m * 1.001
+    near.write_text(f"[rig.foot]\nstiffness_n_m = {stiffer!r}\n")
+    periods = whatif_on_sim(log, near).periods
+    assert periods.hops > 30
+    assert (periods.large > 0) == flips, periods
+    if check_log:  # measured 0.23 ms (2.36 ms with 7 flipped hops at 15 m/s²)
+        assert periods.rms_s < 1.0e-3, periods

@@ -3,17 +3,18 @@ told, and checked on logs it was not fitted to.
 
 Each rig of :data:`RIGS` is the nominal sim with some plant parameters changed. On it:
 
-1. Four logs, each ``run --fast --duration 60``: the one identified (the model law,
-   ``random:0.38:0.57``, seed 11), and three held out (seed 12, ``random:0.40:0.55``): one
-   with the paper law's lookup alone (P and I gains 0), whose periods are the plant's
-   answer to the lookup's ``V_c`` and so show a plant's difference undimmed; the same with
-   the touchdown threshold at 5 m/s² (:data:`LOW_TOUCHDOWN`: the default's touchdowns
-   flip by about 5 ms between any two plants, and this one shows what is left without
-   them); one with the model law, as a user runs it.
+1. Five logs, each ``run --fast --duration 60``: the one identified (the model law,
+   ``random:0.38:0.57``, seed 11), and four held out (seed 12, ``random:0.40:0.55``): the
+   paper law's lookup alone (P and I gains 0), whose periods are the plant's answer to the
+   lookup's ``V_c`` and so show a plant's difference undimmed, and the model law, as a user
+   runs it; each recorded twice, with the touchdown threshold at 5 m/s² (the check logs of
+   docs/identify.md, :data:`CHECK_TOUCHDOWN`) and at the default (15 m/s², whose
+   touchdowns flip by about 5 ms between any two plants: a floor near the 3 ms aim).
 2. ``identify`` on the first log (two local workers), timed, against the time the sim took
    to record that log (the baseline of the same run).
-3. ``replay --sim`` of each held-out log on the twin and on the nominal sim (every
-   candidate at its prior): the re-run's periods against the recording's, hop by hop.
+3. ``replay --sim`` of each held-out log on the twin, on the nominal sim (every
+   candidate at its prior) and on the rig itself 0.1 % away (the floor, :data:`NEAR_RIG`):
+   the re-run's periods against the recording's, hop by hop.
 4. ``calibrate --driver sim --speeds none`` on the twin and on the rig itself; the model
    law with each calibration (its lookup and its prior) on the rig, ``random:0.38:0.57``,
    60 hops, seeds 21-23: RMS period error over all hops against the demand asked.
@@ -45,20 +46,21 @@ ID_DEMAND, ID_SEED = "random:0.38:0.57", 11
 HELD_DEMAND, HELD_SEED = "random:0.40:0.55", 12
 TRACK_SEEDS = (21, 22, 23)
 #: The floor of the closed-loop comparison: the rig itself with its foot this much
-#: stiffer, re-run on the held-out log (any difference at all flips some touchdowns, see
-#: :data:`LOW_TOUCHDOWN`).
+#: stiffer, re-run on the held-out log: what the comparison cannot resolve (on a default
+#: log any difference at all flips some touchdowns, see :data:`CHECK_TOUCHDOWN`).
 NEAR_RIG = 1.0e-3
 #: The paper law's lookup alone: the held-out log whose periods are the plant's.
 FEED_FORWARD = {"controller.hop.law": "paper", "controller.hop.kp_v_per_s": 0.0,
                 "controller.hop.kp_min_v_per_s": 0.0,
                 "controller.hop.ki_v_per_s": 0.0}
-#: The same with the touchdown seen below the impact's first peak. The default threshold
+#: The check logs' touchdown, below the impact's first peak. The default threshold
 #: (15 m/s²) sits at that peak's height: a touchdown is declared on the first peak or about
 #: 5 ms later on the second rise as the peak tops it or not, so any plant difference at all
-#: flips some hops' periods by ±5 ms. This log shows the plant's difference without them.
-LOW_TOUCHDOWN = {**FEED_FORWARD, "controller.phase.touchdown_accel_m_s2": 5.0}
+#: flips some hops' periods by ±5 ms, and a twin cannot be checked to 3 ms on such a log.
+CHECK_TOUCHDOWN = {"controller.phase.touchdown_accel_m_s2": 5.0}
 #: The held-out logs: name, the overrides they are recorded with.
-HELD_OUT = (("ff", FEED_FORWARD), ("model", {}), ("ff5", LOW_TOUCHDOWN))
+HELD_OUT = (("ff5", {**FEED_FORWARD, **CHECK_TOUCHDOWN}), ("model5", CHECK_TOUCHDOWN),
+            ("ff", FEED_FORWARD), ("model", {}))
 
 
 def _toml(overrides: dict, path: Path) -> Path:
@@ -162,11 +164,8 @@ def _one_rig(name: str, changes: dict, tmp: Path, figures: dict, table: list) ->
     figures[f"{key}_ff_open_loop_nominal_period_rms_ms"] = 1e3 * open_loop["nominal"]
     near = _toml({**changes, "rig.foot.stiffness_n_m":
                   rig.rig.foot.stiffness_n_m * (1.0 + NEAR_RIG)}, tmp / f"{name}-near.toml")
-    for held in ("ff", "ff5"):
-        figures[f"{key}_{held}_floor_period_rms_ms"] = (
-            1e3 * whatif_on_sim(logs[held], near).periods.rms_s)
     for held, _ in HELD_OUT:
-        for sim, overlay in (("twin", twin), ("nominal", prior)):
+        for sim, overlay in (("twin", twin), ("nominal", prior), ("floor", near)):
             w = whatif_on_sim(logs[held], overlay)
             figures[f"{key}_{held}_{sim}_period_rms_ms"] = 1e3 * w.periods.rms_s
     cal_twin = _calibrate(twin, tmp / f"{name}-cal-twin.toml")
@@ -174,6 +173,18 @@ def _one_rig(name: str, changes: dict, tmp: Path, figures: dict, table: list) ->
     figures[f"{key}_track_twin_prior_ms"] = _tracking_ms(rig, cal_twin, tmp, f"{name}-tt")
     figures[f"{key}_track_rig_prior_ms"] = _tracking_ms(rig, cal_rig, tmp, f"{name}-tr")
     table.append(_row(name, changes, result, figures, key))
+
+
+#: The table's closed-loop columns: held-out log, what it is.
+CLOSED_LOOP_COLUMNS = (("ff5", "feed-forward, check log"), ("model5", "model law, check log"),
+                       ("ff", "feed-forward, default touchdown"),
+                       ("model", "model law, default touchdown"))
+
+
+def _closed_loop(figures: dict, key: str, held: str) -> str:
+    twin, nominal, floor = (figures[f"{key}_{held}_{sim}_period_rms_ms"]
+                            for sim in ("twin", "nominal", "floor"))
+    return f"{twin:.2f} / {nominal:.1f} ({floor:.2f})"
 
 
 def _row(name: str, changes: dict, result, figures: dict, key: str) -> dict[str, str]:
@@ -188,20 +199,11 @@ def _row(name: str, changes: dict, result, figures: dict, key: str) -> dict[str,
         "rig": name,
         "identified (against the prior; fixed: left at it)": "; ".join(found),
         "worst identified error": f"{100 * figures[f'{key}_worst_identified_error']:.1f} %",
-        "held-out periods, feed-forward: twin / nominal (floor), ms RMS":
-            f"{figures[f'{key}_ff_twin_period_rms_ms']:.1f} / "
-            f"{figures[f'{key}_ff_nominal_period_rms_ms']:.1f} "
-            f"({figures[f'{key}_ff_floor_period_rms_ms']:.1f})",
-        "the same, touchdown at 5 m/s²: twin / nominal (floor), ms RMS":
-            f"{figures[f'{key}_ff5_twin_period_rms_ms']:.1f} / "
-            f"{figures[f'{key}_ff5_nominal_period_rms_ms']:.1f} "
-            f"({figures[f'{key}_ff5_floor_period_rms_ms']:.1f})",
+        **{f"held-out closed loop, {what}: twin / nominal (floor), ms RMS":
+           _closed_loop(figures, key, held) for held, what in CLOSED_LOOP_COLUMNS},
         "held-out hops open loop: twin / nominal, ms RMS":
             f"{figures[f'{key}_ff_open_loop_twin_period_rms_ms']:.2f} / "
             f"{figures[f'{key}_ff_open_loop_nominal_period_rms_ms']:.1f}",
-        "held-out periods, model law: twin / nominal, ms RMS":
-            f"{figures[f'{key}_model_twin_period_rms_ms']:.1f} / "
-            f"{figures[f'{key}_model_nominal_period_rms_ms']:.1f}",
         "tracking with the prior from twin / rig, ms RMS":
             f"{figures[f'{key}_track_twin_prior_ms']:.2f} / "
             f"{figures[f'{key}_track_rig_prior_ms']:.2f}",
@@ -225,12 +227,13 @@ def bench_identify(repeat: int) -> BenchResult:
             "asked for, 2 local workers; *_identify_over_recording: its wall time over "
             "the time the sim took to record that log (the baseline)",
             f"held out: seed {HELD_SEED}, {HELD_DEMAND}, 60 s; ff = the paper law's lookup "
-            "alone (P, I = 0), model = the model law; period RMS = replay --sim on the twin "
-            "or the nominal sim, hop by hop against the recording, hops 5..; floor: the same "
-            "on the rig itself with its foot 0.1 % stiffer (what any difference costs: some "
-            "touchdowns flip to the impact's second rise); "
-            "ff5 = ff with the touchdown threshold at 5 m/s² (below the impact's first "
-            "peak, so no hop's touchdown flips to the second rise); "
+            "alone (P, I = 0), model = the model law; check log (ff5, model5): recorded "
+            "with the touchdown threshold at 5 m/s², below the impact's first peak "
+            "(docs/identify.md); default touchdown (ff, model): at 15 m/s², where some "
+            "touchdowns flip to the impact's second rise between any two plants; period "
+            "RMS = replay --sim on the twin or the nominal sim, hop by hop against the "
+            "recording, hops 5..; floor: the same on the rig itself with its foot 0.1 % "
+            "stiffer (what the comparison cannot resolve); "
             "open loop: the ff log's hops each restarted from the recording and driven by "
             f"its commands (identify's segments, {procedure.SEGMENTS_PER_LOG}), period RMS",
             f"tracking: calibrate --speeds none on the twin and on the rig; the model law "
