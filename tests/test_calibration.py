@@ -482,3 +482,29 @@ def test_bad_outputs_are_refused_before_the_work(args, message):
     result = CliRunner().invoke(calibrate, ["--points", "3.5,5", "--speeds", "none", *args])
     assert result.exit_code == 2 and message in result.output, result.output
     assert "steady" not in result.output  # nothing ran
+
+
+def test_the_help_states_the_default_points():
+    """The CLI keeps its imports lazy, so its help spells the default points out."""
+    from hopper_rt.calibration.settings import DEFAULT_POINTS_V
+
+    res = CliRunner().invoke(calibrate, ["--help"], terminal_width=200)
+    text = " ".join(res.output.split())
+    lo, hi = DEFAULT_POINTS_V[0], DEFAULT_POINTS_V[-1]
+    step = DEFAULT_POINTS_V[1] - lo
+    assert f"Default: {lo}:{hi:g}:{step}." in text, text  # "2.0:7:0.5"
+    assert tuple(lo + i * step for i in range(len(DEFAULT_POINTS_V))) == DEFAULT_POINTS_V
+
+
+def test_the_default_points_cover_the_demanded_range_on_the_sim(cfg):
+    """The default points' ends hold periods beyond each end of the demanded range, so the
+    lookup's envelope does not clip demands the calibration was asked to cover (from
+    2.5 V the sim's map began at 0.3955 s, past the 0.38 s asked)."""
+    from hopper_rt.calibration.settings import DEFAULT_DEMANDED_S, DEFAULT_POINTS_V
+
+    settings = CalibrationSettings(points_v=(DEFAULT_POINTS_V[0], DEFAULT_POINTS_V[-1]),
+                                   speeds_m_s=(), transient=False, fit_all=True, jobs=1)
+    result = run_calibration(cfg, settings)
+    low, high = (p.period_s for p in result.steady)
+    assert all(p.settled for p in result.steady)
+    assert low < DEFAULT_DEMANDED_S[0] and high > DEFAULT_DEMANDED_S[1], (low, high)

@@ -11,8 +11,9 @@ from hopper_rt.calibration.settle import SettleParams
 from hopper_rt.config.schema import Config
 
 #: Default stance commands of the steady-state map, V: on the sim's hard ground they
-#: hold about 0.36-0.60 s, beyond the 0.38-0.57 s of Fig. 14.
-DEFAULT_POINTS_V = (2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 6.5, 7.0)
+#: hold 0.351-0.593 s, beyond each end of the 0.38-0.57 s of Fig. 14 (from 2.5 V the map
+#: began at 0.3955 s, so the lookup's envelope clipped demands of 0.38-0.395 s).
+DEFAULT_POINTS_V = (2.0, 2.5, 3.0, 3.5, 4.0, 4.5, 5.0, 5.5, 6.0, 6.5, 7.0)
 #: Default treadmill speeds, m/s (Sec. 5.2-5.3).
 DEFAULT_SPEEDS_M_S = (0.0, 0.37, 0.71)
 #: The demanded period range the lookup must cover, s (Fig. 14).

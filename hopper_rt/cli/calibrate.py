@@ -164,7 +164,7 @@ def _summary(result, out: Path, plot: Path | None) -> str:
               help="Backend: the simulated rig (lockstep, parallel points) or a rig (real "
                    "time, one point at a time).")
 @click.option("--points", callback=_points, default=None, metavar="V1,V2,...|LO:HI:STEP",
-              help="Stance commands V_c (V) of the steady-state map. Default: 2.5:7:0.5.")
+              help="Stance commands V_c (V) of the steady-state map. Default: 2.0:7:0.5.")
 @click.option("--periods", "demanded", callback=_range, default=None, metavar="MIN:MAX",
               help="Period range (s) the lookup must cover; a warning when the points do "
                    "not. Default: 0.38:0.57.")
