@@ -21,6 +21,7 @@ from hopper_rt.config.schema import Config
 from hopper_rt.control.controller import HopperController
 from hopper_rt.demand import DemandError, DemandSchedule, ScenarioEvent, parse_demand
 from hopper_rt.derived import replay_records
+from hopper_rt.instrument import ON_TIME_S, InstrumentStats, instrument
 from hopper_rt.loop import STOP_SIGNALS, LoopResult, Sink
 from hopper_rt.mcaplog import LogError, LogWriter, run_topics
 from hopper_rt.metrics import TrackingStats, tracking
@@ -93,6 +94,8 @@ class RunSummary:
     safe_state: str = "valves nulled and disarmed"
     #: CPU time (user + system) the log writer's process spent on this run's file, s.
     writer_cpu_s: float = 0.0
+    #: On a simulated plant: the declared touchdowns against its true contacts.
+    instrument: InstrumentStats | None = None
 
     def as_dict(self) -> dict:
         t = self.tracking
@@ -119,7 +122,22 @@ class RunSummary:
             "overruns": self.overruns, "fault": self.fault, "exit_code": self.exit_code,
             "dropped_records": self.dropped_records, "warnings": self.warnings,
             "timing_us": self.timing_us, **({"link": self.link} if self.link else {}),
+            **_instrument_dict(self.instrument),
         }
+
+
+def _instrument_dict(i: InstrumentStats | None) -> dict:
+    """``run --json``'s figures of the touchdown detector against the sim's truth."""
+    if i is None:
+        return {}
+    return {"touchdown_lag_median_s": _finite(i.lag_median_s),
+            "touchdown_lag_min_s": _finite(i.lag_min_s),
+            "touchdown_lag_max_s": _finite(i.lag_max_s),
+            "touchdowns_on_time": _finite(i.on_time), "touchdowns_on_time_within_s": ON_TIME_S,
+            "touchdowns_true": i.touchdowns, "touchdowns_missed": i.missed,
+            "touchdowns_made_up": i.made_up,
+            "rms_period_error_true_contacts_s": _finite(i.rms_true_error_s),
+            "true_contact_scored_hops": i.hops}
 
 
 def _finite(x: float) -> float | None:
@@ -236,7 +254,18 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
         fault=result.fault, exit_code=exit_code, dropped_records=end.stats.dropped,
         warnings=result.warnings, timing_us=timing, loop=result, link=end.link,
         law=cfg.controller.hop.law, safe_state=end.safe_state, writer_cpu_s=end.stats.cpu_s,
+        instrument=_judge_instrument(session, result, demand),
     )
+
+
+def _judge_instrument(session: Session, result: LoopResult,
+                      demand: DemandSchedule) -> InstrumentStats | None:
+    """The touchdowns against a simulated plant's true contacts (None on other backends)."""
+    contacts = session.after_tick.contacts if session.after_tick is not None else None
+    if contacts is None:
+        return None
+    return instrument(result.hop_records, contacts.onsets, SCORED_FROM_HOP,
+                      asked=demand.period_s)
 
 
 def _live_note(opts: RunOptions) -> Callable[[Sink], None] | None:

@@ -24,6 +24,7 @@ from drivers.errors import DriverError, LifecycleError
 from hopper_rt.config.schema import Config
 from hopper_rt.control.controller import HopperController, TickOutput
 from hopper_rt.demand import ScenarioEvent
+from hopper_rt.instrument import ContactWatch
 from hopper_rt.loop import ControlLoop, Sink
 from hopper_rt.mcaplog import LogError, LogStats
 from hopper_rt.records import EventRecord
@@ -126,7 +127,11 @@ class _AfterTick:
                  events: tuple[ScenarioEvent, ...], log_truth: bool) -> None:
         self.backend, self.controller, self.writer = backend, controller, writer
         self.schedule = ScenarioSchedule(events)
-        self.truth = backend.truth if log_truth and provides(backend, SimulatedPlant) else None
+        simulated = provides(backend, SimulatedPlant)
+        self.truth = backend.truth if simulated else None
+        self.log_truth = log_truth and simulated
+        #: A simulated plant's true contact onsets, to judge the touchdown detector by.
+        self.contacts = ContactWatch() if simulated else None
         self.first_t_ns: int | None = None  # the session's first sample, board time
 
     def __call__(self, out: TickOutput, t_ns: int) -> None:
@@ -136,7 +141,11 @@ class _AfterTick:
             # Sampled after the tick's step: stamped with its own sim time (a period after
             # the tick's sample), so a viewer lines it up with /state where it belongs.
             truth = self.truth()
-            self.writer.log("/sim/truth", round(truth.t_s * 1e9), truth)
+            force = getattr(truth, "foot_force_n", None)
+            if force is not None:
+                self.contacts.update(truth.t_s, force)
+            if self.log_truth:
+                self.writer.log("/sim/truth", round(truth.t_s * 1e9), truth)
         event = self.schedule.pop_due(self.controller.hops, out.state)
         while event is not None:
             self._apply(event, out.state.t_s, t_ns)

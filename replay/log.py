@@ -64,7 +64,9 @@ def config_from_toml(text: str, override: Path | str | None = None, *,
                      where: str = "log") -> Config:
     """A :class:`Config` from a full config's TOML text, with ``override`` (a TOML file of
     any subset of keys) merged on top. A config without ``controller.hop.law`` (a log
-    from before the model law) ran the paper law, and gets it.
+    from before the model law) ran the paper law, and gets it; one without
+    ``controller.phase.detector`` (from before the onset detector) dated its touchdowns at
+    the crossing tick, and gets that.
 
     Raises
     ------
@@ -87,6 +89,10 @@ def config_from_toml(text: str, override: Path | str | None = None, *,
         # Logs made before the hop law was configurable ran the paper law; today's
         # default (the model law) would not replay them.
         hop.setdefault("law", "paper")
+    phase = data.get("controller", {}).get("phase")
+    if isinstance(phase, dict):
+        # Logs made before the onset detector dated each touchdown at its crossing tick.
+        phase.setdefault("detector", "threshold")
     source = f"{where}: its config metadata"
     if override is not None:
         load_config(override)  # the override's own problems, named by its file

@@ -132,6 +132,7 @@ LAYERS: dict[str, int] = {
     # 2 the controller and what it is judged by, free of I/O
     "hopper_rt.control": 2, "hopper_rt.demand": 2, "hopper_rt.yardstick": 2,
     "hopper_rt.metrics": 2, "hopper_rt.section3": 2, "hopper_rt.scenario": 2,
+    "hopper_rt.instrument": 2,
     # 3 the backends
     "drivers.mock": 3, "drivers.sim": 3, "drivers.serial": 3,
     # 4 the tick and the log

@@ -12,14 +12,16 @@ from scripted import SCRIPTED_CONFIG, with_law
 
 from drivers.base import RawSample, ValveCommand
 from drivers.scaling import Scaling
+from hopper_rt.config import with_overrides
 from hopper_rt.control.controller import HopperController
 from hopper_rt.control.leg import JointCommand
 from hopper_rt.demand import DemandSchedule, parse_demand
 from hopper_rt.records import FLIGHT, STANCE
 
 # Scripted, noise-free samples: no frozen-sensor checks. The paper law, whose terms these
-# tests check (the model law has tests of its own, test_model_law.py).
-CFG = with_law(SCRIPTED_CONFIG, "paper")
+# tests check (the model law has tests of its own, test_model_law.py); touchdowns dated at
+# their onset.
+CFG = with_overrides(with_law(SCRIPTED_CONFIG, "paper"), {"controller.phase.detector": "onset"})
 SCALING = Scaling(CFG.rig.scaling)
 HOME = (CFG.rig.home.hip_rad, CFG.rig.home.knee_rad)
 G = CFG.rig.scaling.accel.g_m_s2
@@ -65,9 +67,10 @@ def bits(obj) -> tuple:
 
 
 def expected_liftoff(td: int) -> int:
-    """The first tick whose time since touchdown exceeds the stance timeout."""
+    """The first tick whose time since the touchdown exceeds the stance timeout: dated at
+    its onset, the last flight sample before the spike at ``td`` (a jump in one sample)."""
     k = td + 1
-    while not t_of(k) - t_of(td) > TIMEOUT:
+    while not t_of(k) - t_of(td - 1) > TIMEOUT:
         k += 1
     return k
 
@@ -88,7 +91,7 @@ def scripted():
 def test_phase_changes_at_the_right_ticks(scripted):
     _, outs = scripted
     liftoffs = [expected_liftoff(td) for td in TOUCHDOWNS]
-    assert liftoffs[0] - TOUCHDOWNS[0] in (140, 141)
+    assert liftoffs[0] - TOUCHDOWNS[0] in (139, 140)
     phase = [o.state.phase for o in outs]
     expected = [FLIGHT] * TICKS
     for td, lo in zip(TOUCHDOWNS, liftoffs, strict=True):
@@ -107,11 +110,13 @@ def test_a_hop_record_exactly_at_each_touchdown(scripted):
     assert at == TOUCHDOWNS
     hops = [outs[k].hop for k in at]
     assert [h.hop for h in hops] == [0, 1, 2]
-    assert [h.touchdown_s for h in hops] == [t_of(k) for k in TOUCHDOWNS]
+    # Dated at each spike's onset: the flight sample before it.
+    dated = [t_of(k - 1) for k in TOUCHDOWNS]
+    assert [h.touchdown_s for h in hops] == dated
     assert math.isnan(hops[0].period_s) and math.isnan(hops[0].error_s)
     assert hops[0].p_v == 0.0 and hops[0].i_v == 0.0  # pure feed-forward at the first
-    for h, (a, b) in zip(hops[1:], itertools.pairwise(TOUCHDOWNS), strict=True):
-        assert h.period_s == t_of(b) - t_of(a)  # 0.4 s
+    for h, (a, b) in zip(hops[1:], itertools.pairwise(dated), strict=True):
+        assert h.period_s == b - a  # 0.4 s
         assert h.demand_s == 0.45 and h.next_demand_s == 0.45
         assert h.error_s == h.demand_s - h.period_s
 

@@ -65,6 +65,11 @@ SUMMARY_KEYS = {
     "steps_prepared_met", "step_tolerance_s", "scored_from_hop", "steps_reachable",
     "steps_reachable_within_one_hop", "clipped_hops", "model_refusals",
     "longest_refusal_hops",
+    # On the sim: the touchdowns against its true contacts (issue 38).
+    "touchdown_lag_median_s", "touchdown_lag_min_s", "touchdown_lag_max_s",
+    "touchdowns_on_time", "touchdowns_on_time_within_s", "touchdowns_true",
+    "touchdowns_missed", "touchdowns_made_up", "rms_period_error_true_contacts_s",
+    "true_contact_scored_hops",
 }
 
 
@@ -113,7 +118,7 @@ def test_run_exits_0_with_a_hop_table_and_a_summary_line(cli_run):
     assert lines[1].split() == ["hop", "demand", "s", "period", "s", "error", "ms", "V_c", "V",
                                 "saturated"]
     assert lines[2].strip().startswith("(a row per hop, touchdown to touchdown")
-    rows = [line.split() for line in lines[3:-1]]
+    rows = [line.split() for line in lines[3:-2]]
     # Issue 14: each row is one hop (as the log and plot number it): the demand it was
     # given and the period it hopped (from the next /hop record), the V_c of its own.
     assert [int(r[0]) for r in rows] == list(range(30))  # 30 whole hops
@@ -124,7 +129,12 @@ def test_run_exits_0_with_a_hop_table_and_a_summary_line(cli_run):
         assert float(row[2]) == pytest.approx(ended.period_s, abs=5e-5)
         assert float(row[4]) == pytest.approx(began.v_c, abs=5e-4)
         assert row[5] == ("yes" if began.saturated else "no")
-    summary = lines[-1]
+    summary, judged = lines[-2:]
+    # Issue 38: on the sim, the touchdowns judged against the plant's true contacts.
+    assert re.fullmatch(r"touchdowns against the sim's true contacts: lag median [-+]\d+\.\d ms "
+                        r"\([-+]\d+\.\d to [-+]\d+\.\d\), \d+% within 1\.5 ms, 0 missed, 0 made "
+                        r"up; RMS period error on true contacts \d+\.\d ms over \d+ scored hops",
+                        judged), judged
     pattern = (r"30 hops in [\d.]+ s \(lockstep, model law\): over all \d+ scored hops \(from "
                r"hop 5\) RMS period error [\d.]+ ms \(max [\d.]+ ms; secondary, over the hops "
                r"not saturated: [\d.]+ ms\), \d+ saturated, \d+/\d+ demand steps met within "

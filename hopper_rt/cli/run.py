@@ -66,6 +66,23 @@ def _summary_line(s) -> str:
             f"saturated, {steps}, {tail}")
 
 
+def _instrument_line(i) -> str:
+    """The touchdown detector judged against the sim's true contacts (one line)."""
+    from hopper_rt.instrument import ON_TIME_S
+
+    def ms(x: float) -> str:
+        return f"{x * 1e3:+.1f}" if x == x else "n/a"
+
+    if not i.touchdowns:
+        return "touchdowns against the sim's true contacts: none paired"
+    true = (f"{i.rms_true_error_s * 1e3:.1f} ms over {i.hops} scored hops"
+            if i.hops else "n/a")
+    return (f"touchdowns against the sim's true contacts: lag median {ms(i.lag_median_s)} ms "
+            f"({ms(i.lag_min_s)} to {ms(i.lag_max_s)}), {i.on_time:.0%} within "
+            f"{ON_TIME_S * 1e3:g} ms, {i.missed} missed, {i.made_up} made up; RMS period "
+            f"error on true contacts {true}")
+
+
 def _link_line(link: dict) -> str:
     def us(key: str) -> str:
         return "n/a" if link.get(key) is None else f"{link[key]:.0f} us"
@@ -209,6 +226,8 @@ def run(driver, port, driver_options, fast, hops, duration_s, demand, ground, tr
         print_or_discard(click.echo, json.dumps(summary.as_dict(), indent=1))
     else:
         print_or_discard(click.echo, _summary_line(summary))
+        if summary.instrument is not None:
+            print_or_discard(click.echo, _instrument_line(summary.instrument))
         if summary.link:
             print_or_discard(click.echo, _link_line(summary.link))
     if summary.exit_code:

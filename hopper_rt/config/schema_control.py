@@ -29,10 +29,21 @@ class EstimatorConfig:
 class PhaseConfig:
     """Flight/stance switching (Sec. 4.1)."""
 
+    detector: str = choice(
+        "touchdown instant: 'onset' (where the impact's rise left the flight's band) or "
+        "'threshold' (the crossing tick itself, as before 2026-12-24)", "onset", "threshold")
     touchdown_accel_m_s2: float = number("touchdown when the accelerometer reads above",
-                                         unit="m/s^2", gt=0)
+                                         unit="m/s^2", gt=2, le=100)
     stance_timeout_s: float = number("stance ends this long after touchdown", unit="s", gt=0)
     flight_lockout_s: float = number("no touchdown this soon after lift-off", unit="s", ge=0)
+    onset_window_s: float = number("onset: how far before the crossing the rise may start",
+                                   unit="s", ge=0.002, le=0.05)
+    onset_band_s: float = number("onset: the flight's band is measured over this long "
+                                 "before that window", unit="s", ge=0.004, le=0.1)
+    onset_band_sd: float = number("onset: the band's half-width in standard deviations of "
+                                  "the flight's reading", ge=1, le=10)
+    onset_floor_m_s2: float = number("onset: the band's least half-width", unit="m/s^2",
+                                     gt=0, le=20)
 
 
 @dataclass(frozen=True)

@@ -28,7 +28,7 @@ from hopper_rt.control.law import HopLaw
 from hopper_rt.control.leg import LegController
 from hopper_rt.control.lookup import SteadyStateLookup
 from hopper_rt.control.model_law import ModelLaw, ModelLawParams
-from hopper_rt.control.phase import LIFTOFF, TOUCHDOWN, PhaseDetector
+from hopper_rt.control.phase import LIFTOFF, TOUCHDOWN, Onset, PhaseDetector
 from hopper_rt.control.safety import FreezeWatch, Safety
 from hopper_rt.demand import DemandSchedule
 from hopper_rt.records import (
@@ -79,6 +79,17 @@ def make_lookup(cfg: Config) -> SteadyStateLookup:
     """The feed-forward of ``controller.lookup`` (Eq. 20 or a calibration's fit)."""
     lk = cfg.controller.lookup
     return SteadyStateLookup(lk.coefficients, lk.period_min_s, lk.period_max_s)
+
+
+def make_onset(cfg: Config) -> Onset | None:
+    """How ``controller.phase`` dates a touchdown: its :class:`Onset` (``detector =
+    "onset"``), or None (``"threshold"``: at the crossing tick)."""
+    p = cfg.controller.phase
+    if p.detector != "onset":
+        return None
+    rate = cfg.loop.rate_hz
+    return Onset(max(2, round(p.onset_window_s * rate)), max(4, round(p.onset_band_s * rate)),
+                 p.onset_band_sd, p.onset_floor_m_s2)
 
 
 def make_hop_controller(cfg: Config) -> HopLaw:
@@ -139,7 +150,11 @@ class HopperController:
                                         cfg.rig.scaling.accel.g_m_s2)
         p = cfg.controller.phase
         self.phase = PhaseDetector(p.touchdown_accel_m_s2, p.stance_timeout_s,
-                                   p.flight_lockout_s)
+                                   p.flight_lockout_s, make_onset(cfg))
+        # The hip's speed over the detector's history: the touchdown speed is read at the
+        # touchdown's onset, not at the tick that decided it.
+        self._speeds = [math.nan] * self.phase.history
+        self._speed_i = 0
         self.hop_controller = make_hop_controller(cfg) if law is None else law
         self.lookup = self.hop_controller.lookup
         h = cfg.controller.hop
@@ -202,12 +217,16 @@ class HopperController:
         if fault is not None:
             return self._safe(fault, None)
         state = self._estimate(s, phase)
+        i = self._speed_i
+        self._speeds[i] = state.hip_speed_m_s
+        self._speed_i = i + 1 if i + 1 < len(self._speeds) else 0
         fault = self.safety.check_state(state.foot_height_m)
         if fault is not None:
             return self._safe(fault, state)
         hop, events, model = None, _NO_EVENTS, None
         if event == TOUCHDOWN:
-            hop, events, model = self._touchdown(s.t_s, -state.hip_speed_m_s)
+            hop, events, model = self._touchdown(s.t_s, self.phase.touchdown_s,
+                                                 -self._speed_at_onset(state.hip_speed_m_s))
         elif event == LIFTOFF:
             self.leg.shaper_reset(s.theta1_rad)
             events = (EventRecord(s.t_s, "phase", f"lift-off, hop {self.hops - 1}"),)
@@ -233,6 +252,20 @@ class HopperController:
                                joint.knee_ref_rad, clamped)
         return TickOutput(command, state, record, hop, events, None, model)
 
+    def _speed_at_onset(self, now_m_s: float) -> float:
+        """The hip's vertical speed at the touchdown's onset, m/s (up positive), linear
+        between the two ticks around it; ``now_m_s`` (this tick's) at the crossing."""
+        back = self.phase.onset_back
+        if back == 0.0:
+            return now_m_s
+        n = len(self._speeds)
+        whole = math.floor(back)
+        newest = self._speed_i - 1  # this tick's entry
+        later = self._speeds[(newest - whole) % n]
+        earlier = self._speeds[(newest - whole - 1) % n]
+        frac = back - whole
+        return later + frac * (earlier - later) if frac else later
+
     def _not_hopping(self, t_s: float, event, phase: int) -> str | None:
         """No touchdown ``flight_timeout_s`` after the last lift-off (or the start)."""
         if self._flight_since_s is None or event == LIFTOFF:
@@ -253,13 +286,14 @@ class HopperController:
             return 0.0
         return (v + math.sqrt(v * v + 2.0 * self._g * h)) / self._g
 
-    def _touchdown(self, t_s: float, speed_m_s: float
+    def _touchdown(self, t_s: float, touchdown_s: float, speed_m_s: float
                    ) -> tuple[HopRecord, tuple[EventRecord, ...], ModelRecord | None]:
-        """Decide the stance starting now; ``speed_m_s`` is the downward hip speed."""
+        """Decide, at this tick's time ``t_s``, the stance that began at ``touchdown_s``;
+        ``speed_m_s`` is the downward hip speed then."""
         demand, clipped = self._clip(self.demand.period_s(self.hops))
         following = self._clip(self.demand.period_s(self.hops + 1))[0]
         law = self.hop_controller
-        hop = law.on_touchdown(t_s, demand, self.belt_speed_m_s, speed_m_s, following,
+        hop = law.on_touchdown(touchdown_s, demand, self.belt_speed_m_s, speed_m_s, following,
                                self._peak_accel_m_s2)
         self._peak_accel_m_s2 = 0.0
         if clipped:
