@@ -19,6 +19,9 @@ from hopper_rt.records import HopRecord
 
 #: Force that stops for less than this is one contact (a foot that skips on landing), s.
 CONTACT_GAP_S = 0.03
+#: Samples back from the first one with force in which the foot's crossing of the surface
+#: is looked for.
+CROSSING_SAMPLES = 4
 #: A declared touchdown and a true onset this close or closer may be paired, s.
 PAIR_S = 0.04
 #: A touchdown declared this close to its true onset counts as on time, s.
@@ -29,20 +32,42 @@ __all__ = ["CONTACT_GAP_S", "ON_TIME_S", "PAIR_S", "ContactWatch", "InstrumentSt
 
 
 class ContactWatch:
-    """True contact onsets, one tick at a time (see the module docstring)."""
+    """True contact onsets, one tick at a time (see the module docstring).
 
-    __slots__ = ("_last_on_s", "onsets")
+    An onset is the first sample with foot force after a flight; with the foot's true
+    height as well, the instant at which that height last crossed the ground surface
+    before it (linear between the two samples around the crossing, within the last
+    :data:`CROSSING_SAMPLES`): the simulated contact's force builds over a step or so of
+    penetration, so the force's first sample can come a millisecond after the touch.
+    """
+
+    __slots__ = ("_heights", "_last_on_s", "_times", "onsets")
 
     def __init__(self) -> None:
         self.onsets: list[float] = []  #: the onsets so far, s (the truth's sim time)
         self._last_on_s = -math.inf
+        self._times: list[float] = []  # the last samples' times and foot heights
+        self._heights: list[float] = []
 
-    def update(self, t_s: float, foot_force_n: float) -> None:
-        """One truth sample: its sim time, s, and the foot's normal force, N."""
+    def update(self, t_s: float, foot_force_n: float, foot_height_m: float = math.nan) -> None:
+        """One truth sample: its sim time, s, the foot's normal force, N, and the height
+        of the foot's bottom above the ground surface, m (negative: pressed in)."""
+        self._times.append(t_s)
+        self._heights.append(foot_height_m)
+        if len(self._times) > CROSSING_SAMPLES:
+            del self._times[0], self._heights[0]
         if foot_force_n > 0.0:
             if t_s - self._last_on_s > CONTACT_GAP_S:
-                self.onsets.append(t_s)
+                self.onsets.append(self._crossing(t_s))
             self._last_on_s = t_s
+
+    def _crossing(self, t_s: float) -> float:
+        """The last downward crossing of the surface among the kept samples, or ``t_s``."""
+        t, h = self._times, self._heights
+        for i in range(len(t) - 1, 0, -1):
+            if h[i - 1] > 0.0 >= h[i]:  # NaN: no crossing
+                return t[i - 1] + h[i - 1] / (h[i - 1] - h[i]) * (t[i] - t[i - 1])
+        return t_s
 
 
 @dataclass(frozen=True)

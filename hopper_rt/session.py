@@ -14,6 +14,7 @@ here; only what they do with the loop differs.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -143,7 +144,8 @@ class _AfterTick:
             truth = self.truth()
             force = getattr(truth, "foot_force_n", None)
             if force is not None:
-                self.contacts.update(truth.t_s, force)
+                self.contacts.update(truth.t_s, force,
+                                     getattr(truth, "foot_height_m", math.nan))
             if self.log_truth:
                 self.writer.log("/sim/truth", round(truth.t_s * 1e9), truth)
         event = self.schedule.pop_due(self.controller.hops, out.state)

@@ -222,22 +222,24 @@ def test_a_log_replays_identical_under_other_kernels(recorded, env):
 
 
 def test_a_differing_constant_is_named_with_its_ulps(recorded, monkeypatch):
+    # 16 ulps: since touchdowns are dated at their onset (the last flight samples, where
+    # the filter's innovations are small), a gain 1 ulp off moves no command of this run.
     original = estimator.steady_kalman_gain
 
-    def one_ulp_off(*args):
+    def ulps_off(*args):
         kz, kv = original(*args)
         (bits,) = struct.unpack("<q", struct.pack("<d", kv))
-        return kz, struct.unpack("<d", struct.pack("<q", bits + 1))[0]
+        return kz, struct.unpack("<d", struct.pack("<q", bits + 16))[0]
 
-    monkeypatch.setattr(estimator, "steady_kalman_gain", one_ulp_off)
+    monkeypatch.setattr(estimator, "steady_kalman_gain", ulps_off)
     r = replay(recorded)
     assert not r.identical
-    assert [(d.name, d.ulps) for d in r.cause.constants] == [("estimator.k_v_per_s", 1)]
+    assert [(d.name, d.ulps) for d in r.cause.constants] == [("estimator.k_v_per_s", 16)]
     assert 0.0 < r.cause.max_command_v < 1e-9
     lines = r.lines()
     assert lines[2].startswith("cause: start-up constants differ: estimator.k_v_per_s ")
-    assert "(1 ulp)" in lines[2] and "V;" in lines[2]
-    assert r.as_dict()["cause"]["constants"][0]["ulps"] == 1
+    assert "(16 ulps)" in lines[2] and "V;" in lines[2]
+    assert r.as_dict()["cause"]["constants"][0]["ulps"] == 16
 
 
 def test_a_changed_decision_is_counted(recorded, monkeypatch):

@@ -269,19 +269,19 @@ def test_the_help_states_the_defaults_identify_uses():
     assert f"(default {procedure.STARTS})" in text
 
 
-# --- the check log ---------------------------------------------------------------------
+# --- touchdowns that do not flip between close plants ------------------------------------
 
 
-@pytest.mark.parametrize("check_log, flips", [(True, False), (False, True)])
-def test_a_check_log_does_not_flip_touchdowns_between_close_plants(tmp_path, check_log,
-                                                                   flips):
-    """docs/identify.md, step 3: recorded with the touchdown threshold at 5 m/s² (below
-    the impact's first peak), a log re-run on the same rig 0.1 % away has no hop off by
-    more than 3.5 ms; at the default 15 m/s² some touchdowns flip to the second rise."""
-    from hopper_rt.bench.identify import CHECK_TOUCHDOWN, FEED_FORWARD
+@pytest.mark.parametrize("paper_detector, flips", [(False, False), (True, True)])
+def test_a_log_dated_at_the_onset_does_not_flip_touchdowns_between_close_plants(
+        tmp_path, paper_detector, flips):
+    """docs/identify.md, step 3: with touchdowns dated at their onset (the shipped
+    detector), a log re-run on the same rig 0.1 % away has no hop off by more than 3.5 ms;
+    at the paper's threshold crossing (15 m/s²) some touchdowns flip to the second rise."""
+    from hopper_rt.bench.identify import FEED_FORWARD, THRESHOLD_TOUCHDOWN
     from replay.whatif import whatif_on_sim
 
-    overrides = {**FEED_FORWARD, **(CHECK_TOUCHDOWN if check_log else {})}
+    overrides = {**FEED_FORWARD, **(THRESHOLD_TOUCHDOWN if paper_detector else {})}
     log = _record(tmp_path / "check.mcap", with_overrides(load_config(), overrides),
                   duration_s=20.0, seed=12)
     near = tmp_path / "near.toml"
@@ -290,5 +290,5 @@ def test_a_check_log_does_not_flip_touchdowns_between_close_plants(tmp_path, che
     periods = whatif_on_sim(log, near).periods
     assert periods.hops > 30
     assert (periods.large > 0) == flips, periods
-    if check_log:  # measured 0.23 ms (2.36 ms with 7 flipped hops at 15 m/s²)
+    if not paper_detector:  # measured 0.18 ms (the paper's: 3.15 ms, 9 hops flipped)
         assert periods.rms_s < 1.0e-3, periods

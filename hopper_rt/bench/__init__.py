@@ -30,6 +30,7 @@ REGISTRY: dict[str, str] = {
     "sim-fidelity": "hopper_rt.bench.sim_fidelity:bench_sim_fidelity",
     "sweep": "hopper_rt.bench.sweep:bench_sweep",
     "tick": "hopper_rt.bench.tick:bench_tick",
+    "touchdown": "hopper_rt.bench.touchdown:bench_touchdown",
     "tracking": "hopper_rt.bench.tracking:bench_tracking",
 }
 
@@ -48,6 +49,7 @@ SUMMARIES: dict[str, str] = {
     "sim-fidelity": "the sim against the paper's rig, fitted or validated",
     "sweep": "a 30-run sweep on one worker, two processes and a Dask cluster",
     "tick": "the controller's compute and the log writer's CPU per tick",
+    "touchdown": "the declared touchdown against the sim's true contact, every rig variant",
     "tracking": "both hop laws against their demands on the sim, side by side",
 }
 

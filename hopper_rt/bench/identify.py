@@ -7,8 +7,8 @@ Each rig of :data:`RIGS` is the nominal sim with some plant parameters changed. 
    ``random:0.38:0.57``, seed 11), and four held out (seed 12, ``random:0.40:0.55``): the
    paper law's lookup alone (P and I gains 0), whose periods are the plant's answer to the
    lookup's ``V_c`` and so show a plant's difference undimmed, and the model law, as a user
-   runs it; each recorded twice, with the touchdown threshold at 5 m/s² (the check logs of
-   docs/identify.md, :data:`CHECK_TOUCHDOWN`) and at the default (15 m/s², whose
+   runs it; each recorded twice, with the shipped touchdown detector (dated at the onset)
+   and with the paper's (:data:`THRESHOLD_TOUCHDOWN`, the crossing of 15 m/s², whose
    touchdowns flip by about 5 ms between any two plants: a floor near the 3 ms aim).
 2. ``identify`` on the first log (two local workers), timed, against the time the sim took
    to record that log (the baseline of the same run).
@@ -47,20 +47,22 @@ HELD_DEMAND, HELD_SEED = "random:0.40:0.55", 12
 TRACK_SEEDS = (21, 22, 23)
 #: The floor of the closed-loop comparison: the rig itself with its foot this much
 #: stiffer, re-run on the held-out log: what the comparison cannot resolve (on a default
-#: log any difference at all flips some touchdowns, see :data:`CHECK_TOUCHDOWN`).
+#: log any difference at all flips some touchdowns, see :data:`THRESHOLD_TOUCHDOWN`).
 NEAR_RIG = 1.0e-3
 #: The paper law's lookup alone: the held-out log whose periods are the plant's.
 FEED_FORWARD = {"controller.hop.law": "paper", "controller.hop.kp_v_per_s": 0.0,
                 "controller.hop.kp_min_v_per_s": 0.0,
                 "controller.hop.ki_v_per_s": 0.0}
-#: The check logs' touchdown, below the impact's first peak. The default threshold
-#: (15 m/s²) sits at that peak's height: a touchdown is declared on the first peak or about
-#: 5 ms later on the second rise as the peak tops it or not, so any plant difference at all
-#: flips some hops' periods by ±5 ms, and a twin cannot be checked to 3 ms on such a log.
-CHECK_TOUCHDOWN = {"controller.phase.touchdown_accel_m_s2": 5.0}
+#: The paper's touchdown detector, for comparison: the crossing of 15 m/s² sits at the
+#: height of the impact's first peak, so a touchdown is declared on that peak or about 5 ms
+#: later on the second rise as the peak tops it or not; any plant difference at all flips
+#: some hops' periods by ±5 ms, and a twin cannot be checked to 3 ms on such a log. The
+#: shipped detector dates each touchdown at its onset (docs/controller.md, "Phases").
+THRESHOLD_TOUCHDOWN = {"controller.phase.detector": "threshold",
+                       "controller.phase.touchdown_accel_m_s2": 15.0}
 #: The held-out logs: name, the overrides they are recorded with.
-HELD_OUT = (("ff5", {**FEED_FORWARD, **CHECK_TOUCHDOWN}), ("model5", CHECK_TOUCHDOWN),
-            ("ff", FEED_FORWARD), ("model", {}))
+HELD_OUT = (("ff", FEED_FORWARD), ("model", {}),
+            ("ff15", {**FEED_FORWARD, **THRESHOLD_TOUCHDOWN}), ("model15", THRESHOLD_TOUCHDOWN))
 
 
 def _toml(overrides: dict, path: Path) -> Path:
@@ -176,9 +178,9 @@ def _one_rig(name: str, changes: dict, tmp: Path, figures: dict, table: list) ->
 
 
 #: The table's closed-loop columns: held-out log, what it is.
-CLOSED_LOOP_COLUMNS = (("ff5", "feed-forward, check log"), ("model5", "model law, check log"),
-                       ("ff", "feed-forward, default touchdown"),
-                       ("model", "model law, default touchdown"))
+CLOSED_LOOP_COLUMNS = (("ff", "feed-forward"), ("model", "model law"),
+                       ("ff15", "feed-forward, the paper's detector"),
+                       ("model15", "model law, the paper's detector"))
 
 
 def _closed_loop(figures: dict, key: str, held: str) -> str:
@@ -227,10 +229,10 @@ def bench_identify(repeat: int) -> BenchResult:
             "asked for, 2 local workers; *_identify_over_recording: its wall time over "
             "the time the sim took to record that log (the baseline)",
             f"held out: seed {HELD_SEED}, {HELD_DEMAND}, 60 s; ff = the paper law's lookup "
-            "alone (P, I = 0), model = the model law; check log (ff5, model5): recorded "
-            "with the touchdown threshold at 5 m/s², below the impact's first peak "
-            "(docs/identify.md); default touchdown (ff, model): at 15 m/s², where some "
-            "touchdowns flip to the impact's second rise between any two plants; period "
+            "alone (P, I = 0), model = the model law, each with the shipped touchdown "
+            "detector (dated at the onset) and with the paper's (ff15, model15: the "
+            "crossing of 15 m/s², where some touchdowns flip to the impact's second rise "
+            "between any two plants); period "
             "RMS = replay --sim on the twin or the nominal sim, hop by hop against the "
             "recording, hops 5..; floor: the same on the rig itself with its foot 0.1 % "
             "stiffer (what the comparison cannot resolve); "

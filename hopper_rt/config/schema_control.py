@@ -44,6 +44,10 @@ class PhaseConfig:
                                   "the flight's reading", ge=1, le=10)
     onset_floor_m_s2: float = number("onset: the band's least half-width", unit="m/s^2",
                                      gt=0, le=20)
+    onset_level_hops: float = number(
+        "onset: a one-sample rise dated within its sample interval by the estimated foot "
+        "height, its contact level averaged over about this many touchdowns (0: off)",
+        unit="hops", ge=0, le=1000)
 
 
 @dataclass(frozen=True)

@@ -89,7 +89,7 @@ def make_onset(cfg: Config) -> Onset | None:
         return None
     rate = cfg.loop.rate_hz
     return Onset(max(2, round(p.onset_window_s * rate)), max(4, round(p.onset_band_s * rate)),
-                 p.onset_band_sd, p.onset_floor_m_s2)
+                 p.onset_band_sd, p.onset_floor_m_s2, p.onset_level_hops)
 
 
 def make_hop_controller(cfg: Config) -> HopLaw:
@@ -151,10 +151,6 @@ class HopperController:
         p = cfg.controller.phase
         self.phase = PhaseDetector(p.touchdown_accel_m_s2, p.stance_timeout_s,
                                    p.flight_lockout_s, make_onset(cfg))
-        # The hip's speed over the detector's history: the touchdown speed is read at the
-        # touchdown's onset, not at the tick that decided it.
-        self._speeds = [math.nan] * self.phase.history
-        self._speed_i = 0
         self.hop_controller = make_hop_controller(cfg) if law is None else law
         self.lookup = self.hop_controller.lookup
         h = cfg.controller.hop
@@ -176,6 +172,7 @@ class HopperController:
         # Bound methods of the per-tick calls, looked up once.
         self._scale, self._check_sample = self.scaling.scale, self.safety.check_sample
         self._check_freeze, self._phase_update = self.freeze_watch.check, self.phase.update
+        self._phase_record = self.phase.record
         self._estimate = self.estimator.update
 
     def derived_constants(self) -> dict[str, float]:
@@ -217,16 +214,15 @@ class HopperController:
         if fault is not None:
             return self._safe(fault, None)
         state = self._estimate(s, phase)
-        i = self._speed_i
-        self._speeds[i] = state.hip_speed_m_s
-        self._speed_i = i + 1 if i + 1 < len(self._speeds) else 0
+        # The detector dates a touchdown, and reads its speed, from the estimates.
+        self._phase_record(state.foot_height_m, state.hip_speed_m_s)
         fault = self.safety.check_state(state.foot_height_m)
         if fault is not None:
             return self._safe(fault, state)
         hop, events, model = None, _NO_EVENTS, None
         if event == TOUCHDOWN:
             hop, events, model = self._touchdown(s.t_s, self.phase.touchdown_s,
-                                                 -self._speed_at_onset(state.hip_speed_m_s))
+                                                 -self.phase.onset_speed())
         elif event == LIFTOFF:
             self.leg.shaper_reset(s.theta1_rad)
             events = (EventRecord(s.t_s, "phase", f"lift-off, hop {self.hops - 1}"),)
@@ -251,20 +247,6 @@ class HopperController:
         record = CommandRecord(hip_v, knee_v, True, self.v_c, joint.hip_ref_rad,
                                joint.knee_ref_rad, clamped)
         return TickOutput(command, state, record, hop, events, None, model)
-
-    def _speed_at_onset(self, now_m_s: float) -> float:
-        """The hip's vertical speed at the touchdown's onset, m/s (up positive), linear
-        between the two ticks around it; ``now_m_s`` (this tick's) at the crossing."""
-        back = self.phase.onset_back
-        if back == 0.0:
-            return now_m_s
-        n = len(self._speeds)
-        whole = math.floor(back)
-        newest = self._speed_i - 1  # this tick's entry
-        later = self._speeds[(newest - whole) % n]
-        earlier = self._speeds[(newest - whole - 1) % n]
-        frac = back - whole
-        return later + frac * (earlier - later) if frac else later
 
     def _not_hopping(self, t_s: float, event, phase: int) -> str | None:
         """No touchdown ``flight_timeout_s`` after the last lift-off (or the start)."""

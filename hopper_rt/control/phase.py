@@ -36,6 +36,10 @@ NONE = 0  #: no transition this tick
 TOUCHDOWN = 1  #: flight -> stance this tick
 LIFTOFF = 2  #: stance -> flight this tick
 
+#: A rise whose first sample out of the flight's band is this many of the band's
+#: half-widths above its mean jumped in one sample (the foot's damping): its contact is
+#: somewhere in the interval before that sample.
+JUMP_BANDS = 2.0
 #: A bounce: the reading may drop back under the flight's band for this many samples
 #: within a rise (a foot that touches, skips and lands, as on the belt) when the sample
 #: before the drop read more than half the threshold.
@@ -66,21 +70,30 @@ class Onset:
         The band's half-width in standard deviations of those samples.
     floor_m_s2 : float
         The band's least half-width, m/s², ``> 0``.
+    level_hops : float
+        A rise that jumps out of the band in one sample (the foot's damping) says only
+        which sample interval the contact fell in; with
+        ``level_hops > 0`` the estimated foot height dates it within that interval, where
+        its descent meets the contact height, an average over about this many touchdowns
+        (:class:`ContactLevel`). 0: the accelerometer alone.
     """
 
     window_samples: int
     band_samples: int
     band_sd: float
     floor_m_s2: float
+    level_hops: float = 0.0
 
     @property
     def history(self) -> int:
         """Samples kept: the band, the window and the crossing."""
         return self.band_samples + self.window_samples + 1
 
-    def locate(self, accel: list[float], threshold: float) -> tuple[int, float]:
+    def locate(self, accel: list[float], threshold: float) -> tuple[int, float, bool]:
         """The onset in ``accel`` (oldest first, the crossing last, :attr:`history` long):
-        ``(i, x)``, the onset at ``i + x`` samples (``x`` in ``[-1, 1]``)."""
+        ``(i, x, jump)``, the onset at ``i + x`` samples (``x`` in ``[-1, 1]``); ``jump``:
+        the rise's first sample read more than :data:`JUMP_BANDS` band half-widths above
+        the band's mean (a jump in one sample, which dates only its interval)."""
         k = len(accel) - 1
         lo = k - self.window_samples
         band = accel[lo - self.band_samples:lo]
@@ -103,7 +116,47 @@ class Onset:
         inside, first = accel[j - 1], accel[j]
         rise = first - inside
         x = (m - inside) / rise if rise > 0.0 else 0.0
-        return j - 1, min(max(x, -1.0), 1.0)
+        jump = first - m > JUMP_BANDS * (top - m)
+        return j - 1, min(max(x, -1.0), 1.0), jump
+
+
+#: Below this downward foot speed the foot's descent cannot date a contact, m/s.
+LEVEL_MIN_SPEED_M_S = 0.2
+#: The foot's descent speed is taken over this many samples before the contact interval.
+LEVEL_SPEED_SAMPLES = 3
+
+
+class ContactLevel:
+    """The estimated foot height at which contacts happen, m, and the contact's instant
+    within the sample interval it fell in.
+
+    The foot height comes from the kinematics and the string pot (the estimator's
+    ``foot_height_m``: hip height less the leg's reach), so a ground surface, a pad or a
+    calibration offset shifts where the foot meets the ground; this learns that level
+    from the touchdowns themselves. Where in its sample interval a contact falls is as
+    good as random from hop to hop, so the foot height at the interval's start, less half
+    the interval's descent, is the level on average: the mean of the touchdowns so far,
+    then an exponential average over ``hops``. A level that is biased (the contacts all
+    falling at one phase of the sample clock) dates every touchdown by the same offset,
+    which no period sees.
+    """
+
+    __slots__ = ("_count", "_hops", "level_m")
+
+    def __init__(self, hops: float) -> None:
+        self._hops = max(hops, 1.0)
+        self._count = 0  # touchdowns learned from: the first ``hops`` are a plain mean
+        self.level_m = math.nan
+
+    def date(self, before_m: float, speed_m_s: float, interval_s: float) -> float:
+        """The time after the interval's start at which the foot, at ``before_m`` then
+        and descending at ``speed_m_s``, met the level (within ``[0, interval_s]``), s;
+        then the level learns from this touchdown."""
+        observed = before_m - 0.5 * speed_m_s * interval_s
+        self._count += 1
+        level = observed if self._count == 1 else self.level_m
+        self.level_m = level + (observed - level) / min(self._count, self._hops)
+        return min(max((before_m - level) / speed_m_s, 0.0), interval_s)
 
 
 class PhaseDetector:
@@ -122,8 +175,9 @@ class PhaseDetector:
         Date each touchdown at the onset of its rise; None: at the crossing tick.
     """
 
-    __slots__ = ("_accel", "_i", "_last_accel", "_lockout", "_n", "_onset", "_phase",
-                 "_td", "_threshold", "_timeout", "_times", "_to", "onset_back")
+    __slots__ = ("_accel", "_feet", "_i", "_last_accel", "_level", "_lockout", "_n",
+                 "_onset", "_phase", "_speeds", "_td", "_threshold", "_timeout", "_times",
+                 "_to", "onset_back")
 
     def __init__(self, touchdown_accel_m_s2: float, stance_timeout_s: float,
                  flight_lockout_s: float, onset: Onset | None = None) -> None:
@@ -143,6 +197,10 @@ class PhaseDetector:
         self._n = onset.history if onset is not None else 1
         self._accel = [math.nan] * self._n  # the last samples, a ring at _i
         self._times = [math.nan] * self._n
+        self._feet = [math.nan] * self._n  # the estimator's, by record()
+        self._speeds = [math.nan] * self._n
+        self._level = (ContactLevel(onset.level_hops)
+                       if onset is not None and onset.level_hops > 0.0 else None)
         self._i = 0
         self._phase = FLIGHT
         self._td = math.nan
@@ -188,6 +246,27 @@ class PhaseDetector:
             return LIFTOFF
         return NONE
 
+    def record(self, foot_height_m: float, hip_speed_m_s: float) -> None:
+        """This tick's estimated foot height (m) and hip speed (m/s, up positive), after
+        :meth:`update`: the onset is dated, and its speed read, from these."""
+        i = self._i - 1 if self._i else self._n - 1
+        self._feet[i] = foot_height_m
+        self._speeds[i] = hip_speed_m_s
+
+    def onset_speed(self) -> float:
+        """The hip's vertical speed at the last touchdown's instant, m/s (up positive),
+        linear between the two samples around it; this tick's at the crossing tick.
+        Call after this tick's :meth:`record`."""
+        n, newest = self._n, (self._i - 1) % self._n
+        back = self.onset_back
+        whole = math.floor(back)
+        later = self._speeds[(newest - whole) % n]
+        frac = back - whole
+        if not frac:
+            return later
+        earlier = self._speeds[(newest - whole - 1) % n]
+        return later + frac * (earlier - later)
+
     def _date(self, t_s: float) -> float:
         """The touchdown's instant, s: the onset of the rise that crossed at ``t_s``, or
         ``t_s`` itself without an onset or when the samples it needs are not all from
@@ -201,13 +280,26 @@ class PhaseDetector:
         first = times[0]
         if first != first or first <= self._to + self._lockout:  # NaN _to: no lift-off yet
             return t_s
-        j, x = self._onset.locate(accel, self._threshold)
-        if x >= 0.0:
-            onset = times[j] + x * (times[j + 1] - times[j])
-        else:
-            onset = times[j] + x * (times[j] - times[j - 1])
+        j, x, jump = self._onset.locate(accel, self._threshold)
+        interval = times[j + 1] - times[j]
+        if jump and self._level is not None:
+            x = self._within(j, interval, times)
+        # Back past sample j, in the interval before it.
+        step = interval if x >= 0.0 else times[j] - times[j - 1]
         self.onset_back = (self._n - 1) - (j + x)
-        return onset
+        return times[j] + x * step
+
+    def _within(self, j: int, interval_s: float, times: list[float]) -> float:
+        """Where in the interval after sample ``j`` (chronological index) a one-sample
+        rise's contact fell, as a fraction of it, by the foot's descent
+        (:class:`ContactLevel`); 0 (the interval's start) when it is not descending."""
+        i = self._i
+        feet = self._feet[i:] + self._feet[:i]
+        back = j - LEVEL_SPEED_SAMPLES
+        speed = (feet[back] - feet[j]) / (times[j] - times[back])
+        if not speed > LEVEL_MIN_SPEED_M_S:  # NaN too: no estimate recorded
+            return 0.0
+        return self._level.date(feet[j], speed, interval_s) / interval_s
 
     @property
     def history(self) -> int:
