@@ -21,7 +21,7 @@ from hopper_rt.records import HopRecord
 CONTACT_GAP_S = 0.03
 #: Samples back from the first one with force in which the foot's crossing of the surface
 #: is looked for.
-CROSSING_SAMPLES = 4
+CROSSING_SAMPLES = 3
 #: A declared touchdown and a true onset this close or closer may be paired, s.
 PAIR_S = 0.04
 #: A touchdown declared this close to its true onset counts as on time, s.

@@ -208,3 +208,101 @@ def test_a_log_without_the_detector_key_replays_with_the_crossing_tick():
     assert config_from_toml(text).controller.phase.detector == "threshold"
     assert config_from_toml(text.replace("]\n", ']\ndetector = "onset"\n', 1)
                             ).controller.phase.detector == "onset"
+
+
+# --- dated by the foot's descent -----------------------------------------------------------
+
+LEVELLED = Onset(window_samples=12, band_samples=16, band_sd=3.0, floor_m_s2=1.5,
+                 level_hops=20.0, contact_height_m=0.0)
+SPEED = 1.75  # m/s down
+
+
+def descend(det: PhaseDetector, accel: list[float], contact_s: float,
+            level_m: float = 0.0) -> float | None:
+    """Feed ``accel`` with a foot that descends at SPEED through ``level_m`` at
+    ``contact_s`` (and stops there); the touchdown's date, s, or None."""
+    dated = None
+    for k, a in enumerate(accel):
+        t = k * DT
+        event = det.update(t, a)
+        det.record(level_m + max(SPEED * (contact_s - t), -0.002), -SPEED)
+        if event == TOUCHDOWN and dated is None:
+            dated = det.touchdown_s
+    return dated
+
+
+@pytest.mark.parametrize("within", [0.05, 0.3, 0.7, 0.95])
+def test_a_jump_is_dated_within_its_sample_interval_by_the_descent(within):
+    contact_s = (CONTACT - 1 + within) * DT
+    dated = descend(PhaseDetector(10.0, 0.14, 0.05, LEVELLED), impact(14.0), contact_s)
+    assert dated == pytest.approx(contact_s, abs=1e-9)
+
+
+def test_a_rise_through_a_ringing_mount_is_dated_where_the_foot_met_the_ground():
+    # The reading moves 1-2 ms after the contact and crosses 10 m/s² 6 ms later: the
+    # accelerometer's own onset is late, the descent's crossing is not.
+    contact_s = (CONTACT - 0.4) * DT
+    a = [0.0] * (CONTACT + 1) + [0.25 * k * k for k in range(1, 40)] + [30.0] * 60
+    levelled = descend(PhaseDetector(10.0, 0.14, 0.05, LEVELLED), a, contact_s)
+    by_accel = descend(PhaseDetector(10.0, 0.14, 0.05, ONSET), a, contact_s)
+    assert levelled == pytest.approx(contact_s, abs=1e-9)
+    assert by_accel - contact_s > 1e-3
+
+
+def _hops(fracs: list[float], level_m: float, slow: bool = False):
+    """Hops of 500 samples, each contact ``frac`` into the sample interval before sample
+    300 of its hop; samples ``(accel, foot height)``, and the contact instants, s."""
+    accel, feet, contacts = [], [], []
+    rise = ([0.0] + [0.25 * k * k for k in range(1, 30)] if slow
+            else [8.0, 14.0, 12.0, 9.0, 8.0, 12.0, 16.0, 20.0, 24.0])
+    for h, frac in enumerate(fracs):
+        c = 500 * h + 300
+        contact_s = (c - 1 + frac) * DT
+        contacts.append(contact_s)
+        for k in range(500 * h, 500 * (h + 1)):
+            t = k * DT
+            if k < c:
+                a = 0.0
+            elif k < c + 150:
+                a = rise[k - c] if k - c < len(rise) else 28.0
+            else:
+                a = 0.0
+            accel.append(a)
+            if t < contact_s:
+                feet.append(level_m + SPEED * (contact_s - t))
+            elif t < contact_s + 0.15:
+                feet.append(level_m - 0.002)
+            else:
+                feet.append(level_m + 0.05)
+    return accel, feet, contacts
+
+
+def _dates(det: PhaseDetector, accel, feet) -> list[float]:
+    out = []
+    for k, (a, f) in enumerate(zip(accel, feet, strict=True)):
+        event = det.update(k * DT, a)
+        det.record(f, -SPEED)
+        if event == TOUCHDOWN:
+            out.append(det.touchdown_s)
+    return out
+
+
+def test_the_contact_level_is_learned_from_jumps_only():
+    # A ground 4 mm above the kinematics' zero: the jumps teach it, hop by hop.
+    det = PhaseDetector(10.0, 0.14, 0.05, LEVELLED)
+    fracs = [(0.1 + 0.37 * h) % 1.0 for h in range(40)]
+    accel, feet, contacts = _hops(fracs, 0.004)
+    dated = _dates(det, accel, feet)
+    assert len(dated) == 40
+    assert det._level.level_m == pytest.approx(0.004, abs=3e-4)
+    late = [d - c for d, c in zip(dated, contacts, strict=True)]
+    assert max(abs(x) for x in late) < 1e-3  # measured: +0.90 ms at the first hop
+    assert max(abs(x) for x in late[30:]) < 2e-4  # measured: 0.06-0.15 ms
+    # Rises that build (a ringing mount) date by the level but do not teach it.
+    before = det._level.level_m
+    accel, feet, _ = _hops(fracs[:5], 0.010, slow=True)
+    offset = len(dated) * 500
+    for k, (a, f) in enumerate(zip(accel, feet, strict=True)):
+        det.update((offset + k) * DT, a)
+        det.record(f, -SPEED)
+    assert det._level.level_m == before

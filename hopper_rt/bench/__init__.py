@@ -9,6 +9,7 @@ and imported lazily.
 from __future__ import annotations
 
 import importlib
+import math
 import os
 import platform
 from dataclasses import dataclass, field
@@ -107,6 +108,29 @@ def fan_out(tasks: int):
     from hopper_rt.executor import open_executor
 
     return open_executor(scheduler=_scheduler, max_useful=tasks)
+
+
+def instrument_row(i) -> dict[str, float]:
+    """A run's :class:`~hopper_rt.instrument.InstrumentStats` as a row's fields."""
+    return {"true_rms_error_s": i.rms_true_error_s, "lag_min_s": i.lag_min_s,
+            "lag_max_s": i.lag_max_s, "on_time": i.on_time, "touchdowns": i.touchdowns,
+            "missed": i.missed, "made_up": i.made_up}
+
+
+def instrument_figures(rows: list[dict]) -> dict[str, float]:
+    """The touchdown detector judged over runs (:func:`instrument_row` rows): the RMS on
+    true contacts, the lag's extremes, the share on time, missed and made-up ones."""
+    n = sum(r["touchdowns"] for r in rows)
+    finite = [r["true_rms_error_s"] for r in rows if r["true_rms_error_s"] == r["true_rms_error_s"]]
+    return {
+        "true_rms_all_mean_ms": 1e3 * math.fsum(finite) / len(finite) if finite else math.nan,
+        "lag_min_ms": 1e3 * min(r["lag_min_s"] for r in rows),
+        "lag_max_ms": 1e3 * max(r["lag_max_s"] for r in rows),
+        "touchdowns_on_time": math.fsum(r["on_time"] * r["touchdowns"] for r in rows) / n
+        if n else math.nan,
+        "touchdowns_missed": float(sum(r["missed"] for r in rows)),
+        "touchdowns_made_up": float(sum(r["made_up"] for r in rows)),
+    }
 
 
 def model_losses(rows: list[dict], key: str) -> list[str]:

@@ -23,7 +23,7 @@ import math
 import tempfile
 from pathlib import Path
 
-from hopper_rt.bench import BenchResult, fan_out, model_losses
+from hopper_rt.bench import BenchResult, fan_out, instrument_figures, instrument_row, model_losses
 
 LAWS = ("model", "paper")
 SEEDS = (1, 2, 3, 34)  # 34: random demands that faulted the softer foot (issue 24)
@@ -52,7 +52,7 @@ def _run(job: tuple[str, str, int]) -> dict:
     return {"variant": name, "law": law, "seed": seed, "fault": s.fault, "hops": s.hops,
             "model_refusals": s.loop.model_refusals,
             "longest_refusal_hops": s.loop.longest_refusal_hops,
-            **dataclasses.asdict(s.tracking)}
+            **dataclasses.asdict(s.tracking), **instrument_row(s.instrument)}
 
 
 def _probe(name: str) -> dict:
@@ -76,6 +76,7 @@ def _law_figures(rows: list[dict]) -> dict[str, float]:
         "faults": float(sum(r["fault"] is not None for r in rows)),
         "model_refusals": float(sum(r["model_refusals"] for r in rows)),
         "longest_refusal_hops": float(max(r["longest_refusal_hops"] for r in rows)),
+        **instrument_figures(rows),
     }
 
 
@@ -88,6 +89,8 @@ def _table_row(v, probe_s: float, nominal_s: float, per_law: dict[str, dict]) ->
         row[f"{law}: RMS unsat / all, ms"] = (f"{f['rms_unsat_ms']:.1f} / "
                                                f"{f['rms_all_ms']:.1f}{faults}")
         row[f"{law}: max ms, sat."] = f"{f['max_error_ms']:.0f}, {f['saturated_hops']:.0f}"
+        row[f"{law}: on true contacts ms, lag ms"] = (
+            f"{f['true_rms_all_mean_ms']:.1f}, {f['lag_min_ms']:+.1f}..{f['lag_max_ms']:+.1f}")
     f = per_law["model"]
     row["model: refusals, longest run"] = (f"{f['model_refusals']:.0f}, "
                                            f"{f['longest_refusal_hops']:.0f}")

@@ -14,7 +14,8 @@ Per case: the lag (declared - contact; median, min, max), the share within 1.5 m
 touchdowns missed and made up, and the RMS period error over all hops from hop 5 as
 declared and on the true contacts. Baseline, in the same run: the paper's detector
 (``controller.phase.detector = "threshold"`` at 15 m/s², every log's before 2026-12-24) on
-the nominal rig; ``on_time_over_threshold`` is the ratio of the shares within 1.5 ms.
+the nominal rig; ``on_time_gain_over_threshold`` is the difference of the shares within
+1.5 ms (a ratio has no meaning against the baseline's 0).
 Runs go to worker processes (spawned; one per CPU).
 """
 
@@ -134,8 +135,8 @@ def bench_touchdown(repeat: int) -> BenchResult:
     figures["all_cases_missed"] = all_onset["missed"]
     figures["all_cases_made_up"] = all_onset["made_up"]
     figures["threshold_on_time"] = all_base["on_time"]
-    figures["on_time_over_threshold"] = (all_onset["on_time"] / all_base["on_time"]
-                                         if all_base["on_time"] else math.inf)
+    # The baseline's share can be 0 (it was, on the sim): the gain is a difference.
+    figures["on_time_gain_over_threshold"] = all_onset["on_time"] - all_base["on_time"]
     return BenchResult(
         name="touchdown", figures=figures, table=table,
         notes=[f"each (case, law): run --fast --hops {HOPS} --demand {DEMAND} (the belt at "

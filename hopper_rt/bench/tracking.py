@@ -43,7 +43,7 @@ import math
 import tempfile
 from pathlib import Path
 
-from hopper_rt.bench import BenchResult, fan_out, model_losses
+from hopper_rt.bench import BenchResult, fan_out, instrument_figures, instrument_row, model_losses
 
 SOFT_AT, HARD_AT = 20, 40
 HOPS = 60
@@ -120,7 +120,8 @@ def _one(job: tuple) -> dict:
     t = s.tracking
     out = {"law": law, "scenario": scenario, "seed": seed, "fault": s.fault,
            "model_refusals": s.loop.model_refusals,
-           "longest_refusal_hops": s.loop.longest_refusal_hops, **dataclasses.asdict(t)}
+           "longest_refusal_hops": s.loop.longest_refusal_hops, **dataclasses.asdict(t),
+           **instrument_row(s.instrument)}
     if scenario.startswith("ground_"):
         # An event for hop n changes the ground in the flight before touchdown n, so hop
         # n - 1 is the first whose period (it ends with that touchdown) the change touches.
@@ -172,6 +173,7 @@ def _group(rows: list[dict], prefix: str) -> dict[str, float]:
         "saturated_hops": float(sum(r["saturated_hops"] for r in rows)),
         "prepared_hops": float(sum(r["prepared_hops"] for r in rows)),
         "faults": float(sum(r["fault"] is not None for r in rows)),
+        **instrument_figures(rows),
     }
     for key in ("to_soft_first", "to_soft_for_good", "to_hard_first", "to_hard_for_good"):
         if key in rows[0]:
@@ -222,6 +224,9 @@ def bench_tracking(repeat: int) -> BenchResult:
             "hops_back_under_10ms_*: hops until the error is back under 10 ms (first time / "
             "for good), counted from the first hop the ground change touches (the hop "
             "before the event's: its touchdown is on the new ground); 0: no hop missed",
+            "true_*: the sim's truth (hopper_rt.instrument): the RMS over all hops with "
+            "periods contact to contact, the touchdown lag (declared - contact) and the "
+            "share of touchdowns within 1.5 ms",
             "runs where the model law's RMS over all hops is above the paper law's: "
             + (", ".join(worse) or "none"),
         ],

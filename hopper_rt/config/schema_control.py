@@ -48,6 +48,9 @@ class PhaseConfig:
         "onset: a one-sample rise dated within its sample interval by the estimated foot "
         "height, its contact level averaged over about this many touchdowns (0: off)",
         unit="hops", ge=0, le=1000)
+    onset_contact_height_m: float = number(
+        "onset: the estimated foot height at contact until the touchdowns teach it",
+        unit="m", ge=-0.05, le=0.05)
 
 
 @dataclass(frozen=True)

@@ -89,7 +89,8 @@ def make_onset(cfg: Config) -> Onset | None:
         return None
     rate = cfg.loop.rate_hz
     return Onset(max(2, round(p.onset_window_s * rate)), max(4, round(p.onset_band_s * rate)),
-                 p.onset_band_sd, p.onset_floor_m_s2, p.onset_level_hops)
+                 p.onset_band_sd, p.onset_floor_m_s2, p.onset_level_hops,
+                 p.onset_contact_height_m)
 
 
 def make_hop_controller(cfg: Config) -> HopLaw:

@@ -70,6 +70,8 @@ class Onset:
         The band's half-width in standard deviations of those samples.
     floor_m_s2 : float
         The band's least half-width, m/s², ``> 0``.
+    contact_height_m : float
+        The estimated foot height at contact before any touchdown says otherwise, m.
     level_hops : float
         A rise that jumps out of the band in one sample (the foot's damping) says only
         which sample interval the contact fell in; with
@@ -83,6 +85,7 @@ class Onset:
     band_sd: float
     floor_m_s2: float
     level_hops: float = 0.0
+    contact_height_m: float = 0.0
 
     @property
     def history(self) -> int:
@@ -124,39 +127,52 @@ class Onset:
 LEVEL_MIN_SPEED_M_S = 0.2
 #: The foot's descent speed is taken over this many samples before the contact interval.
 LEVEL_SPEED_SAMPLES = 3
+#: A jump whose foot was this many samples' descent below the contact level at its last
+#: sample inside the band had touched before: its rise built up unseen.
+JUMP_BELOW_SAMPLES = 1.0
+#: A crossing of the contact level this far (samples) before the accelerometer's onset is
+#: not the contact's: the accelerometer's date stands.
+LEVEL_AGREE_SAMPLES = 5.0
 
 
 class ContactLevel:
-    """The estimated foot height at which contacts happen, m, and the contact's instant
-    within the sample interval it fell in.
+    """The estimated foot height at which contacts happen, m.
 
     The foot height comes from the kinematics and the string pot (the estimator's
-    ``foot_height_m``: hip height less the leg's reach), so a ground surface, a pad or a
-    calibration offset shifts where the foot meets the ground; this learns that level
-    from the touchdowns themselves. Where in its sample interval a contact falls is as
-    good as random from hop to hop, so the foot height at the interval's start, less half
-    the interval's descent, is the level on average: the mean of the touchdowns so far,
-    then an exponential average over ``hops``. A level that is biased (the contacts all
-    falling at one phase of the sample clock) dates every touchdown by the same offset,
-    which no period sees.
+    ``foot_height_m``: hip height less the leg's reach, 0 on the ground surface by its
+    geometry), so the level starts at ``prior_m`` (the config's
+    ``onset_contact_height_m``, 0). A calibration offset, a pad or a ground surface of its
+    own shift where the foot meets the ground, so the level learns from the rises that
+    jump out of the flight's band in one sample: such a contact is as likely anywhere in
+    that sample interval, so the foot height at the interval's start less half the
+    interval's descent is the level on average (a rise that builds over samples, through a
+    ringing mount, says when the reading moved, which lags the contact: it does not
+    teach). The prior counts as one touchdown, then an exponential average over
+    ``hops``. A level that is biased (the contacts all falling at one phase of the
+    sample clock) dates every touchdown by the same offset, which no period sees.
     """
 
-    __slots__ = ("_count", "_hops", "level_m")
+    __slots__ = ("_hops", "count", "level_m")
 
-    def __init__(self, hops: float) -> None:
+    def __init__(self, hops: float, prior_m: float = 0.0) -> None:
         self._hops = max(hops, 1.0)
-        self._count = 0  # touchdowns learned from: the first ``hops`` are a plain mean
-        self.level_m = math.nan
+        self.count = 0  #: touchdowns learned from
+        self.level_m = prior_m
 
-    def date(self, before_m: float, speed_m_s: float, interval_s: float) -> float:
-        """The time after the interval's start at which the foot, at ``before_m`` then
-        and descending at ``speed_m_s``, met the level (within ``[0, interval_s]``), s;
-        then the level learns from this touchdown."""
-        observed = before_m - 0.5 * speed_m_s * interval_s
-        self._count += 1
-        level = observed if self._count == 1 else self.level_m
-        self.level_m = level + (observed - level) / min(self._count, self._hops)
-        return min(max((before_m - level) / speed_m_s, 0.0), interval_s)
+    def learn(self, observed_m: float) -> None:
+        """One touchdown's contact height, m."""
+        self.count += 1
+        self.level_m += (observed_m - self.level_m) / min(self.count + 1, self._hops)
+
+
+def _crossing(feet: list[float], level_m: float, start: int) -> float:
+    """Where ``feet`` (oldest first) first falls through ``level_m`` from ``start`` on,
+    linear between the samples, in samples; NaN if it does not."""
+    for i in range(max(start, 1), len(feet)):
+        above, below = feet[i - 1], feet[i]
+        if above > level_m >= below:
+            return i - 1 + (above - level_m) / (above - below)
+    return math.nan
 
 
 class PhaseDetector:
@@ -199,7 +215,7 @@ class PhaseDetector:
         self._times = [math.nan] * self._n
         self._feet = [math.nan] * self._n  # the estimator's, by record()
         self._speeds = [math.nan] * self._n
-        self._level = (ContactLevel(onset.level_hops)
+        self._level = (ContactLevel(onset.level_hops, onset.contact_height_m)
                        if onset is not None and onset.level_hops > 0.0 else None)
         self._i = 0
         self._phase = FLIGHT
@@ -281,25 +297,48 @@ class PhaseDetector:
         if first != first or first <= self._to + self._lockout:  # NaN _to: no lift-off yet
             return t_s
         j, x, jump = self._onset.locate(accel, self._threshold)
-        interval = times[j + 1] - times[j]
-        if jump and self._level is not None:
-            x = self._within(j, interval, times)
-        # Back past sample j, in the interval before it.
-        step = interval if x >= 0.0 else times[j] - times[j - 1]
-        self.onset_back = (self._n - 1) - (j + x)
-        return times[j] + x * step
+        at = j + x  # the onset, in samples of the history (chronological)
+        if self._level is not None:
+            at = self._by_descent(at, j, jump, times)
+        self.onset_back = (self._n - 1) - at
+        whole = min(math.floor(at), self._n - 2)
+        return times[whole] + (at - whole) * (times[whole + 1] - times[whole])
 
-    def _within(self, j: int, interval_s: float, times: list[float]) -> float:
-        """Where in the interval after sample ``j`` (chronological index) a one-sample
-        rise's contact fell, as a fraction of it, by the foot's descent
-        (:class:`ContactLevel`); 0 (the interval's start) when it is not descending."""
+    def _by_descent(self, at: float, j: int, jump: bool, times: list[float]) -> float:
+        """The onset where the estimated foot height's descent crossed the contact level
+        (:class:`ContactLevel`), given the accelerometer's onset ``at`` (``j``: its last
+        sample inside the flight's band). For a rise that jumped out of the band in one
+        sample the crossing is kept within that sample interval, the one the
+        accelerometer brackets, and the level learns from it; any other crossing more than
+        :data:`LEVEL_AGREE_SAMPLES` before ``at`` or after the deciding sample (the ground
+        moved, a stumble), or none, leaves the accelerometer's date."""
         i = self._i
         feet = self._feet[i:] + self._feet[:i]
         back = j - LEVEL_SPEED_SAMPLES
         speed = (feet[back] - feet[j]) / (times[j] - times[back])
         if not speed > LEVEL_MIN_SPEED_M_S:  # NaN too: no estimate recorded
-            return 0.0
-        return self._level.date(feet[j], speed, interval_s) / interval_s
+            return at
+        known = self._level.level_m
+        interval = times[j + 1] - times[j]
+        step = speed * interval  # a sample's descent
+        if jump and feet[j] - known >= -JUMP_BELOW_SAMPLES * step:
+            # Within the interval after j, at the descent's speed. One touchdown moves
+            # the level by at most a sample's descent (over the hops it averages); a
+            # "jump" whose foot had long passed the level is a rise that built before
+            # it crossed the band (a mount's delay), and neither dates nor teaches.
+            self._level.learn(min(max(feet[j] - 0.5 * step, known - step), known + step))
+            return j + min(max((feet[j] - known) / speed, 0.0), interval) / interval
+        # This tick's foot height is recorded after the dating: the newest is the last's.
+        newest = len(feet) - 2
+        crossing = _crossing(feet[:newest + 1], known,
+                             newest - self._onset.window_samples)
+        if crossing != crossing and feet[newest] > known:  # still above: extrapolate
+            crossing = newest + (feet[newest] - known) / speed / (
+                times[newest + 1] - times[newest])
+        # The accelerometer's walk back errs early (the flight's shake merged with the
+        # rise); a crossing before its onset by more than LEVEL_AGREE_SAMPLES, or after
+        # the deciding sample, is not the contact's.
+        return crossing if at - LEVEL_AGREE_SAMPLES <= crossing <= newest + 1 else at
 
     @property
     def history(self) -> int:

@@ -38,6 +38,8 @@ FIGURE_WORDS = {
     "max_period_error_unsaturated_s": "largest period error, hops not saturated",
     "rms_period_error_unconstrained_s": "RMS period error, hops neither saturated nor "
                                         "prepared",
+    "rms_period_error_true_contacts_s": "RMS period error, all hops, on the sim's true "
+                                        "contacts",
 }
 
 

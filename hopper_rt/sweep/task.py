@@ -25,6 +25,9 @@ FIGURES = (
     "steps_reachable_within_one_hop", "clipped_hops", "model_refusals", "longest_refusal_hops",
     "hops", "ticks",
     "sim_time_s", "overruns", "dropped_records", "exit_code",
+    # The touchdown detector against the sim's truth (hopper_rt.instrument).
+    "rms_period_error_true_contacts_s", "touchdown_lag_median_s", "touchdown_lag_min_s",
+    "touchdown_lag_max_s", "touchdowns_on_time", "touchdowns_missed", "touchdowns_made_up",
 )
 
 
