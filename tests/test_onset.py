@@ -306,3 +306,14 @@ def test_the_contact_level_is_learned_from_jumps_only():
         det.update((offset + k) * DT, a)
         det.record(f, -SPEED)
     assert det._level.level_m == before
+
+
+def test_a_softer_legs_flight_shake_does_not_date_a_touchdown_early():
+    # Oil bulk modulus -50 % (bench robustness's variant), the paper law, seed 1: the
+    # accelerometer's walk back ran through 11 samples of the leg's own shake into the
+    # flight (declared 12.9 ms early at hop 38); the foot's descent, extrapolated a little
+    # past the deciding sample, dates it at the contact.
+    s = _run({"sim.hydraulics.bulk_modulus_pa": 5.0e8, "controller.hop.law": "paper"},
+             hops=60)
+    i = s.instrument
+    assert i.on_time == 1.0 and i.lag_min_s > -1.0e-3, i  # measured -0.06..+0.9 ms

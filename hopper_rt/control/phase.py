@@ -336,9 +336,13 @@ class PhaseDetector:
             crossing = newest + (feet[newest] - known) / speed / (
                 times[newest + 1] - times[newest])
         # The accelerometer's walk back errs early (the flight's shake merged with the
-        # rise); a crossing before its onset by more than LEVEL_AGREE_SAMPLES, or after
-        # the deciding sample, is not the contact's.
-        return crossing if at - LEVEL_AGREE_SAMPLES <= crossing <= newest + 1 else at
+        # rise); a crossing before its onset by more than LEVEL_AGREE_SAMPLES, or past the
+        # deciding sample, is not the contact's.
+        # An extrapolated crossing a little past the deciding sample (the descent's speed
+        # a little off) is the deciding sample's interval: the reading there has risen.
+        if at - LEVEL_AGREE_SAMPLES <= crossing <= newest + 1.5:
+            return min(crossing, newest + 1.0)
+        return at
 
     @property
     def history(self) -> int:
