@@ -207,7 +207,7 @@ def execute(cfg: Config, opts: RunOptions) -> RunSummary:
     if opts.events and not simulated:
         raise DemandError("--at: scenario events (ground, belt) need --driver sim")
     controller = HopperController(cfg, demand, belt_speed_m_s=opts.treadmill_speed_m_s or 0.0)
-    _check_envelope(spec, demand, controller.envelope, opts.warn)
+    _check_envelope(spec, demand, controller.envelope, opts.warn, _envelope_source(cfg))
     if opts.log:
         path = opts.log_path or default_log_path(cfg, opts.driver)
         writer = _log_writer(cfg, opts, path, _metadata(cfg, opts, seed, spec, demand,
@@ -320,20 +320,28 @@ def _no_hop_text(result: LoopResult, run_time_s: float) -> str | None:
 
 
 def _check_envelope(spec: str, demand: DemandSchedule, envelope: tuple[float, float],
-                    warn: Callable[[str], None] | None) -> None:
+                    warn: Callable[[str], None] | None, source: str) -> None:
     """Refuse a schedule whose every period is outside the controller's envelope (each
     hop would be clipped: ``--demand 4.72`` ran a whole run at 0.57 s); say before the
-    run, not in the middle of its table, when some are."""
+    run, not in the middle of its table, when some are. ``source`` says where the
+    envelope comes from."""
     lo, hi = envelope
     outside = sum(1 for v in demand.values if not lo <= v <= hi)
     if outside == len(demand.values):
         raise DemandError(f"--demand {spec}: every period is outside the controller's "
-                          f"envelope {lo:.3f}-{hi:.3f} s (what its lookup and V_c limits "
-                          "reach); ask within it")
+                          f"envelope {lo:.3f}-{hi:.3f} s ({source}); ask within it")
     if outside and warn is not None:
         warn(f"--demand {spec}: {outside} of its {len(demand.values)} periods are outside "
              f"the controller's envelope {lo:.3f}-{hi:.3f} s: those hops are clipped into "
              "it and scored against what was asked")
+
+
+def _envelope_source(cfg: Config) -> str:
+    """Where the controller's envelope comes from, for its messages."""
+    m = cfg.controller.model
+    if cfg.controller.hop.law == "model" and m.envelope == "model":
+        return ("the model law's demand_min_s..demand_max_s, [controller.model]")
+    return "what its lookup and V_c limits reach"
 
 
 def _log_writer(cfg: Config, opts: RunOptions, path: Path, metadata: dict) -> LogWriter:

@@ -66,7 +66,8 @@ def config_from_toml(text: str, override: Path | str | None = None, *,
     any subset of keys) merged on top. A config without ``controller.hop.law`` (a log
     from before the model law) ran the paper law, and gets it; one without
     ``controller.phase.detector`` (from before the onset detector) dated its touchdowns at
-    the crossing tick, and gets that.
+    the crossing tick, and gets that; one without ``controller.model.envelope`` gave the
+    model law the lookup's envelope, and gets that.
 
     Raises
     ------
@@ -93,6 +94,10 @@ def config_from_toml(text: str, override: Path | str | None = None, *,
     if isinstance(phase, dict):
         # Logs made before the onset detector dated each touchdown at its crossing tick.
         phase.setdefault("detector", "threshold")
+    model = data.get("controller", {}).get("model")
+    if isinstance(model, dict):
+        # ... and gave the model law the lookup's envelope.
+        model.setdefault("envelope", "lookup")
     source = f"{where}: its config metadata"
     if override is not None:
         load_config(override)  # the override's own problems, named by its file

@@ -298,10 +298,17 @@ def test_the_lookup_part_is_a_config_override_and_applies(cfg, tmp_path):
     applied = apply_calibration(cfg, path)
     assert applied.controller.lookup == loaded.controller.lookup
     assert applied.controller.hop == cfg.controller.hop
-    # The controller runs on it: its envelope lies in the calibration's valid range.
-    ctrl = HopperController(applied, DemandSchedule((0.472,), 1, 0, "0.472"))
+    # The controller runs on it: the paper law's envelope lies in the calibration's valid
+    # range; the model law takes its own demand range (it judges each hop's reach).
+    paper = dataclasses.replace(applied, controller=dataclasses.replace(
+        applied.controller, hop=dataclasses.replace(applied.controller.hop, law="paper")))
+    ctrl = HopperController(paper, DemandSchedule((0.472,), 1, 0, "0.472"))
     lo, hi = ctrl.envelope
     assert 0.36 <= lo < hi <= 0.60
+    model = applied.controller.model
+    ctrl = HopperController(applied, DemandSchedule((0.472,), 1, 0, "0.472"))
+    assert applied.controller.hop.law == "model"
+    assert ctrl.envelope == (model.demand_min_s, model.demand_max_s)
     warned = []
     apply_calibration(dataclasses.replace(cfg, sim=dataclasses.replace(cfg.sim, seed=9)),
                       path, warn=warned.append)

@@ -461,6 +461,13 @@ def test_a_demand_wholly_outside_the_envelope_is_refused_and_a_partly_outside_on
     assert res.exit_code == 2
     assert res.output.strip().splitlines()[-1] == (
         "Error: --demand 4.72: every period is outside the controller's envelope "
+        "0.330-0.630 s (the model law's demand_min_s..demand_max_s, [controller.model]); "
+        "ask within it")
+    res = CliRunner().invoke(cli, ["run", "--driver", "sim", "--fast", "--hops", "5",
+                                   "--law", "paper", "--demand", "4.72"])
+    assert res.exit_code == 2
+    assert res.output.strip().splitlines()[-1] == (
+        "Error: --demand 4.72: every period is outside the controller's envelope "
         "0.380-0.570 s (what its lookup and V_c limits reach); ask within it")
     said = []
     s = execute(load_config(), RunOptions(driver="sim", fast=True, hops=8, seed=1,
@@ -468,7 +475,7 @@ def test_a_demand_wholly_outside_the_envelope_is_refused_and_a_partly_outside_on
                                           print_hops=False, warn=said.append))
     assert s.exit_code == 0
     assert said[0] == ("--demand steps:0.45,0.7: 1 of its 2 periods are outside the "
-                       "controller's envelope 0.380-0.570 s: those hops are clipped into it "
+                       "controller's envelope 0.330-0.630 s: those hops are clipped into it "
                        "and scored against what was asked")
 
 

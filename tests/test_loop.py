@@ -103,7 +103,8 @@ def test_max_hops_stops_at_the_touchdown_that_completes_the_last_hop():
     mock = MockBackend(CFG)
     mock = MockBackend(CFG, samples=hopping_samples(mock, touchdowns, 1500))
     with mock:
-        loop, _, sink = make_loop(mock, demand=0.7)  # above the envelope: clipped
+        # above the envelope (the model law's, 0.33-0.63 s): clipped
+        loop, _, sink = make_loop(mock, demand=0.7)
         result = loop.run(max_hops=2)
         # Two complete hops need three touchdowns (hops 0, 1, 2); the run ends in the tick
         # of the third.
@@ -115,7 +116,7 @@ def test_max_hops_stops_at_the_touchdown_that_completes_the_last_hop():
         # The clipped demand is a warning on /events at each touchdown (the mock's periods
         # do not follow V_c, so the model law may also warn that it refused its model).
         warnings = [(t, e) for t, e in sink.events("warning") if "clipped" in e.text]
-        assert len(warnings) == 3 and all("clipped to 0.570 s" in e.text for _, e in warnings)
+        assert len(warnings) == 3 and all("clipped to 0.630 s" in e.text for _, e in warnings)
         assert [t for t, _ in warnings] == [k * 1_000_000 for k in touchdowns[:3]]
 
 

@@ -450,3 +450,26 @@ def test_a_softer_foot_is_not_driven_into_a_sensor_fault():
     # accelerometer (without it: 2.14 m/s, and "accelerometer 150.2 m/s^2" at hop 27).
     assert max(h.touchdown_speed_m_s for h in s.loop.hop_records) < 2.1
     assert s.loop.longest_refusal_hops <= 2  # issue 24: no refusal lasting more than 2 hops
+
+
+def test_the_model_law_takes_demands_past_the_lookups_range():
+    """Issue 38 (3): the lookup's envelope (Eq. 20's fit range, 0.38-0.57 s) clipped
+    demands the rig reaches; the model law is given [controller.model] demand_min_s ..
+    demand_max_s and judges each hop's reach itself. Logs from before replay with the
+    lookup's envelope."""
+    from hopper_rt.config import load_config, with_overrides
+    from hopper_rt.control.controller import HopperController
+    from hopper_rt.demand import DemandSchedule
+    from replay.log import config_from_toml
+
+    cfg = with_overrides(load_config(), {"controller.hop.law": "model"})
+    demand = DemandSchedule((0.60,), 1, 0, "0.60")
+    assert HopperController(cfg, demand).envelope == (0.33, 0.63)
+    assert HopperController(cfg, demand)._clip(0.60) == (0.60, False)
+    lookup = with_overrides(cfg, {"controller.model.envelope": "lookup"})
+    lo, hi = HopperController(lookup, demand).envelope
+    assert (lo, hi) == pytest.approx((0.38, 0.57), abs=1e-9)
+    paper = with_overrides(cfg, {"controller.hop.law": "paper"})
+    assert HopperController(paper, demand).envelope == pytest.approx((0.38, 0.57), abs=1e-9)
+    old = config_from_toml('[controller.hop]\nlaw = "model"\n[controller.model]\npreview = 1\n')
+    assert old.controller.model.envelope == "lookup"

@@ -145,6 +145,14 @@ class ModelConfig:
                                     "speed model's prediction (1: measured only)", gt=0, le=1)
     fallback_to_paper: bool = flag("hand the hop over to the paper law's PI while the model "
                                    "is refused")
+    envelope: str = choice(
+        "the demands the model law is given: 'model' (demand_min_s..demand_max_s; the law "
+        "judges each hop's reach itself) or 'lookup' (the lookup's envelope, as before "
+        "2026-12-24)", "model", "lookup")
+    demand_min_s: float = number("the model law's shortest demand (envelope = 'model')",
+                                 unit="s", ge=0.2, le=1.0)
+    demand_max_s: float = number("the model law's longest demand (envelope = 'model')",
+                                 unit="s", ge=0.2, le=1.0)
     envelope_peak_accel_m_s2: float = number(
         "safety envelope, learned: a hop reading more than this on the accelerometer lowers "
         "the touchdown-speed ceiling below its touchdown speed", unit="m/s^2", gt=0, le=1000)
@@ -153,6 +161,9 @@ class ModelConfig:
         "up (0: never)", unit="m", ge=0, le=0.1)
 
     def problems(self) -> Iterator[tuple[str, str]]:
+        if not self.demand_max_s - self.demand_min_s >= 0.01:
+            yield "demand_max_s", (f"must be at least 0.01 s above demand_min_s = "
+                                   f"{self.demand_min_s:g}")
         if not self.speed_max_m_s - self.speed_min_m_s >= 0.1:
             yield "speed_max_m_s", (f"must be at least 0.1 m/s above speed_min_m_s = "
                                     f"{self.speed_min_m_s:g}")

@@ -154,8 +154,7 @@ class HopperController:
                                    p.flight_lockout_s, make_onset(cfg))
         self.hop_controller = make_hop_controller(cfg) if law is None else law
         self.lookup = self.hop_controller.lookup
-        h = cfg.controller.hop
-        self.envelope = self.lookup.envelope(h.v_c_min_v, h.v_c_max_v)
+        self.envelope = self._envelope(cfg)
         self.leg = LegController(cfg.controller.flight, cfg.controller.stance, cfg.rig, dt,
                                  p.stance_timeout_s)
         g = cfg.rig.geometry
@@ -175,6 +174,15 @@ class HopperController:
         self._check_freeze, self._phase_update = self.freeze_watch.check, self.phase.update
         self._phase_record = self.phase.record
         self._estimate = self.estimator.update
+
+    def _envelope(self, cfg: Config) -> tuple[float, float]:
+        """The demands the hop law is given, s: the lookup's envelope, or the model law's
+        own range (``[controller.model] envelope = "model"``: it judges each hop's reach
+        itself, where the lookup's fit range clipped demands the rig reaches)."""
+        h, m = cfg.controller.hop, cfg.controller.model
+        if isinstance(self.hop_controller, ModelLaw) and m.envelope == "model":
+            return (m.demand_min_s, m.demand_max_s)  # ordered: the config checks it
+        return self.lookup.envelope(h.v_c_min_v, h.v_c_max_v)
 
     def derived_constants(self) -> dict[str, float]:
         """Every constant derived from the config at start-up, by name: the estimator's
