@@ -145,7 +145,8 @@ class HopRecord:
     hop : int
         Touchdown count, from 0: the index of the hop starting at this touchdown.
     touchdown_s : float
-        Touchdown time on the board's clock.
+        Touchdown time on the board's clock, s: the instant the detector dates it at (its
+        onset, before the tick that decided it; ``controller.phase``).
     period_s : float
         Measured period of the hop that just ended, previous touchdown to this one (NaN
         for hop 0).
@@ -178,7 +179,8 @@ class HopRecord:
     demand_clipped : bool
         The demand was limited to the performance envelope.
     touchdown_speed_m_s : float
-        Estimated downward hip speed at this touchdown (the model law's hop state).
+        Estimated downward hip speed at this touchdown's instant, m/s (the model law's hop
+        state).
     predicted_period_s : float
         Period the model law expects of the hop starting now with this `v_c` (NaN: the
         paper law has no model).
