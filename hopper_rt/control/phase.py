@@ -310,8 +310,9 @@ class PhaseDetector:
         sample inside the flight's band). For a rise that jumped out of the band in one
         sample the crossing is kept within that sample interval, the one the
         accelerometer brackets, and the level learns from it; any other crossing more than
-        :data:`LEVEL_AGREE_SAMPLES` before ``at`` or after the deciding sample (the ground
-        moved, a stumble), or none, leaves the accelerometer's date."""
+        :data:`LEVEL_AGREE_SAMPLES` before ``at`` or more than half a sample past the
+        deciding one (the ground moved, a stumble), or none, leaves the accelerometer's
+        date."""
         i = self._i
         feet = self._feet[i:] + self._feet[:i]
         back = j - LEVEL_SPEED_SAMPLES
@@ -336,10 +337,9 @@ class PhaseDetector:
             crossing = newest + (feet[newest] - known) / speed / (
                 times[newest + 1] - times[newest])
         # The accelerometer's walk back errs early (the flight's shake merged with the
-        # rise); a crossing before its onset by more than LEVEL_AGREE_SAMPLES, or past the
-        # deciding sample, is not the contact's.
-        # An extrapolated crossing a little past the deciding sample (the descent's speed
-        # a little off) is the deciding sample's interval: the reading there has risen.
+        # rise): a crossing after its onset stands, one before it by more than
+        # LEVEL_AGREE_SAMPLES does not. One extrapolated a little past the deciding sample
+        # (the descent's speed a little off) is that sample's: its reading has risen.
         if at - LEVEL_AGREE_SAMPLES <= crossing <= newest + 1.5:
             return min(crossing, newest + 1.0)
         return at
