@@ -122,7 +122,8 @@ class SessionEnd:
 
 
 class _AfterTick:
-    """``after_tick``: the sim's truth to the log, and the scenario's events applied."""
+    """``after_tick``: a simulated plant's truth to the log (when it is logged) and to the
+    contact watch that judges the touchdown detector; the scenario's events applied."""
 
     def __init__(self, backend: Backend, controller: HopperController, writer: Sink,
                  events: tuple[ScenarioEvent, ...], log_truth: bool) -> None:

@@ -345,11 +345,6 @@ class PhaseDetector:
         return at
 
     @property
-    def history(self) -> int:
-        """Samples the detector keeps (1 without an onset)."""
-        return self._n
-
-    @property
     def phase(self) -> int:
         """Current phase, :data:`FLIGHT` or :data:`STANCE`."""
         return self._phase
